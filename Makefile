@@ -1,0 +1,36 @@
+# Two commands do all the set-up on a fresh machine with only Python:
+#   make demo   -- create .venv, install humim, run the main job (humim demo)
+#   make test   -- create .venv, install humim with test extras, run the test suite
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+PIP := $(PY) -m pip
+
+.PHONY: demo test lint bench clean
+
+$(VENV)/bin/python:
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install -q --upgrade pip
+
+$(VENV)/.installed: pyproject.toml | $(VENV)/bin/python
+	$(PIP) install -q -e .
+	touch $@
+
+$(VENV)/.installed-test: pyproject.toml | $(VENV)/bin/python
+	$(PIP) install -q -e ".[test]"
+	touch $@ $(VENV)/.installed
+
+demo: $(VENV)/.installed
+	$(VENV)/bin/humim demo
+
+test: $(VENV)/.installed-test
+	$(PY) -m pytest -q
+
+lint: $(VENV)/.installed-test
+	$(VENV)/bin/ruff check humim tests benchmarks scripts
+
+bench: $(VENV)/.installed-test
+	$(VENV)/bin/humim bench all
+
+clean:
+	rm -rf $(VENV) build *.egg-info

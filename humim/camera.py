@@ -1,0 +1,228 @@
+"""Pinhole camera with optional OpenCV lens distortion.
+
+Frames: ``R, t`` map world points into the camera frame, ``x_cam = R @ x_world + t``; the camera
+frame has OpenCV axes (x right, y down, z forward). Pixels: (u, v) with u to the right, v down,
+(0, 0) at the centre of the top-left pixel. Distortion: OpenCV's ``[k1, k2, p1, p2, k3]``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .exceptions import ClipError, InvalidParameter, ShapeError
+
+#: Depth [m] below which a point counts as behind the camera (projection is clamped there).
+MIN_DEPTH = 1e-3
+
+
+def _arr(value: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise InvalidParameter(f"camera field {name!r} is not numeric: {value!r}") from e
+    if a.shape != shape:
+        raise ShapeError(f"camera field {name!r} must have shape {shape}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise InvalidParameter(f"camera field {name!r} is not finite: {a.tolist()}")
+    return a
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A calibrated camera.
+
+    Attributes:
+        K: 3x3 intrinsics [px].
+        R: 3x3 rotation world -> camera.
+        t: (3,) translation world -> camera [m].
+        width, height: image size [px].
+        dist: OpenCV distortion ``(k1, k2, p1, p2, k3)`` or None for an ideal pinhole.
+    """
+
+    K: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    width: int
+    height: int
+    dist: np.ndarray | None = field(default=None)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "K", _arr(self.K, (3, 3), "K"))
+        object.__setattr__(self, "R", _arr(self.R, (3, 3), "R"))
+        object.__setattr__(self, "t", _arr(self.t, (3,), "t"))
+        if self.dist is not None:
+            d = np.asarray(self.dist, dtype=float).ravel()
+            if d.size not in (4, 5) or not np.all(np.isfinite(d)):
+                raise ShapeError(f"camera field 'dist' must be [k1, k2, p1, p2(, k3)], got {self.dist!r}")
+            d = np.concatenate([d, np.zeros(5 - d.size)])
+            object.__setattr__(self, "dist", None if not np.any(d) else d)
+        if abs(np.linalg.det(self.R) - 1) > 1e-6 or np.abs(self.R @ self.R.T - np.eye(3)).max() > 1e-6:
+            raise InvalidParameter("camera field 'R' is not a rotation matrix (R Rᵀ = I, det R = 1)")
+        if self.K[0, 0] <= 0 or self.K[1, 1] <= 0:
+            raise InvalidParameter(f"camera field 'K' must have positive focal lengths, got {self.K.tolist()}")
+        if int(self.width) <= 0 or int(self.height) <= 0:
+            raise InvalidParameter(f"camera 'width'/'height' must be positive, got {self.width}x{self.height}")
+        object.__setattr__(self, "width", int(self.width))
+        object.__setattr__(self, "height", int(self.height))
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def look_at(
+        cls,
+        eye: np.ndarray,
+        target: np.ndarray,
+        up: np.ndarray = (0.0, 0.0, 1.0),
+        *,
+        width: int = 640,
+        height: int = 480,
+        hfov_deg: float = 60.0,
+        dist: np.ndarray | None = None,
+    ) -> Camera:
+        """Camera at ``eye`` [m, world] looking at ``target``, image 'up' along the world ``up``."""
+        eye = np.asarray(eye, dtype=float)
+        z = np.asarray(target, dtype=float) - eye
+        if np.linalg.norm(z) < 1e-9:
+            raise InvalidParameter("look_at: eye and target coincide")
+        z /= np.linalg.norm(z)
+        upv = np.asarray(up, dtype=float)
+        x = np.cross(z, upv)  # right = forward x up  (y down = -up)
+        if np.linalg.norm(x) < 1e-9:
+            raise InvalidParameter("look_at: viewing direction is parallel to 'up'")
+        x /= np.linalg.norm(x)
+        y = np.cross(z, x)
+        R = np.stack([x, y, z])
+        f = 0.5 * width / math.tan(0.5 * math.radians(hfov_deg))
+        K = np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1]])
+        return cls(K, R, -R @ eye, width, height, dist)
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any] | str | Path) -> Camera:
+        """From the ``camera`` object of a scene.json (or a path to a scene.json / camera json)."""
+        src = "camera"
+        if isinstance(data, str | Path):
+            src = str(data)
+            try:
+                data = json.loads(Path(data).read_text())
+            except (OSError, json.JSONDecodeError) as e:
+                raise ClipError(f"cannot read camera from {data}: {e}") from e
+            data = data.get("camera", data)
+        if not isinstance(data, dict):
+            raise ClipError(f"{src}: 'camera' must be an object")
+        missing = [k for k in ("K", "R", "t", "width", "height") if k not in data]
+        if missing:
+            raise ClipError(f"{src}: camera is missing field(s) {missing}")
+        try:
+            return cls(data["K"], data["R"], data["t"], data["width"], data["height"], data.get("dist"))
+        except InvalidParameter as e:
+            raise ClipError(f"{src}: {e}") from e
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``camera`` object of scene.json."""
+        out: dict[str, Any] = {"K": self.K.tolist(), "R": self.R.tolist(), "t": self.t.tolist(),
+                               "width": self.width, "height": self.height}
+        if self.dist is not None:
+            out["dist"] = self.dist.tolist()
+        return out
+
+    def scaled(self, factor: float) -> Camera:
+        """The same camera for an image resized by ``factor`` (e.g. 0.5 for half resolution)."""
+        S = np.diag([factor, factor, 1.0])
+        K = S @ self.K
+        # pixel centres: u' = f*(u + 0.5) - 0.5
+        K[0, 2] = factor * (self.K[0, 2] + 0.5) - 0.5
+        K[1, 2] = factor * (self.K[1, 2] + 0.5) - 0.5
+        w = max(1, round(self.width * factor))
+        h = max(1, round(self.height * factor))
+        return Camera(K, self.R, self.t, w, h, self.dist)
+
+    # ------------------------------------------------------------------ geometry
+    @property
+    def center(self) -> np.ndarray:
+        """Optical centre in world coordinates [m]."""
+        return -self.R.T @ self.t
+
+    @property
+    def axis(self) -> np.ndarray:
+        """Unit optical axis (camera z) in world coordinates."""
+        return self.R[2].copy()
+
+    @property
+    def T_world_cam(self) -> np.ndarray:
+        """4x4 camera -> world placement."""
+        T = np.eye(4)
+        T[:3, :3] = self.R.T
+        T[:3, 3] = self.center
+        return T
+
+    def to_camera(self, points: np.ndarray) -> np.ndarray:
+        """World points (..., 3) -> camera-frame points (..., 3)."""
+        return np.asarray(points, dtype=float) @ self.R.T + self.t
+
+    def depth(self, points: np.ndarray) -> np.ndarray:
+        """Depth along the optical axis [m] of world points (..., 3) -> (...)."""
+        return np.asarray(points, dtype=float) @ self.R[2] + self.t[2]
+
+    def _distort(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        k1, k2, p1, p2, k3 = self.dist  # type: ignore[misc]
+        r2 = x * x + y * y
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        return xd, yd
+
+    def project_camera(self, p_cam: np.ndarray) -> np.ndarray:
+        """Camera-frame points (..., 3) -> pixels (..., 2). Depths below MIN_DEPTH are clamped."""
+        p = np.asarray(p_cam, dtype=float)
+        z = np.maximum(p[..., 2], MIN_DEPTH)
+        x, y = p[..., 0] / z, p[..., 1] / z
+        if self.dist is not None:
+            x, y = self._distort(x, y)
+        K = self.K
+        return np.stack([K[0, 0] * x + K[0, 1] * y + K[0, 2], K[1, 1] * y + K[1, 2]], axis=-1)
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """World points (..., 3) [m] -> pixels (..., 2). Use :meth:`depth` to see which are in front."""
+        pts = np.asarray(points, dtype=float)
+        if pts.shape[-1:] != (3,):
+            raise ShapeError(f"points must have shape (..., 3), got {pts.shape}")
+        return self.project_camera(self.to_camera(pts))
+
+    def project_with_depth(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(pixels (..., 2), depth (...)) of world points (..., 3)."""
+        p = self.to_camera(points)
+        return self.project_camera(p), p[..., 2]
+
+    def undistort_pixels(self, pixels: np.ndarray) -> np.ndarray:
+        """Normalised image coordinates (n, 2) (x/z, y/z) of pixels (n, 2), undoing distortion."""
+        px = np.asarray(pixels, dtype=float).reshape(-1, 2)
+        if self.dist is None:
+            Kinv = np.linalg.inv(self.K)
+            h = np.c_[px, np.ones(len(px))] @ Kinv.T
+            return h[:, :2] / h[:, 2:3]
+        import cv2
+
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+        und = cv2.undistortPoints(px.reshape(-1, 1, 2), self.K, self.dist, None, None, criteria=crit)
+        return und.reshape(-1, 2)
+
+    def ray(self, pixel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World ray through pixel(s): (origin (3,), unit directions (2,)->(3,) or (n, 2)->(n, 3))."""
+        px = np.asarray(pixel, dtype=float)
+        single = px.ndim == 1
+        xy = self.undistort_pixels(px)
+        d_cam = np.c_[xy, np.ones(len(xy))]
+        d = d_cam @ self.R  # R.T @ d_cam for each row
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        return self.center, (d[0] if single else d)
+
+    def in_image(self, uv: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """Boolean mask of pixels (..., 2) inside the image (with ``margin`` px inside the border)."""
+        uv = np.asarray(uv)
+        return ((uv[..., 0] >= -0.5 + margin) & (uv[..., 0] <= self.width - 0.5 - margin)
+                & (uv[..., 1] >= -0.5 + margin) & (uv[..., 1] <= self.height - 0.5 - margin))
