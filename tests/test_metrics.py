@@ -1,0 +1,223 @@
+"""Tests of humim.metrics and ``humim eval`` on hand-made result and clip folders."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from humim.camera import Camera
+from humim.cli import main
+from humim.exceptions import ClipError
+from humim.export import PoseTrack, write_json, write_poses
+from humim.metrics import evaluate, format_table, load_truth
+
+#: poses.csv stores 9 significant digits: ~1e-9 m on metre-scale coordinates = 1e-6 mm; project
+#: through f ~ 550 px at 3 m depth: ~2e-7 px. Tolerances sit a decade above.
+TOL_MM = 1e-5
+TOL_PX = 1e-5
+
+KP = ["head", "left_hand", "right_hand", "left_elbow", "right_elbow", "left_shoulder"]
+JOINTS = ["j_a", "j_b", "j_c"]
+T = 12
+
+
+def make_camera(dist=None) -> Camera:
+    return Camera.look_at([3.0, 0.4, 1.3], [0.0, 0.0, 1.0], width=640, height=480, hfov_deg=60, dist=dist)
+
+
+def make_clip(path, rng, camera=None, *, frames=None):
+    path.mkdir(parents=True, exist_ok=True)
+    kp = np.array([0.0, 0.0, 1.0]) + rng.uniform(-0.3, 0.3, size=(T, len(KP), 3))
+    q = rng.uniform(-1, 1, size=(T, len(JOINTS)))
+    arrays = dict(joint_names=np.array(JOINTS), q=q, keypoint_names=np.array(KP), keypoints=kp)
+    if frames is not None:
+        arrays["frame"] = np.asarray(frames)
+    np.savez(path / "truth.npz", **arrays)
+    cam = camera or make_camera()
+    (path / "scene.json").write_text(json.dumps({"camera": cam.to_json(), "fps": 30}))
+    return kp, q, cam
+
+
+def write_result(path, kp, q, frames=None, *, kp_names=KP, joint_names=JOINTS, summary=None):
+    frames = np.arange(len(kp)) if frames is None else np.asarray(frames)
+    track = PoseTrack(list(joint_names), list(kp_names), frames, frames / 30.0, q, kp)
+    write_poses(path / "poses.csv", track)
+    if summary is not None:
+        write_json(path / "summary.json", summary)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(0)
+
+
+def test_constant_offset_gives_exact_error(tmp_path, rng):
+    kp, q, _ = make_clip(tmp_path / "clip", rng)
+    write_result(tmp_path / "res", kp + [0.010, 0.0, 0.0], q, summary={"fps": 12.5})
+    m = evaluate(tmp_path / "res", tmp_path / "clip")
+    assert m.n_frames == T and set(m.keypoints) == set(KP)
+    for e in m.keypoints.values():
+        assert e.mean_3d_mm == pytest.approx(10.0, abs=TOL_MM)
+        assert e.median_3d_mm == pytest.approx(10.0, abs=TOL_MM)
+        assert e.max_3d_mm == pytest.approx(10.0, abs=TOL_MM)
+    assert m.mean_3d_error_mm == pytest.approx(10.0, abs=TOL_MM)
+    assert m.mean_3d_error_mm_head_hands_elbows == pytest.approx(10.0, abs=TOL_MM)
+    assert m.fraction_tracked == 1.0
+    assert m.mean_joint_error_deg == pytest.approx(0.0, abs=1e-6)
+    assert m.fps == 12.5 and m.seconds_per_frame == pytest.approx(0.08)
+
+
+def test_aggregates_over_keypoint_groups(tmp_path, rng):
+    kp, q, _ = make_clip(tmp_path / "clip", rng)
+    offsets_mm = {"head": 10, "left_hand": 20, "right_hand": 20, "left_elbow": 30, "right_elbow": 30,
+                  "left_shoulder": 100}
+    est = kp.copy()
+    for j, k in enumerate(KP):  # offsets along random unit directions per frame
+        d = rng.normal(size=(T, 3))
+        est[:, j] += offsets_mm[k] / 1000 * d / np.linalg.norm(d, axis=1, keepdims=True)
+    write_result(tmp_path / "res", est, q)
+    m = evaluate(tmp_path / "res", tmp_path / "clip")
+    assert m.mean_3d_error_mm_head_hands_elbows == pytest.approx((10 + 20 + 20 + 30 + 30) / 5, abs=TOL_MM)
+    assert m.mean_3d_error_mm == pytest.approx(210 / 6, abs=TOL_MM)
+    assert m.keypoints["left_shoulder"].mean_3d_mm == pytest.approx(100, abs=TOL_MM)
+    assert m.fps is None
+
+
+@pytest.mark.parametrize("dist", [None, [0.08, -0.05, 0.001, -0.002, 0.01]])
+def test_reprojection_error_against_direct_computation(tmp_path, rng, dist):
+    cam = make_camera(dist)
+    kp, q, _ = make_clip(tmp_path / "clip", rng, cam)
+    est = kp + rng.normal(scale=0.02, size=kp.shape)
+    write_result(tmp_path / "res", est, q)
+    m = evaluate(tmp_path / "res", tmp_path / "clip")
+    est = np.array([[float(f"{v:.9g}") for v in row] for row in est.reshape(-1, 3)]).reshape(est.shape)
+
+    def project(p):
+        if dist is None:  # closed-form pinhole
+            pc = p @ cam.R.T + cam.t
+            return np.stack([cam.K[0, 0] * pc[..., 0] / pc[..., 2] + cam.K[0, 2],
+                             cam.K[1, 1] * pc[..., 1] / pc[..., 2] + cam.K[1, 2]], axis=-1)
+        rvec, _ = cv2.Rodrigues(cam.R)
+        uv, _ = cv2.projectPoints(p.reshape(-1, 1, 3), rvec, cam.t, cam.K, np.asarray(dist, float))
+        return uv.reshape(*p.shape[:-1], 2)
+
+    err = np.linalg.norm(project(est) - project(kp), axis=-1)  # (T, k)
+    for j, k in enumerate(KP):
+        assert m.keypoints[k].mean_2d_px == pytest.approx(err[:, j].mean(), abs=TOL_PX)
+        assert m.keypoints[k].median_2d_px == pytest.approx(np.median(err[:, j]), abs=TOL_PX)
+    assert m.mean_2d_error_px == pytest.approx(err.mean(), abs=TOL_PX)
+    assert m.mean_2d_error_px > 1.0  # the test is not vacuous: 2 cm at 3 m is several pixels
+
+
+def test_fraction_tracked_threshold_and_nonfinite(tmp_path, rng):
+    kp, q, _ = make_clip(tmp_path / "clip", rng)
+    est = kp.copy()
+    est[0:3, KP.index("head"), 2] += 0.150  # frames 0-2 lost (head 150 mm off)
+    est[:, KP.index("left_hand"), 1] += 0.099  # 99 mm: still tracked
+    est[5, KP.index("right_hand")] = np.nan  # a lost frame written as NaN
+    est[7, KP.index("left_shoulder"), 0] += 1.0  # not a head/hand keypoint: does not matter
+    write_result(tmp_path / "res", est, q)
+    m = evaluate(tmp_path / "res", tmp_path / "clip")
+    assert m.fraction_tracked == pytest.approx((T - 4) / T)
+    assert m.n_nonfinite == 1 and m.keypoints["right_hand"].n_frames == T - 1
+    assert math.isfinite(m.mean_3d_error_mm)
+    assert m.keypoints["right_hand"].mean_3d_mm == pytest.approx(0.0, abs=TOL_MM)
+    m2 = evaluate(tmp_path / "res", tmp_path / "clip", tracked_threshold_mm=98.0)
+    assert m2.fraction_tracked == 0.0  # the left hand is now over the threshold in every frame
+
+
+def test_frame_matching_and_joint_errors(tmp_path, rng):
+    kp, q, _ = make_clip(tmp_path / "clip", rng)
+    frames = [3, 4, 5, 6, 7, 40]  # frame 40 has no truth
+    est_kp = np.concatenate([kp[3:8], kp[:1]]) + [0.0, 0.0, 0.004]
+    dq = np.array([0.01, -0.02, 2 * math.pi - 0.05])  # last: same angle minus 0.05 rad (wrapped)
+    est_q = np.concatenate([q[3:8], q[:1]]) + dq
+    # the result reports its keypoints in another order, one extra keypoint and one joint unknown to truth
+    order = [2, 0, 1, 5, 4, 3]
+    extra = np.zeros((6, 1, 3))
+    write_result(tmp_path / "res", np.concatenate([est_kp[:, order], extra], axis=1),
+                 np.c_[est_q, np.zeros(6)], frames,
+                 kp_names=[KP[i] for i in order] + ["nose"], joint_names=[*JOINTS, "j_extra"])
+    m = evaluate(tmp_path / "res", tmp_path / "clip")
+    assert m.n_frames == 5 and m.n_frames_result == 6
+    assert m.frames.tolist() == [3, 4, 5, 6, 7]
+    assert any("no ground truth" in n for n in m.notes)
+    assert m.mean_3d_error_mm == pytest.approx(4.0, abs=TOL_MM)
+    assert set(m.joints) == set(JOINTS)
+    for name, d in zip(JOINTS, [0.01, 0.02, 0.05], strict=True):
+        assert m.joints[name].mean_abs_deg == pytest.approx(math.degrees(d), abs=1e-5)
+    assert m.mean_joint_error_deg == pytest.approx(math.degrees(0.08 / 3), abs=1e-5)
+
+
+def test_truth_frame_array_is_used(tmp_path, rng):
+    kp, q, _ = make_clip(tmp_path / "clip", rng, frames=np.arange(100, 100 + T))
+    write_result(tmp_path / "res", kp[2:5] + [0.0, 0.003, 0.0], q[2:5], frames=[102, 103, 104])
+    m = evaluate(tmp_path / "res", tmp_path / "clip")
+    assert m.n_frames == 3 and m.mean_3d_error_mm == pytest.approx(3.0, abs=TOL_MM)
+    assert load_truth(tmp_path / "clip").frame[0] == 100
+
+
+def test_errors_name_the_file(tmp_path, rng):
+    kp, q, _ = make_clip(tmp_path / "clip", rng)
+    write_result(tmp_path / "res", kp, q)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ClipError, match=r"empty/truth\.npz does not exist"):
+        evaluate(tmp_path / "res", tmp_path / "empty")
+    with pytest.raises(ClipError, match=r"nores/poses\.csv does not exist"):
+        evaluate(tmp_path / "nores", tmp_path / "clip")
+    # missing array
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    np.savez(bad / "truth.npz", keypoint_names=np.array(KP))
+    with pytest.raises(ClipError, match=r"bad/truth\.npz: missing array\(s\) \['keypoints'\]"):
+        evaluate(tmp_path / "res", bad)
+    np.savez(bad / "truth.npz", keypoint_names=np.array(KP), keypoints=np.zeros((T, 2, 3)))
+    with pytest.raises(ClipError, match="'keypoints' must have shape"):
+        evaluate(tmp_path / "res", bad)
+    # missing scene.json
+    np.savez(bad / "truth.npz", keypoint_names=np.array(KP), keypoints=kp)
+    with pytest.raises(ClipError, match=r"bad/scene\.json does not exist"):
+        evaluate(tmp_path / "res", bad)
+    # no common keypoint
+    write_result(tmp_path / "res2", kp[:, :2], q, kp_names=["nose", "tail"])
+    with pytest.raises(ClipError, match=r"no keypoint of .*res2.*\['nose', 'tail'\].*truth\.npz"):
+        evaluate(tmp_path / "res2", tmp_path / "clip")
+    # no common frame
+    write_result(tmp_path / "res3", kp[:2], q[:2], frames=[50, 51])
+    with pytest.raises(ClipError, match=r"no frame of .*res3 \(frames 50\.\.51\).*frames 0\.\.11"):
+        evaluate(tmp_path / "res3", tmp_path / "clip")
+
+
+def test_cli_prints_table_and_writes_metrics_json(tmp_path, rng, capsys):
+    kp, q, _ = make_clip(tmp_path / "clip", rng)
+    write_result(tmp_path / "res", kp + [0.010, 0.0, 0.0], q, summary={"timing": {"seconds_per_frame": 0.25}})
+    assert main(["eval", str(tmp_path / "res"), str(tmp_path / "clip")]) == 0
+    out = capsys.readouterr().out
+    assert "left_elbow" in out and "10.0" in out and "frames/s: 4.00" in out
+    data = json.loads((tmp_path / "res" / "metrics.json").read_text())
+    assert data["mean_3d_error_mm"] == pytest.approx(10.0, abs=TOL_MM)
+    assert data["keypoints"]["head"]["median_3d_mm"] == pytest.approx(10.0, abs=TOL_MM)
+    assert data["fraction_tracked"] == 1.0 and data["fps"] == pytest.approx(4.0)
+    assert "errors_3d_mm" not in data
+    # --per-frame, --out, and CLIP taken from summary.json
+    write_json(tmp_path / "res" / "summary.json", {"clip": str(tmp_path / "clip")})
+    out_path = tmp_path / "m.json"
+    assert main(["eval", str(tmp_path / "res"), "--per-frame", "--out", str(out_path)]) == 0
+    data = json.loads(out_path.read_text())
+    assert np.allclose(data["errors_3d_mm"], 10.0, atol=TOL_MM) and data["frames"] == list(range(T))
+    # errors: exit code 1 and the file named on stderr
+    assert main(["eval", str(tmp_path / "res"), str(tmp_path / "nowhere")]) == 1
+    err = capsys.readouterr().err
+    assert "humim eval: error: no ground truth: clip folder" in err and "nowhere/truth.npz" in err
+
+
+def test_format_table_lists_everything(tmp_path, rng):
+    kp, q, _ = make_clip(tmp_path / "clip", rng)
+    write_result(tmp_path / "res", kp + [0.0, 0.0, 0.2], q)
+    text = format_table(evaluate(tmp_path / "res", tmp_path / "clip"))
+    for k in [*KP, "all keypoints", "head+hands+elbows", "frames tracked", "0.0 %", *JOINTS]:
+        assert k in text
