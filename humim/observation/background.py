@@ -1,0 +1,66 @@
+"""Background subtraction: a foreground mask from |frame - background|.
+
+The mask is computed at the working resolution (after area averaging, which suppresses sensor and
+compression noise). A pixel is foreground when the largest absolute difference over the three
+BGR channels exceeds ``threshold`` (0-255 levels). With gain compensation (default) the
+background is first scaled per channel by the median ratio frame / background over the image
+(most pixels are background, so this is the global illumination or exposure change; clipped to
+[0.5, 2]), so slow light drift and webcam auto-exposure do not turn the whole frame into
+foreground. When a clip has no ``background.png``, the background is the per-pixel median of
+(a subsample of) the video's frames.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import cv2
+import numpy as np
+
+from ..exceptions import InvalidParameter, ShapeError
+
+
+def foreground_mask(image: np.ndarray, background: np.ndarray, threshold: float = 25.0,
+                    *, open_px: int = 0, gain_compensation: bool = True) -> np.ndarray:
+    """Boolean (H, W) foreground mask of a BGR uint8 image against a background of the same size.
+
+    Args:
+        image, background: (H, W, 3) uint8 BGR.
+        threshold: max-over-channels absolute difference (0-255) above which a pixel is foreground.
+        open_px: if > 0, a morphological opening with a (2 open_px + 1)² square removes specks.
+        gain_compensation: scale the background by the per-channel median ratio first.
+    """
+    a = np.asarray(image)
+    b = np.asarray(background)
+    if a.shape != b.shape or a.ndim != 3 or a.shape[2] != 3:
+        raise ShapeError(f"image {a.shape} and background {b.shape} must be equal (H, W, 3) arrays")
+    if threshold < 0:
+        raise InvalidParameter(f"foreground threshold must be >= 0, got {threshold}")
+    if gain_compensation:
+        af = a.reshape(-1, 3).astype(np.float32)
+        bf = b.reshape(-1, 3).astype(np.float32)
+        gain = np.clip(np.median((af + 1.0) / (bf + 1.0), axis=0), 0.5, 2.0)
+        if np.any(np.abs(gain - 1.0) > 1e-3):
+            b = np.clip(b.astype(np.float32) * gain + 0.5, 0, 255).astype(np.uint8)
+    diff = cv2.absdiff(a, b).max(axis=2)
+    mask = diff > threshold
+    if open_px > 0:
+        k = np.ones((2 * open_px + 1, 2 * open_px + 1), np.uint8)
+        mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, k).astype(bool)
+    return mask
+
+
+def median_background(frames: Iterable[np.ndarray], max_frames: int = 60) -> np.ndarray:
+    """Per-pixel median (uint8 BGR) of up to ``max_frames`` frames (every frame of a short clip;
+    for longer iterables the first ``max_frames`` are used)."""
+    stack = []
+    for f in frames:
+        stack.append(np.asarray(f))
+        if len(stack) >= max_frames:
+            break
+    if not stack:
+        raise InvalidParameter("median_background: no frames")
+    shapes = {s.shape for s in stack}
+    if len(shapes) != 1:
+        raise ShapeError(f"median_background: frames differ in shape: {sorted(shapes)}")
+    return np.median(np.stack(stack), axis=0).round().astype(np.uint8)
