@@ -1,0 +1,493 @@
+"""Clinically named joint angles from segment orientations (ISB, Wu et al. 2005), in degrees.
+
+The angles do not depend on how a URDF splits its joints: they are computed from the world
+orientations of anatomical segments (pelvis, thorax, head, humerus, forearm), either
+
+* **frames** (:func:`angles_from_q`): the segments are Pinocchio frames named by a
+  :class:`SegmentMap` (with an optional constant rotation per segment, e.g. from
+  :meth:`SegmentMap.calibrated` at the anatomical neutral posture); or
+* **keypoints** (:func:`angles_from_keypoints`): segment axes built from keypoint positions
+  (thorax: pelvis -> neck and the shoulder line; humerus: elbow -> shoulder with the forearm
+  giving the second axis, ISB option 2; head: neck -> head), named by a :class:`KeypointMap`.
+
+Anatomical segment frames (internal convention, as the default model's link frames at q = 0):
+x forward, y left, z up in the anatomical neutral posture (standing/sitting upright, arms
+hanging, thumbs forward). They are converted to ISB axes (X forward, Y up, Z right) and the
+left side is mirrored through the thorax's sagittal plane, so that left and right angles
+have the same signs. Decompositions (see docs/angles.md for the table of axes and signs):
+
+* trunk = thorax relative to pelvis, neck = head relative to thorax: Cardan Z-X-Y
+  (flexion about Z, lateral bending about the floating X, axial rotation about Y).
+* shoulder = humerus relative to thorax (humerothoracic), ISB Y-X-Y: plane of elevation,
+  elevation, axial rotation; reported clinically as flexion = elevation x sin(plane),
+  abduction = elevation x cos(plane) (the components of the humerus' swing rotation vector)
+  and internal rotation = the twist of the humerus about its long axis (= plane + ISB axial
+  rotation), which stays defined with the arm hanging where Y-X-Y is in gimbal lock.
+* elbow = forearm relative to humerus, ISB Z-X-Y: flexion about Z, pronation about Y.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .exceptions import InvalidFrame, InvalidParameter, ShapeError
+from .skeleton import Skeleton
+
+SIDES = ("left", "right")
+
+#: Angle names in the order of :class:`AngleSeries` columns.
+ANGLE_NAMES: tuple[str, ...] = (
+    "trunk_flexion", "trunk_lateral_bend", "trunk_rotation",
+    "neck_flexion", "neck_lateral_bend", "neck_rotation",
+    *(f"{s}_{a}" for s in SIDES for a in (
+        "shoulder_flexion", "shoulder_abduction", "shoulder_internal_rotation",
+        "shoulder_plane_of_elevation", "shoulder_elevation", "elbow_flexion", "forearm_pronation")),
+)
+
+#: Human-readable sign conventions of each angle family (positive direction).
+ANGLE_SIGNS: dict[str, str] = {
+    "trunk_flexion": "forward flexion +, extension -",
+    "trunk_lateral_bend": "bending to the right +, to the left -",
+    "trunk_rotation": "rotation to the left +, to the right -",
+    "neck_flexion": "flexion (chin down) +, extension -",
+    "neck_lateral_bend": "bending to the right +, to the left -",
+    "neck_rotation": "rotation to the left +, to the right -",
+    "shoulder_flexion": "flexion (arm forward) +, extension -",
+    "shoulder_abduction": "abduction (arm sideways) +, adduction (across the body) -",
+    "shoulder_internal_rotation": "internal +, external -",
+    "shoulder_plane_of_elevation": "0 = abduction plane, 90 = flexion plane (ISB)",
+    "shoulder_elevation": "angle between humerus and thorax long axes, >= 0 (ISB)",
+    "elbow_flexion": "flexion +, hyperextension -",
+    "forearm_pronation": "pronation +, supination - (0 = thumb forward, mid-position)",
+}
+
+#: ISB axes (X forward, Y up, Z right) as columns in humim's anatomical axes (x fwd, y left, z up).
+C_ISB = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+#: Sagittal mirror in ISB coordinates (Z -> -Z): applied to left-side relative rotations.
+MIRROR_ISB = np.diag([1.0, 1.0, -1.0])
+
+#: Below this elevation [deg] the plane of elevation is undefined (reported NaN).
+MIN_ELEVATION_FOR_PLANE_DEG = 5.0
+
+
+# ---------------------------------------------------------------------------------------------- maps
+def _named(err: InvalidFrame, where: str) -> InvalidFrame:
+    """Prefix an InvalidFrame message with the mapping field at fault."""
+    err.args = (f"{where}: {err.args[0]}",)
+    return err
+
+
+@dataclass(frozen=True)
+class SegmentMap:
+    """Which skeleton frames are the anatomical segments (default: humim's upper-body model).
+
+    Attributes:
+        pelvis: frame of the pelvis (reference of the trunk angles), or None for the world.
+        thorax, head: frames of thorax and head (skull).
+        left_humerus, right_humerus, left_forearm, right_forearm: frames of the arm segments
+            (the humerus frame *after* the shoulder's axial rotation, the forearm frame after
+            pronation/supination). None skips that side's angles.
+        offsets: segment field name -> 3x3 rotation R_frame_anatomical (anatomical axes x forward,
+            y left, z up in the frame's coordinates). Missing = identity (frame already anatomical).
+    """
+
+    pelvis: str | None = "pelvis"
+    thorax: str = "thorax"
+    head: str | None = "skull"
+    left_humerus: str | None = "left_upper_arm"
+    right_humerus: str | None = "right_upper_arm"
+    left_forearm: str | None = "left_forearm"
+    right_forearm: str | None = "right_forearm"
+    offsets: Mapping[str, np.ndarray] = field(default_factory=dict)
+
+    SEGMENTS = ("pelvis", "thorax", "head", "left_humerus", "right_humerus", "left_forearm", "right_forearm")
+
+    def frames(self) -> dict[str, str]:
+        """segment -> frame name, for the segments that are mapped."""
+        return {s: getattr(self, s) for s in self.SEGMENTS if getattr(self, s) is not None}
+
+    def check(self, skeleton: Skeleton) -> None:
+        """Raise InvalidFrame (listing the skeleton's frames) if a mapped frame does not exist."""
+        for seg, fr in self.frames().items():
+            if fr not in skeleton.frame_names:
+                raise _named(InvalidFrame(fr, skeleton.frame_names), f"SegmentMap.{seg}")
+        for seg, R in self.offsets.items():
+            if seg not in self.SEGMENTS:
+                raise InvalidParameter(f"SegmentMap.offsets: unknown segment {seg!r}; valid: {self.SEGMENTS}")
+            if np.asarray(R).shape != (3, 3):
+                raise ShapeError(f"SegmentMap.offsets[{seg!r}] must be 3x3, got {np.asarray(R).shape}")
+
+    def calibrated(self, skeleton: Skeleton, q_neutral: np.ndarray | Mapping[str, float] | None = None
+                   ) -> SegmentMap:
+        """A copy whose offsets make every segment's anatomical frame world-aligned at ``q_neutral``.
+
+        ``q_neutral`` (joint vector or name -> value, default all zeros) must be the anatomical
+        neutral posture with the subject facing world +x (z up): upright, arms hanging, thumbs forward.
+        """
+        self.check(skeleton)
+        q0 = _q_of(skeleton, q_neutral)
+        skeleton.forward(q0)
+        om = skeleton.data.oMf
+        offs = {seg: om[skeleton.frame_id(fr)].rotation.T.copy() for seg, fr in self.frames().items()}
+        return replace(self, offsets=offs)
+
+
+@dataclass(frozen=True)
+class KeypointMap:
+    """Keypoint names used for :func:`angles_from_keypoints` (default: humim's standard names).
+
+    Attributes:
+        pelvis, neck, head: midline keypoints (thorax long axis pelvis -> neck, head axis neck -> head).
+        left_shoulder, left_elbow, left_wrist, right_*: glenohumeral, elbow and wrist centres.
+        min_elbow_flexion_deg: below this elbow flexion the forearm cannot orient the humerus
+            about its long axis; shoulder internal rotation is reported as NaN.
+    """
+
+    pelvis: str = "pelvis"
+    neck: str = "neck"
+    head: str | None = "head"
+    left_shoulder: str = "left_shoulder"
+    left_elbow: str = "left_elbow"
+    left_wrist: str = "left_wrist"
+    right_shoulder: str = "right_shoulder"
+    right_elbow: str = "right_elbow"
+    right_wrist: str = "right_wrist"
+    min_elbow_flexion_deg: float = 20.0
+
+    def index(self, names: Sequence[str], key: str) -> int:
+        """Position of the keypoint mapped by field ``key`` in ``names``."""
+        name = getattr(self, key)
+        try:
+            return list(names).index(name)
+        except ValueError:
+            raise _named(InvalidFrame(name, names, what="keypoint"), f"KeypointMap.{key}") from None
+
+
+# ---------------------------------------------------------------------------------------------- result
+@dataclass
+class AngleSeries:
+    """Named angles over time.
+
+    Attributes:
+        time: (T,) seconds.
+        names: angle names (columns), see :data:`ANGLE_NAMES`.
+        values: (T, n) degrees; NaN where an angle is undefined (e.g. not observable from keypoints).
+        method: ``"frames"`` or ``"keypoints"``.
+    """
+
+    time: np.ndarray
+    names: list[str]
+    values: np.ndarray
+    method: str = "frames"
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.values[:, self.names.index(name)]
+        except ValueError:
+            raise InvalidFrame(name, self.names, what="angle") from None
+
+    def __len__(self) -> int:
+        return len(self.time)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.names
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        """name -> (T,) degrees."""
+        return {n: self.values[:, i] for i, n in enumerate(self.names)}
+
+    def with_values(self, values: np.ndarray) -> AngleSeries:
+        """Same names/time with new values (T, n)."""
+        return AngleSeries(self.time, list(self.names), np.asarray(values, dtype=float), self.method)
+
+
+# ---------------------------------------------------------------------------------------------- maths
+def _q_of(skeleton: Skeleton, q: np.ndarray | Mapping[str, float] | None) -> np.ndarray:
+    if q is None:
+        return np.zeros(skeleton.nq)
+    if isinstance(q, Mapping):
+        return skeleton.q_from_dict(q, base=np.zeros(skeleton.nq))
+    return skeleton.check_q(q, "q_neutral")
+
+
+def _normalize(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return v / n
+
+
+def _to_isb(R_rel: np.ndarray, side: str | None) -> np.ndarray:
+    """Relative rotation(s) (..., 3, 3) in anatomical axes -> ISB axes, left side mirrored."""
+    R = C_ISB.T @ R_rel @ C_ISB
+    if side == "left":
+        R = MIRROR_ISB @ R @ MIRROR_ISB
+    return R
+
+
+def zxy_angles(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cardan angles (a, b, c) [rad] with R = Rz(a) Rx(b) Ry(c), for R of shape (..., 3, 3)."""
+    b = np.arcsin(np.clip(R[..., 2, 1], -1.0, 1.0))
+    a = np.arctan2(-R[..., 0, 1], R[..., 1, 1])
+    c = np.arctan2(-R[..., 2, 0], R[..., 2, 2])
+    return a, b, c
+
+
+def humerothoracic(R: np.ndarray) -> dict[str, np.ndarray]:
+    """Shoulder angles [deg] from humerus-relative-to-thorax rotations R (..., 3, 3) in ISB axes (right side).
+
+    Returns plane_of_elevation, elevation, isb_axial_rotation (ISB Y-X-Y, elevation >= 0), and the
+    clinical flexion = elev sin(plane), abduction = elev cos(plane), internal_rotation = twist about
+    the humerus long axis (= plane + ISB axial rotation).
+    """
+    cos_el = np.clip(R[..., 1, 1], -1.0, 1.0)
+    elev = np.arccos(cos_el)
+    ex, ez = -R[..., 0, 1], -R[..., 2, 1]  # elbow direction (-Y_h) in thorax axes, horizontal components
+    h = np.hypot(ex, ez)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.where(h > 1e-12, elev / np.maximum(h, 1e-300), 1.0)  # elev / sin(elev) -> 1 at 0
+    flexion = ex * scale
+    abduction = ez * scale
+    plane = np.arctan2(ex, ez)
+    axial_isb = np.arctan2(-R[..., 1, 0], R[..., 1, 2])
+    quat = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat().reshape(*R.shape[:-2], 4)  # x, y, z, w
+    twist = 2.0 * np.arctan2(quat[..., 1], quat[..., 3])
+    twist = (twist + math.pi) % (2 * math.pi) - math.pi
+    plane_deg = np.degrees(plane)
+    plane_deg = np.where(np.degrees(elev) < MIN_ELEVATION_FOR_PLANE_DEG, np.nan, plane_deg)
+    return {
+        "flexion": np.degrees(flexion), "abduction": np.degrees(abduction),
+        "internal_rotation": np.degrees(twist), "plane_of_elevation": plane_deg,
+        "elevation": np.degrees(elev), "isb_axial_rotation": np.degrees(axial_isb),
+    }
+
+
+def _cardan_midline(R_isb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(flexion, lateral bend right+, rotation left+) [deg] of a midline segment, Z-X-Y."""
+    a, b, c = zxy_angles(R_isb)
+    return -np.degrees(a), np.degrees(b), np.degrees(c)
+
+
+def angles_from_segment_rotations(
+    rotations: Mapping[str, np.ndarray], time: np.ndarray | None = None, *, method: str = "frames"
+) -> AngleSeries:
+    """Angles from world orientations of anatomical segment frames.
+
+    Args:
+        rotations: segment name (``pelvis``, ``thorax``, ``head``, ``left_humerus``, ...,
+            ``right_forearm``) -> (T, 3, 3) rotations R_world_anatomical (anatomical axes x forward,
+            y left, z up at neutral). ``pelvis`` absent = world. ``thorax`` is required.
+        time: (T,) seconds (default: frame index).
+        method: recorded in the result.
+    """
+    if "thorax" not in rotations:
+        raise InvalidParameter("angles need the 'thorax' segment orientation")
+    Rt = np.asarray(rotations["thorax"], dtype=float)
+    T = Rt.shape[0]
+    out = {n: np.full(T, np.nan) for n in ANGLE_NAMES}
+    Rp = np.asarray(rotations["pelvis"], dtype=float) if rotations.get("pelvis") is not None else np.eye(3)
+    RtT = np.swapaxes(Rt, -1, -2)
+    f, lb, r = _cardan_midline(_to_isb(np.swapaxes(Rp, -1, -2) @ Rt, None))
+    out["trunk_flexion"], out["trunk_lateral_bend"], out["trunk_rotation"] = f, lb, r
+    if rotations.get("head") is not None:
+        f, lb, r = _cardan_midline(_to_isb(RtT @ np.asarray(rotations["head"], dtype=float), None))
+        out["neck_flexion"], out["neck_lateral_bend"], out["neck_rotation"] = f, lb, r
+    for s in SIDES:
+        Rh = rotations.get(f"{s}_humerus")
+        if Rh is None:
+            continue
+        Rh = np.asarray(Rh, dtype=float)
+        sh = humerothoracic(_to_isb(RtT @ Rh, s))
+        for k in ("flexion", "abduction", "internal_rotation", "plane_of_elevation", "elevation"):
+            out[f"{s}_shoulder_{k}"] = sh[k]
+        Rf = rotations.get(f"{s}_forearm")
+        if Rf is not None:
+            a, _b, c = zxy_angles(_to_isb(np.swapaxes(Rh, -1, -2) @ np.asarray(Rf, dtype=float), s))
+            out[f"{s}_elbow_flexion"] = np.degrees(a)
+            out[f"{s}_forearm_pronation"] = np.degrees(c)
+    t = np.arange(T, dtype=float) if time is None else np.asarray(time, dtype=float)
+    return AngleSeries(t, list(ANGLE_NAMES), np.stack([out[n] for n in ANGLE_NAMES], axis=1), method)
+
+
+# ---------------------------------------------------------------------------------------------- frames
+def default_segment_map() -> SegmentMap:
+    """SegmentMap of the bundled upper-body model (its link frames are anatomical at q = 0)."""
+    return SegmentMap()
+
+
+def segment_rotations_from_q(skeleton: Skeleton, Q: np.ndarray, segments: SegmentMap | None = None
+                             ) -> dict[str, np.ndarray]:
+    """(T, 3, 3) world rotations of the anatomical segment frames for joint vectors Q (T, nq)."""
+    segments = segments or default_segment_map()
+    segments.check(skeleton)
+    Q = np.atleast_2d(np.asarray(Q, dtype=float))
+    if Q.shape[1] != skeleton.nq:
+        raise ShapeError(f"Q must have shape (T, {skeleton.nq}) for {skeleton!r}, got {Q.shape}")
+    frames = segments.frames()
+    fids = {s: skeleton.frame_id(f) for s, f in frames.items()}
+    out = {s: np.empty((len(Q), 3, 3)) for s in frames}
+    for i, q in enumerate(Q):
+        skeleton.forward(q)
+        om = skeleton.data.oMf
+        for s, fid in fids.items():
+            out[s][i] = om[fid].rotation
+    for s, off in segments.offsets.items():
+        if s in out:
+            out[s] = out[s] @ np.asarray(off, dtype=float)
+    return out
+
+
+def angles_from_q(skeleton: Skeleton, Q: np.ndarray, time: np.ndarray | None = None, *,
+                  segments: SegmentMap | None = None) -> AngleSeries:
+    """Clinical angles [deg] from joint vectors Q (T, nq) through the skeleton's frame placements."""
+    rots = segment_rotations_from_q(skeleton, Q, segments)
+    return angles_from_segment_rotations(rots, time, method="frames")
+
+
+# ---------------------------------------------------------------------------------------------- keypoints
+def _frame_from_axes(z: np.ndarray, y_hint: np.ndarray) -> np.ndarray:
+    """Right-handed frames (T, 3, 3), columns x, y, z: z along ``z``, y from ``y_hint`` made orthogonal."""
+    z = _normalize(z)
+    y = y_hint - np.sum(y_hint * z, axis=-1, keepdims=True) * z
+    y = _normalize(y)
+    x = np.cross(y, z)
+    return np.stack([x, y, z], axis=-1)
+
+
+def _keypoint_midline_frames(kp: np.ndarray, names: Sequence[str], kmap: KeypointMap
+                             ) -> tuple[np.ndarray, np.ndarray | None]:
+    """Raw (uncalibrated) thorax and head frames (T, 3, 3) from keypoints (T, k, 3)."""
+    P = {k: kp[:, kmap.index(names, k)] for k in ("pelvis", "neck", "left_shoulder", "right_shoulder")}
+    Kt = _frame_from_axes(P["neck"] - P["pelvis"], P["left_shoulder"] - P["right_shoulder"])
+    Kh = None
+    if kmap.head is not None and kmap.head in names:
+        head = kp[:, kmap.index(names, "head")]
+        Kh = _frame_from_axes(head - P["neck"], Kt[..., 1])
+    return Kt, Kh
+
+
+def angles_from_keypoints(
+    keypoints: np.ndarray, names: Sequence[str], time: np.ndarray | None = None, *,
+    kmap: KeypointMap | None = None, neutral: np.ndarray | None = None,
+) -> AngleSeries:
+    """Clinical angles [deg] from world keypoints alone.
+
+    Segment axes: thorax z = pelvis -> neck, y = right -> left shoulder (made orthogonal); head
+    z = neck -> head with the thorax's y; humerus long axis = elbow -> shoulder, its lateral axis
+    perpendicular to humerus and forearm (ISB option 2); elbow flexion = angle between the
+    upper-arm and forearm lines. The trunk reference is the world (x forward, z up).
+    Not observable from these keypoints (NaN): neck rotation, forearm pronation, and shoulder
+    internal rotation when the elbow flexion is below ``kmap.min_elbow_flexion_deg``.
+
+    Args:
+        keypoints: (T, k, 3) world positions [m]; names: (k,) keypoint names.
+        time: (T,) seconds.
+        kmap: keypoint names of the segments (default: humim's standard names).
+        neutral: (k, 3) keypoints in the anatomical neutral posture (subject facing +x): thorax and
+            head frames are calibrated so their angles are zero there (e.g. the head keypoint lies
+            in front of the neck). None: no calibration.
+    """
+    kmap = kmap or KeypointMap()
+    kp = np.asarray(keypoints, dtype=float)
+    if kp.ndim != 3 or kp.shape[1:] != (len(names), 3):
+        raise ShapeError(f"keypoints must have shape (T, {len(names)}, 3), got {kp.shape}")
+    Kt, Kh = _keypoint_midline_frames(kp, names, kmap)
+    if neutral is not None:
+        n = np.asarray(neutral, dtype=float)[None]
+        if n.shape[1:] != (len(names), 3):
+            raise ShapeError(f"neutral keypoints must have shape ({len(names)}, 3), got {n.shape[1:]}")
+        Kt0, Kh0 = _keypoint_midline_frames(n, names, kmap)
+        Kt = Kt @ np.swapaxes(Kt0[0], -1, -2)
+        if Kh is not None and Kh0 is not None:
+            # head frame is built from the thorax's y axis: calibrate relative to the calibrated thorax
+            Kh = Kh @ np.swapaxes(Kh0[0], -1, -2)
+    rots: dict[str, np.ndarray | None] = {"pelvis": None, "thorax": Kt, "head": Kh}
+    res = angles_from_segment_rotations(rots, time, method="keypoints")
+    vals = res.as_dict()
+    vals["neck_rotation"][:] = np.nan  # the head axis neck -> head carries no rotation about itself
+    RtT = np.swapaxes(Kt, -1, -2)
+    T = len(kp)
+    for s in SIDES:
+        sh = kp[:, kmap.index(names, f"{s}_shoulder")]
+        el = kp[:, kmap.index(names, f"{s}_elbow")]
+        wr = kp[:, kmap.index(names, f"{s}_wrist")]
+
+        mirror = np.array([1.0, 1.0, -1.0]) if s == "left" else np.ones(3)
+
+        def local(v: np.ndarray, mirror: np.ndarray = mirror) -> np.ndarray:
+            """World vectors (T, 3) -> thorax ISB axes (left side mirrored)."""
+            return ((RtT @ v[..., None])[..., 0] @ C_ISB) * mirror
+
+        Yh = _normalize(local(sh - el))
+        Yf = _normalize(local(el - wr))
+        cos_e = np.clip(np.sum(Yh * Yf, axis=-1), -1.0, 1.0)
+        elbow = np.degrees(np.arccos(cos_e))
+        ok = elbow >= kmap.min_elbow_flexion_deg
+        Zh = _normalize(np.cross(Yh, Yf))
+        Rh = np.stack([np.cross(Yh, Zh), Yh, Zh], axis=-1)
+        Rh_safe = np.where(ok[:, None, None], Rh, np.eye(3))
+        shd = humerothoracic(Rh_safe)
+        # flexion/abduction/elevation/plane from the long axis directly (valid for any elbow angle)
+        ex, ey, ez = -Yh[:, 0], -Yh[:, 1], -Yh[:, 2]
+        elev = np.arccos(np.clip(-ey, -1, 1))
+        h = np.hypot(ex, ez)
+        scale = np.where(h > 1e-12, elev / np.maximum(h, 1e-300), 1.0)
+        vals[f"{s}_shoulder_flexion"] = np.degrees(ex * scale)
+        vals[f"{s}_shoulder_abduction"] = np.degrees(ez * scale)
+        vals[f"{s}_shoulder_elevation"] = np.degrees(elev)
+        plane = np.degrees(np.arctan2(ex, ez))
+        vals[f"{s}_shoulder_plane_of_elevation"] = np.where(np.degrees(elev) < MIN_ELEVATION_FOR_PLANE_DEG,
+                                                            np.nan, plane)
+        vals[f"{s}_shoulder_internal_rotation"] = np.where(ok, shd["internal_rotation"], np.nan)
+        vals[f"{s}_elbow_flexion"] = elbow
+        vals[f"{s}_forearm_pronation"] = np.full(T, np.nan)
+    return res.with_values(np.stack([vals[n] for n in res.names], axis=1))
+
+
+# ---------------------------------------------------------------------------------------------- tracks
+def neutral_keypoints(skeleton: Skeleton, names: Sequence[str], q_neutral: np.ndarray | None = None
+                      ) -> np.ndarray | None:
+    """Keypoints (k, 3) of the skeleton at ``q_neutral`` (zeros) for the given keypoint names, or None."""
+    if not all(n in skeleton.keypoints for n in names):
+        return None
+    q0 = np.zeros(skeleton.nq) if q_neutral is None else skeleton.check_q(q_neutral, "q_neutral")
+    return skeleton.frame_positions(q0, [skeleton.keypoints[n] for n in names])
+
+
+def compute_angles(
+    track: object, skeleton: Skeleton | None = None, *, method: str = "auto",
+    segments: SegmentMap | None = None, kmap: KeypointMap | None = None,
+    q_neutral: np.ndarray | None = None,
+) -> AngleSeries:
+    """Angles of a :class:`~humim.export.PoseTrack` (or truth-like object with q/joint_names/keypoints).
+
+    Args:
+        track: has ``joint_names``, ``q`` (T, nq), ``keypoint_names``, ``keypoints`` (T, k, 3), and
+            optionally ``time`` (T,).
+        skeleton: the skeleton that produced q (needed for ``method="frames"``).
+        method: ``"frames"`` (segment frames through the skeleton), ``"keypoints"``, or ``"auto"``
+            (frames when a skeleton whose joints match the track is given, else keypoints).
+        segments, kmap: segment / keypoint maps (defaults: humim's model).
+        q_neutral: anatomical neutral posture for keypoint calibration (default zeros).
+    """
+    if method not in ("auto", "frames", "keypoints"):
+        raise InvalidParameter(f"method must be 'auto', 'frames' or 'keypoints', got {method!r}")
+    time = getattr(track, "time", None)
+    jn = list(track.joint_names)  # type: ignore[attr-defined]
+    q = np.asarray(track.q, dtype=float)  # type: ignore[attr-defined]
+    can_frames = skeleton is not None and set(skeleton.joint_names) <= set(jn)
+    if method == "frames" or (method == "auto" and can_frames):
+        if not can_frames:
+            raise InvalidParameter("method='frames' needs the skeleton whose joints are in the track "
+                                   f"(track joints {jn[:4]}..., skeleton {skeleton!r})")
+        assert skeleton is not None
+        Q = q[:, [jn.index(n) for n in skeleton.joint_names]]
+        return angles_from_q(skeleton, Q, time, segments=segments)
+    names = list(track.keypoint_names)  # type: ignore[attr-defined]
+    neutral = neutral_keypoints(skeleton, names, q_neutral) if skeleton is not None else None
+    kp = track.keypoints  # type: ignore[attr-defined]
+    return angles_from_keypoints(kp, names, time, kmap=kmap, neutral=neutral)

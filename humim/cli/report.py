@@ -1,0 +1,44 @@
+"""``humim report DIR [CLIP]``: clinical report (report.html + clinical.json) of a result folder."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..clinical import DEFAULT_CUTOFF_HZ, RepetitionSettings
+
+
+def _run(args: argparse.Namespace) -> int:
+    from ..report import write_report
+
+    cutoff = None if args.no_filter else args.cutoff
+    reps = RepetitionSettings(min_prominence=args.min_prominence, min_duration=args.min_duration,
+                              min_excursion_deg=args.min_excursion)
+    out = write_report(args.dir, args.clip, out=args.out, cutoff=cutoff, method=args.method, repetitions=reps,
+                       n_snapshots=args.snapshots)
+    print(f"wrote {out}", file=sys.stderr)
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``report`` subcommand."""
+    p = sub.add_parser("report", help="clinical report (angles, repetitions, normal ranges) of a result",
+                       description="Write DIR/report.html (self-contained: plots and snapshots embedded) and "
+                                   "DIR/clinical.json from DIR/poses.csv; with CLIP, add video snapshots at "
+                                   "the extremes of motion and use the clip's URDF.")
+    p.add_argument("dir", help="result folder (poses.csv, summary.json)")
+    p.add_argument("clip", nargs="?", default=None, help="clip folder (scene.json, video.mp4); optional")
+    p.add_argument("--out", default=None, help="output HTML file (default DIR/report.html)")
+    p.add_argument("--cutoff", type=float, default=DEFAULT_CUTOFF_HZ,
+                   help=f"low-pass cutoff [Hz] (4th-order zero-lag Butterworth; default {DEFAULT_CUTOFF_HZ})")
+    p.add_argument("--no-filter", action="store_true", help="do not low-pass the angles")
+    p.add_argument("--method", choices=("auto", "frames", "keypoints"), default="auto",
+                   help="segment orientations from skeleton frames or from keypoints (default auto)")
+    p.add_argument("--min-prominence", type=float, default=RepetitionSettings.min_prominence,
+                   help="repetition prominence as a fraction of the angle's excursion")
+    p.add_argument("--min-excursion", type=float, default=RepetitionSettings.min_excursion_deg,
+                   help="minimum repetition excursion [deg]")
+    p.add_argument("--min-duration", type=float, default=RepetitionSettings.min_duration,
+                   help="minimum repetition duration [s]")
+    p.add_argument("--snapshots", type=int, default=4, help="number of video snapshots (with CLIP)")
+    p.set_defaults(func=_run)

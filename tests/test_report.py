@@ -1,0 +1,164 @@
+"""Clinical report (humim.report, humim report): content, snapshots, settings, and rendering in Chromium."""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+import shutil
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from humim.camera import Camera
+from humim.cli import main
+from humim.exceptions import HumimError
+from humim.export import PoseTrack, write_json, write_poses
+from humim.report import BONES, analyze, write_report
+from humim.skeleton import Skeleton
+
+FPS = 20.0
+N_REPS = 3
+CHROMIUM = "/usr/bin/chromium"
+LEFT_RGB, RIGHT_RGB = (0x1F, 0x77, 0xB4), (0xD6, 0x27, 0x28)  # report.SIDE_COLOURS
+
+
+def flexion_exercise(sk: Skeleton, n_reps: int = N_REPS, period: float = 2.0) -> PoseTrack:
+    """Both shoulders flex 0 -> 100 deg (right) / 80 deg (left) and back, n times, elbows bent 30 deg."""
+    t = np.arange(0, n_reps * period + 1.0, 1 / FPS)
+    phase = np.clip(t - 0.5, 0, n_reps * period)
+    wave = 0.5 * (1 - np.cos(2 * np.pi * phase / period))
+    Q = np.zeros((len(t), sk.nq))  # anatomical neutral: clinical flexion = the flexion joint here
+    Q[:, [sk.joint_index("left_elbow_flexion"), sk.joint_index("right_elbow_flexion")]] = np.radians(30)
+    Q[:, sk.joint_index("right_shoulder_flexion")] = np.radians(100 * wave)
+    Q[:, sk.joint_index("left_shoulder_flexion")] = np.radians(80 * wave)
+    kp = np.array([sk.keypoint_positions(q) for q in Q])
+    return PoseTrack(sk.joint_names, list(sk.keypoints), np.arange(len(t)), t, Q, kp)
+
+
+@pytest.fixture(scope="module")
+def result_and_clip(tmp_path_factory) -> tuple[Path, Path]:
+    sk = Skeleton.default()
+    root = tmp_path_factory.mktemp("report")
+    res, clip = root / "result", root / "clip"
+    res.mkdir()
+    clip.mkdir()
+    tr = flexion_exercise(sk)
+    write_poses(res / "poses.csv", tr)
+    write_json(res / "summary.json", {"tracker": "end_effector", "fps_video": FPS,
+                                      "settings": {"particles": 25, "seed": 7}})
+    cam = Camera.look_at([2.4, -0.4, 0.6], [0, 0, 0.3], width=320, height=240)
+    (clip / "scene.json").write_text(json.dumps({"camera": cam.to_json(), "fps": FPS}))
+    vw = cv2.VideoWriter(str(clip / "video.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), FPS, (320, 240))
+    for _ in range(len(tr)):
+        vw.write(np.full((240, 320, 3), 100, np.uint8))  # plain grey: anything else is the overlay
+    vw.release()
+    return res, clip
+
+
+def _images(html: str) -> list[bytes]:
+    return [base64.b64decode(m) for m in re.findall(r"data:image/png;base64,([A-Za-z0-9+/=]+)", html)]
+
+
+def test_report_content(result_and_clip):
+    res, clip = result_and_clip
+    assert main(["report", str(res), str(clip)]) == 0
+    html = (res / "report.html").read_text()
+    # self-contained: no external resources
+    assert not re.search(r"(src|href)=['\"]?(https?:|file:|/)", html)
+    imgs = _images(html)
+    assert len(imgs) >= 4 + 4  # plot groups (shoulder, elbow, trunk, neck) + snapshots
+    for b in imgs:
+        assert b[:8] == b"\x89PNG\r\n\x1a\n"
+    # repetition table: exactly N_REPS flexion repetitions per side
+    reps = html.split("<h2>Repetitions</h2>")[1].split("<h2>")[0]
+    for side in ("left", "right"):
+        assert re.findall(rf"<tr><td>{side}_shoulder_flexion</td><td>(\d)</td>", reps) == ["1", "2", "3"]
+    summary = json.loads((res / "clinical.json").read_text())
+    assert summary["angles"]["right_shoulder_flexion"]["count"] == N_REPS
+    assert summary["angles"]["right_shoulder_flexion"]["max"] == pytest.approx(100, abs=1.0)
+    (asym,) = [a for a in summary["asymmetry"] if a["angle"] == "shoulder_flexion"]
+    assert asym["difference"] == pytest.approx(20, abs=1.0)
+    # settings from summary.json and the analysis
+    assert "settings.particles" in html and "Butterworth" in html and "end_effector" in html
+    assert "Norkin" in html and "Greene" in html
+
+
+def test_snapshots_show_projected_skeleton(result_and_clip):
+    res, clip = result_and_clip
+    an = analyze(res, clip)
+    from humim.report import snapshot_frames, snapshots
+
+    picks = snapshot_frames(an, 4)
+    assert any("shoulder flexion max" in c for _, c in picks)
+    snaps = snapshots(an, clip, 4, width=320)  # same size as the video: pixels line up with the camera
+    assert len(snaps) == 4
+    cam = Camera.from_json(clip / "scene.json")
+    for png, cap in snaps:
+        img = cv2.imdecode(np.frombuffer(base64.b64decode(png), np.uint8), cv2.IMREAD_COLOR)
+        assert img.shape == (240, 320, 3)
+        f = int(cap.split(":")[0].split()[1])
+        kp = an.track.keypoints[f]
+        uv = cam.project(kp)
+        # the elbow-to-wrist bone's midpoint is drawn in green (BGR 40, 230, 40) on the grey frame
+        i, j = an.track.keypoint_names.index("right_elbow"), an.track.keypoint_names.index("right_wrist")
+        u, v = np.round(0.5 * (uv[i] + uv[j])).astype(int)
+        patch = img[v - 2: v + 3, u - 2: u + 3].reshape(-1, 3).astype(int)
+        assert (np.abs(patch - [40, 230, 40]).sum(axis=1) < 60).any(), cap
+    grey = (np.abs(img.astype(int) - 100).sum(axis=2) < 12).mean()
+    assert 0.8 < grey < 0.999  # mostly the grey frame, plus the overlay
+    assert ("right_elbow", "right_wrist") in BONES
+
+
+def test_keypoints_only_result(tmp_path):
+    """A result whose joints are not the default model's falls back to keypoint angles."""
+    sk = Skeleton.default()
+    tr = flexion_exercise(sk, 2)
+    tr.joint_names = [f"j{i}" for i in range(len(tr.joint_names))]
+    write_poses(tmp_path / "poses.csv", tr)
+    an = analyze(tmp_path)
+    assert an.skeleton is None and an.raw.method == "keypoints"
+    assert an.fps == pytest.approx(FPS)  # from the time column (no summary.json)
+    assert an.session.angles["right_shoulder_flexion"].count == 2
+    assert write_report(tmp_path).is_file()
+
+
+def test_missing_matplotlib_is_a_clear_error(result_and_clip, monkeypatch):
+    res, _ = result_and_clip
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    with pytest.raises(HumimError, match=r"pip install 'humim\[report\]'"):
+        write_report(res, out=res / "x.html")
+
+
+@pytest.mark.browser
+def test_report_renders_in_chromium(result_and_clip, tmp_path):
+    if not Path(CHROMIUM).exists() or shutil.which(CHROMIUM) is None:
+        pytest.skip("chromium not installed at /usr/bin/chromium")
+    playwright = pytest.importorskip("playwright.sync_api")
+    res, clip = result_and_clip
+    page_file = write_report(res, clip, out=tmp_path / "report.html")
+    shot = tmp_path / "shot.png"
+    with playwright.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--disable-gpu"])
+        try:
+            page = browser.new_page(viewport={"width": 1000, "height": 800})
+            page.goto(page_file.as_uri())
+            page.wait_for_load_state("load")
+            n_img = page.evaluate("Array.from(document.images)"
+                                  ".filter(i => i.complete && i.naturalWidth > 0).length")
+            page.screenshot(path=str(shot), full_page=True)
+        finally:
+            browser.close()
+    assert n_img >= 8  # every embedded PNG decoded
+    img = cv2.imread(str(shot))[..., ::-1].astype(int)  # RGB
+    assert img.shape[0] > 1500  # a long page, not an error stub
+    assert img.std() > 20  # not blank
+
+    def count(rgb: tuple[int, int, int], tol: int = 40) -> int:
+        return int((np.abs(img - rgb).sum(axis=2) < tol).sum())
+
+    assert count(LEFT_RGB) > 500 and count(RIGHT_RGB) > 500  # left / right angle curves
+    assert count((223, 244, 223), 12) > 5000  # the shaded normal-range band (alpha-blended #b8e6b8)
