@@ -1,0 +1,618 @@
+"""Video in and out, and the clip folder contract (DESIGN.md, "Files a clip is made of").
+
+* :func:`open_video` reads a video file (``.mp4``/``.avi``/... through ``cv2.VideoCapture``) or a
+  folder of PNG/JPEG frames (sorted by name) as BGR ``uint8`` images.
+* :class:`VideoWriter` writes BGR ``uint8`` frames (mp4v for ``.mp4``, MJPG for ``.avi``).
+* :func:`load_clip` reads and validates a clip folder into a :class:`Clip`.
+
+Every malformed input raises :class:`~humim.exceptions.ClipError` naming the file and the field or
+frame at fault.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from .camera import Camera
+from .exceptions import ClipError, HumimError, InvalidFrame, InvalidParameter
+from .skeleton import DEFAULT_END_EFFECTORS, DEFAULT_REST, DEFAULT_URDF, Skeleton
+
+#: File suffixes read from a folder of frames.
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
+#: Video file names looked for in a clip folder, in order.
+VIDEO_NAMES = ("video.mp4", "video.avi", "video.mov", "video.mkv", "frames")
+#: Codec per video suffix for :class:`VideoWriter`.
+FOURCC = {".mp4": "mp4v", ".avi": "MJPG", ".mov": "mp4v", ".mkv": "MJPG"}
+
+
+# ---------------------------------------------------------------------------------------------- reading
+class VideoReader:
+    """Frames of a video file or of a folder of images, as BGR uint8 (H, W, 3) arrays.
+
+    Iterating yields ``(index, image)``. A frame that cannot be decoded before the expected
+    frame count raises :class:`ClipError` naming the file and frame index (a truncated or corrupt
+    video is never a silent early stop).
+    """
+
+    def __init__(self, path: str | Path, *, fps: float | None = None) -> None:
+        self.path = Path(path)
+        self._cap: cv2.VideoCapture | None = None
+        self._files: list[Path] | None = None
+        if self.path.is_dir():
+            files = sorted(p for p in self.path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+            if not files:
+                raise ClipError(f"{self.path}: folder holds no frames ({'/'.join(IMAGE_SUFFIXES)})")
+            self._files = files
+            first = self._read_file(0)
+            self._size = (first.shape[1], first.shape[0])
+            self._count = len(files)
+            self._fps = float(fps) if fps else 0.0
+        elif self.path.is_file():
+            cap = cv2.VideoCapture(str(self.path))
+            if not cap.isOpened():
+                raise ClipError(f"{self.path}: OpenCV cannot open this video (unknown format or corrupt file)")
+            w = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH))
+            h = int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+            if w <= 0 or h <= 0:
+                cap.release()
+                raise ClipError(f"{self.path}: video reports no frame size")
+            self._cap = cap
+            self._size = (w, h)
+            n = cap.get(cv2.CAP_PROP_FRAME_COUNT)
+            self._count = int(n) if math.isfinite(n) and n > 0 else 0
+            f = cap.get(cv2.CAP_PROP_FPS)
+            self._fps = float(fps) if fps else (float(f) if math.isfinite(f) and f > 0 else 0.0)
+        else:
+            raise ClipError(f"video not found: {self.path}")
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def size(self) -> tuple[int, int]:
+        """(width, height) of the frames [px]."""
+        return self._size
+
+    @property
+    def fps(self) -> float:
+        """Frames per second as stored in the file (0.0 when unknown, e.g. a folder of frames)."""
+        return self._fps
+
+    def __len__(self) -> int:
+        """Frame count (from the container header for video files: best effort)."""
+        return self._count
+
+    def __enter__(self) -> VideoReader:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release the video file."""
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+
+    # ------------------------------------------------------------------ frames
+    def _read_file(self, i: int) -> np.ndarray:
+        assert self._files is not None
+        p = self._files[i]
+        img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+        if img is None:
+            raise ClipError(f"{p}: frame {i} cannot be decoded (corrupt or not an image)")
+        if img.dtype != np.uint8:
+            img = cv2.convertScaleAbs(img, alpha=255.0 / max(1.0, float(img.max())))
+        return img
+
+    def _check(self, img: np.ndarray, i: int, where: Path) -> np.ndarray:
+        if img.ndim == 2:
+            img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+        if (img.shape[1], img.shape[0]) != self._size:
+            raise ClipError(
+                f"{where}: frame {i} has size {img.shape[1]}x{img.shape[0]}, expected {self._size[0]}x{self._size[1]}"
+            )
+        return img
+
+    def __iter__(self) -> Iterator[tuple[int, np.ndarray]]:
+        if self._files is not None:
+            for i in range(len(self._files)):
+                yield i, self._check(self._read_file(i), i, self._files[i])
+            return
+        if self._cap is None:
+            raise ClipError(f"{self.path}: reader is closed")
+        self._cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
+        i = 0
+        while True:
+            ok, img = self._cap.read()
+            if not ok or img is None:
+                if i < self._count:
+                    raise ClipError(
+                        f"{self.path}: frame {i} cannot be decoded (the header announces "
+                        f"{self._count} frames: truncated or corrupt video)"
+                    )
+                break
+            yield i, self._check(img, i, self.path)
+            i += 1
+        if i == 0:
+            raise ClipError(f"{self.path}: video holds no decodable frame")
+        self._count = max(self._count, i)
+
+    def read_all(self, max_frames: int | None = None) -> np.ndarray:
+        """All frames (or the first ``max_frames``) as one (T, H, W, 3) uint8 array."""
+        frames = []
+        for i, img in self:
+            if max_frames is not None and i >= max_frames:
+                break
+            frames.append(img)
+        if not frames:
+            raise ClipError(f"{self.path}: no frames")
+        return np.stack(frames)
+
+
+def open_video(path: str | Path, *, fps: float | None = None) -> VideoReader:
+    """Open a video file or a folder of PNG/JPEG frames (``fps`` overrides the stored rate)."""
+    return VideoReader(path, fps=fps)
+
+
+# ---------------------------------------------------------------------------------------------- writing
+class VideoWriter:
+    """Write BGR uint8 frames of a fixed size to a video file (context manager).
+
+    The codec follows the suffix: ``mp4v`` for ``.mp4``/``.mov``, ``MJPG`` for ``.avi``/``.mkv``.
+    A folder path (no suffix) writes numbered PNG frames instead.
+    """
+
+    def __init__(self, path: str | Path, fps: float, size: tuple[int, int]) -> None:
+        self.path = Path(path)
+        self.size = (int(size[0]), int(size[1]))
+        self.fps = float(fps)
+        if not (self.fps > 0 and math.isfinite(self.fps)):
+            raise InvalidParameter(f"VideoWriter {self.path}: fps must be positive, got {fps}")
+        if self.size[0] <= 0 or self.size[1] <= 0:
+            raise InvalidParameter(f"VideoWriter {self.path}: bad frame size {size}")
+        self.count = 0
+        self._writer: cv2.VideoWriter | None = None
+        suffix = self.path.suffix.lower()
+        if suffix == "":
+            self.path.mkdir(parents=True, exist_ok=True)
+            return
+        if suffix not in FOURCC:
+            raise ClipError(f"{self.path}: unsupported video suffix {suffix!r}; use one of {sorted(FOURCC)}")
+        if not self.path.parent.is_dir():
+            raise ClipError(f"{self.path}: folder {self.path.parent} does not exist")
+        w = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*FOURCC[suffix]), self.fps, self.size)
+        if not w.isOpened():
+            raise ClipError(
+                f"{self.path}: OpenCV cannot open a {FOURCC[suffix]} video writer "
+                f"(codec missing from this OpenCV build, or the file is not writable)"
+            )
+        self._writer = w
+
+    def write(self, img: np.ndarray) -> None:
+        """Append one BGR uint8 (H, W, 3) frame."""
+        if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
+            raise InvalidParameter(f"{self.path}: frames must be uint8 (H, W, 3), got {img.dtype} {img.shape}")
+        if (img.shape[1], img.shape[0]) != self.size:
+            raise InvalidParameter(
+                f"{self.path}: frame {self.count} is {img.shape[1]}x{img.shape[0]}, "
+                f"writer expects {self.size[0]}x{self.size[1]}"
+            )
+        if self._writer is not None:
+            self._writer.write(np.ascontiguousarray(img))
+        else:
+            cv2.imwrite(str(self.path / f"{self.count:06d}.png"), img)
+        self.count += 1
+
+    def close(self) -> None:
+        """Finish the file."""
+        if self._writer is not None:
+            self._writer.release()
+            self._writer = None
+
+    def __enter__(self) -> VideoWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# ---------------------------------------------------------------------------------------------- clips
+@dataclass
+class Truth:
+    """Ground truth of a synthetic clip (``truth.npz``).
+
+    Attributes:
+        joint_names: names of the columns of ``q``.
+        q: (T, nq) joint values [rad or m].
+        keypoint_names: names of the rows of ``keypoints``.
+        keypoints: (T, k, 3) world positions [m].
+        silhouettes: optional (T, H, ceil(W / 8)) uint8, the body masks bit-packed along the rows
+            (``np.packbits(mask, axis=1)``); :meth:`silhouette` unpacks one. Extra array of humim's
+            synthetic clips, not required by the contract.
+    """
+
+    joint_names: list[str]
+    q: np.ndarray
+    keypoint_names: list[str]
+    keypoints: np.ndarray
+    silhouettes: np.ndarray | None = None
+    width: int = 0
+
+    def silhouette(self, i: int) -> np.ndarray:
+        """Body mask (H, W) bool of frame i (pixel centre inside the rendered body)."""
+        if self.silhouettes is None:
+            raise ClipError("this truth.npz has no 'silhouettes'")
+        return np.unpackbits(self.silhouettes[i], axis=1, count=self.width).astype(bool)
+
+    def keypoint(self, name: str) -> np.ndarray:
+        """(T, 3) trajectory of one keypoint [m, world]."""
+        try:
+            return self.keypoints[:, self.keypoint_names.index(name)]
+        except ValueError:
+            raise InvalidFrame(name, self.keypoint_names, what="keypoint") from None
+
+    def joint(self, name: str) -> np.ndarray:
+        """(T,) trajectory of one joint."""
+        try:
+            return self.q[:, self.joint_names.index(name)]
+        except ValueError:
+            raise InvalidFrame(name, self.joint_names, what="joint") from None
+
+
+def load_truth(path: str | Path) -> Truth:
+    """Read a ``truth.npz`` (arrays ``joint_names``, ``q``, ``keypoint_names``, ``keypoints``)."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in ("joint_names", "q", "keypoint_names", "keypoints") if k not in z.files]
+            if missing:
+                raise ClipError(f"{path}: missing array(s) {missing}")
+            jn = [str(s) for s in z["joint_names"]]
+            q = np.asarray(z["q"], dtype=float)
+            kn = [str(s) for s in z["keypoint_names"]]
+            kp = np.asarray(z["keypoints"], dtype=float)
+            sil = np.asarray(z["silhouettes"], dtype=np.uint8) if "silhouettes" in z.files else None
+            sil_w = int(z["silhouette_width"]) if "silhouette_width" in z.files else 0
+    except ClipError:
+        raise
+    except Exception as e:  # noqa: BLE001 - zipfile/pickle/OS errors all mean "unreadable"
+        raise ClipError(f"{path}: cannot read ({e})") from e
+    if q.ndim != 2 or q.shape[1] != len(jn):
+        raise ClipError(f"{path}: 'q' must have shape (frames, {len(jn)}) to match 'joint_names', got {q.shape}")
+    if kp.ndim != 3 or kp.shape[1:] != (len(kn), 3) or kp.shape[0] != q.shape[0]:
+        raise ClipError(f"{path}: 'keypoints' must have shape ({q.shape[0]}, {len(kn)}, 3), got {kp.shape}")
+    if sil is not None and (sil.ndim != 3 or sil.shape[0] != q.shape[0] or sil_w <= 0):
+        raise ClipError(f"{path}: 'silhouettes' must have shape ({q.shape[0]}, H, W/8) with 'silhouette_width'")
+    return Truth(jn, q, kn, kp, sil, sil_w)
+
+
+def save_truth(path: str | Path, truth: Truth) -> None:
+    """Write a ``truth.npz``."""
+    np.savez_compressed(
+        path,
+        joint_names=np.array(truth.joint_names),
+        q=truth.q,
+        keypoint_names=np.array(truth.keypoint_names),
+        keypoints=truth.keypoints,
+        **(
+            {"silhouettes": truth.silhouettes, "silhouette_width": np.array(truth.width)}
+            if truth.silhouettes is not None
+            else {}
+        ),
+    )
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except OSError as e:
+        raise ClipError(f"{path}: cannot read ({e})") from e
+    except json.JSONDecodeError as e:
+        raise ClipError(f"{path}: invalid JSON at line {e.lineno} column {e.colno}: {e.msg}") from e
+    if not isinstance(data, dict):
+        raise ClipError(f"{path}: top level must be a JSON object")
+    return data
+
+
+def _str_map(value: Any, path: Path, name: str) -> dict[str, str]:
+    if not isinstance(value, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in value.items()):
+        raise ClipError(f"{path}: {name!r} must be an object name -> frame name, got {value!r}")
+    return dict(value)
+
+
+def find_video(folder: Path) -> Path:
+    """The clip's video: ``video.mp4``, ``video.avi`` (or another ``video.*``) or ``frames/``."""
+    for name in VIDEO_NAMES:
+        p = folder / name
+        if p.exists():
+            return p
+    others = sorted(p for p in folder.glob("video.*") if p.is_file())
+    if others:
+        return others[0]
+    raise ClipError(f"{folder}: no video (looked for {', '.join(VIDEO_NAMES)})")
+
+
+@dataclass
+class Clip:
+    """A clip folder, validated (see DESIGN.md for the file contract).
+
+    Attributes:
+        folder: the clip folder.
+        video: path of ``video.mp4`` / ``video.avi`` or of the ``frames/`` folder.
+        camera: the calibrated camera (world = the URDF's world frame).
+        fps: frames per second (scene.json; falls back to the video's own rate).
+        urdf: resolved URDF path (the default model when scene.json has no ``urdf``).
+        end_effectors: role -> frame name.
+        locked_joints: joints held at their init.json values (or neutral).
+        keypoints: reported name -> frame, or None for the model's standard keypoints.
+        init: ``{"joints": {name: value}, "end_effectors": {name: [x, y, z]}}`` (keys optional).
+        background: empty-scene image (BGR uint8, camera size) or None when background.png is absent.
+        truth: ground truth (synthetic clips) or None.
+        n_frames: frame count reported by the video (best effort).
+        scene_path, init_path: the scene.json and init.json read (init.json may not exist).
+    """
+
+    folder: Path
+    video: Path
+    camera: Camera
+    fps: float
+    urdf: Path
+    end_effectors: dict[str, str]
+    locked_joints: list[str] = field(default_factory=list)
+    keypoints: dict[str, str] | None = None
+    init: dict[str, Any] = field(default_factory=dict)
+    background: np.ndarray | None = field(default=None, repr=False)
+    truth: Truth | None = field(default=None, repr=False)
+    n_frames: int = 0
+    scene_path: Path | None = None
+    init_path: Path | None = None
+    _skeleton: Skeleton | None = field(default=None, repr=False, compare=False)
+
+    def skeleton(self) -> Skeleton:
+        """A fresh Skeleton of the clip's URDF with its end-effectors, locked joints and keypoints."""
+        if self._skeleton is None:
+            self._skeleton = _build_skeleton(self)
+        return self._skeleton.copy()
+
+    def frames(self) -> VideoReader:
+        """A reader over the clip's video frames."""
+        return open_video(self.video, fps=self.fps)
+
+    def init_q(self) -> np.ndarray:
+        """Joint vector of init.json ``joints`` (other joints at the rest pose)."""
+        sk = self.skeleton()
+        return sk.q_from_dict(self.init.get("joints", {}))
+
+    def estimate_background(self, max_frames: int = 150) -> np.ndarray:
+        """Per-pixel median of up to ``max_frames`` frames spread over the video (BGR uint8)."""
+        with self.frames() as reader:
+            n = len(reader)
+            step = max(1, n // max_frames) if n else 1
+            frames = [img for i, img in reader if i % step == 0][:max_frames]
+        if not frames:
+            raise ClipError(f"{self.video}: no frames to estimate a background from")
+        return np.median(np.stack(frames), axis=0).astype(np.uint8)
+
+    def background_or_estimate(self, max_frames: int = 150) -> np.ndarray:
+        """background.png when present, else :meth:`estimate_background`."""
+        return self.background if self.background is not None else self.estimate_background(max_frames)
+
+
+def _build_skeleton(clip: Clip) -> Skeleton:
+    scene = clip.scene_path or clip.folder / "scene.json"
+    init_path = clip.init_path or clip.folder / "init.json"
+    joints = clip.init.get("joints", {})
+    locked = {n: (float(joints[n]) if n in joints else None) for n in clip.locked_joints}
+    default = clip.urdf.resolve() == DEFAULT_URDF.resolve()
+    try:
+        sk = Skeleton.from_urdf(
+            clip.urdf,
+            end_effectors=clip.end_effectors,
+            locked_joints=locked,
+            keypoints=clip.keypoints,
+            rest=DEFAULT_REST if default else None,
+        )
+    except InvalidFrame as e:
+        raise ClipError(f"{scene}: {e}") from e
+    except HumimError as e:
+        raise ClipError(f"{scene}: 'urdf' {clip.urdf}: {e}") from e
+    for name in joints:
+        if name in sk.locked_joints:
+            continue
+        try:
+            sk.joint_index(name)
+        except InvalidFrame as e:
+            raise ClipError(f"{init_path}: 'joints': {e}") from e
+    return sk
+
+
+def _parse_init(path: Path) -> dict[str, Any]:
+    if not path.exists():
+        return {}
+    data = _read_json(path)
+    unknown = sorted(set(data) - {"joints", "end_effectors"})
+    if unknown:
+        raise ClipError(f"{path}: unknown field(s) {unknown}; expected 'joints' and/or 'end_effectors'")
+    out: dict[str, Any] = {}
+    if "joints" in data:
+        j = data["joints"]
+        if not isinstance(j, dict):
+            raise ClipError(f"{path}: 'joints' must be an object name -> angle")
+        for k, v in j.items():
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise ClipError(f"{path}: 'joints'.{k} must be a finite number, got {v!r}")
+        out["joints"] = {str(k): float(v) for k, v in j.items()}
+    if "end_effectors" in data:
+        e = data["end_effectors"]
+        if not isinstance(e, dict):
+            raise ClipError(f"{path}: 'end_effectors' must be an object role -> [x, y, z]")
+        ee = {}
+        for k, v in e.items():
+            a = np.asarray(v, dtype=float) if isinstance(v, list) else None
+            if a is None or a.shape != (3,) or not np.all(np.isfinite(a)):
+                raise ClipError(f"{path}: 'end_effectors'.{k} must be [x, y, z] in metres, got {v!r}")
+            ee[str(k)] = a
+        out["end_effectors"] = ee
+    return out
+
+
+def load_clip(
+    folder: str | Path,
+    *,
+    scene: str | Path | None = None,
+    init: str | Path | None = None,
+    validate: bool = True,
+) -> Clip:
+    """Read and validate a clip folder, or a plain video with its scene.json (and init.json).
+
+    Args:
+        folder: the clip folder (video, scene.json, optional background.png, init.json, truth.npz),
+            or a video file / folder of frames when ``scene`` is given.
+        scene: scene.json to use instead of the folder's (required for a plain video).
+        init: init.json to use instead of the folder's.
+        validate: also load the URDF and check end-effectors, keypoints and init.json joint names.
+
+    Raises:
+        ClipError: naming the file and field at fault.
+    """
+    folder = Path(folder)
+    plain_video: Path | None = None
+    if folder.is_file():
+        plain_video, folder = folder, folder.parent
+        if scene is None:
+            raise ClipError(f"{plain_video}: a plain video needs a scene.json (camera) passed with it (--camera)")
+    elif not folder.is_dir():
+        raise ClipError(f"clip folder not found: {folder}")
+    elif (
+        scene is not None
+        and not (folder / "scene.json").exists()
+        and not any((folder / n).exists() for n in VIDEO_NAMES)
+    ):
+        plain_video = folder  # a folder of frames with an external scene.json
+    scene_path = Path(scene) if scene is not None else folder / "scene.json"
+    if not scene_path.is_file():
+        raise ClipError(f"{folder}: missing scene.json" if scene is None else f"scene file not found: {scene_path}")
+    init_path = Path(init) if init is not None else folder / "init.json"
+    if init is not None and not init_path.is_file():
+        raise ClipError(f"init file not found: {init_path}")
+    scene = _read_json(scene_path)
+    if "camera" not in scene:
+        raise ClipError(f"{scene_path}: missing field 'camera'")
+    try:
+        camera = Camera.from_json(scene["camera"])
+    except (ClipError, InvalidParameter) as e:
+        raise ClipError(f"{scene_path}: 'camera': {e}") from e
+    video = plain_video if plain_video is not None else find_video(folder)
+    reader = open_video(video)
+    try:
+        if reader.size != (camera.width, camera.height):
+            raise ClipError(
+                f"{video}: frames are {reader.size[0]}x{reader.size[1]} but {scene_path} 'camera' "
+                f"says width x height = {camera.width}x{camera.height}"
+            )
+        n_frames, video_fps = len(reader), reader.fps
+    finally:
+        reader.close()
+    fps = scene.get("fps", video_fps or None)
+    if isinstance(fps, bool) or not isinstance(fps, int | float) or not (math.isfinite(fps) and fps > 0):
+        raise ClipError(f"{scene_path}: 'fps' must be a positive number, got {scene.get('fps')!r}")
+    if "urdf" in scene and scene["urdf"] is not None:
+        if not isinstance(scene["urdf"], str):
+            raise ClipError(f"{scene_path}: 'urdf' must be a path string, got {scene['urdf']!r}")
+        urdf = Path(scene["urdf"])
+        if not urdf.is_absolute():
+            urdf = folder / urdf if (folder / urdf).is_file() else scene_path.parent / urdf
+        if not urdf.is_file():
+            raise ClipError(f"{scene_path}: 'urdf' file not found: {urdf}")
+        urdf = urdf.resolve()
+    else:
+        urdf = DEFAULT_URDF
+    is_default = urdf.resolve() == DEFAULT_URDF.resolve()
+    if "end_effectors" in scene:
+        ee = _str_map(scene["end_effectors"], scene_path, "end_effectors")
+    elif is_default:
+        ee = dict(DEFAULT_END_EFFECTORS)
+    else:
+        ee = {}
+    locked = scene.get("locked_joints", [])
+    if not isinstance(locked, list) or not all(isinstance(n, str) for n in locked):
+        raise ClipError(f"{scene_path}: 'locked_joints' must be a list of joint names, got {locked!r}")
+    keypoints = _str_map(scene["keypoints"], scene_path, "keypoints") if scene.get("keypoints") is not None else None
+    init = _parse_init(init_path)
+    background = None
+    bg_path = folder / "background.png"
+    if plain_video is None and bg_path.exists():
+        background = cv2.imread(str(bg_path), cv2.IMREAD_COLOR)
+        if background is None:
+            raise ClipError(f"{bg_path}: cannot be decoded as an image")
+        if (background.shape[1], background.shape[0]) != (camera.width, camera.height):
+            raise ClipError(
+                f"{bg_path}: image is {background.shape[1]}x{background.shape[0]} but {scene_path} "
+                f"'camera' says {camera.width}x{camera.height}"
+            )
+    truth_path = folder / "truth.npz"
+    truth = load_truth(truth_path) if plain_video is None and truth_path.exists() else None
+    clip = Clip(
+        folder=folder,
+        video=video,
+        camera=camera,
+        fps=float(fps),
+        urdf=urdf,
+        end_effectors=ee,
+        locked_joints=list(locked),
+        keypoints=keypoints,
+        init=init,
+        background=background,
+        truth=truth,
+        n_frames=n_frames,
+        scene_path=scene_path,
+        init_path=init_path,
+    )
+    if validate:
+        sk = clip.skeleton()
+        for role in init.get("end_effectors", {}):
+            if role not in sk.end_effectors and role not in sk.frame_names:
+                raise ClipError(
+                    f"{init_path}: 'end_effectors'.{role}: unknown end-effector role; "
+                    f"scene.json maps {sorted(sk.end_effectors)}"
+                )
+        if truth is not None:
+            _check_truth(truth, sk, truth_path)
+    return clip
+
+
+def _check_truth(truth: Truth, sk: Skeleton, path: Path) -> None:
+    unknown = [n for n in truth.joint_names if n not in sk.joint_names and n not in sk.locked_joints]
+    if unknown:
+        raise ClipError(f"{path}: 'joint_names' {unknown} are not joints of {sk.urdf_path}")
+
+
+def write_scene(
+    folder: str | Path,
+    camera: Camera,
+    fps: float,
+    *,
+    urdf: str | Path | None = None,
+    end_effectors: Mapping[str, str] | None = None,
+    locked_joints: list[str] | None = None,
+    keypoints: Mapping[str, str] | None = None,
+) -> Path:
+    """Write ``scene.json`` (``urdf`` omitted for the default model). Returns its path."""
+    scene: dict[str, Any] = {"camera": camera.to_json(), "fps": float(fps)}
+    if urdf is not None:
+        scene["urdf"] = str(urdf)
+    scene["end_effectors"] = dict(end_effectors if end_effectors is not None else DEFAULT_END_EFFECTORS)
+    if locked_joints:
+        scene["locked_joints"] = list(locked_joints)
+    if keypoints is not None:
+        scene["keypoints"] = dict(keypoints)
+    path = Path(folder) / "scene.json"
+    path.write_text(json.dumps(scene, indent=2) + "\n")
+    return path

@@ -1,0 +1,106 @@
+"""Camera: closed-form projections, ray round trips and agreement with cv2.projectPoints."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from humim.camera import Camera
+from humim.exceptions import ClipError, InvalidParameter
+
+#: float64 algebra on metre / pixel scale numbers
+EXACT_PX = 1e-9
+#: cv2.undistortPoints is iterative (50 iterations, eps 1e-12): round trips agree to well below 1e-6 px
+ITERATIVE_PX = 1e-6
+#: cv2.projectPoints computes in float64 like Camera.project
+CV2_PX = 1e-8
+
+DIST = np.array([-0.28, 0.09, 0.0012, -0.0008, -0.012])  # a real webcam's barrel distortion
+
+
+def _camera(dist: np.ndarray | None = None) -> Camera:
+    return Camera.look_at([2.0, 0.3, 0.6], [0.0, 0.0, 0.35], width=640, height=480, hfov_deg=62.0, dist=dist)
+
+
+def _points_in_view(cam: Camera, rng: np.random.Generator, n: int = 200) -> np.ndarray:
+    """World points whose undistorted projection is inside the image, 1-4 m deep."""
+    u = rng.uniform(20, cam.width - 20, n)
+    v = rng.uniform(20, cam.height - 20, n)
+    z = rng.uniform(1.0, 4.0, n)
+    Kinv = np.linalg.inv(cam.K)
+    xy1 = np.c_[u, v, np.ones(n)] @ Kinv.T
+    p_cam = xy1 * z[:, None]
+    return (p_cam - cam.t) @ cam.R  # R^T (p - t)
+
+
+def test_known_point_projects_to_expected_pixel() -> None:
+    # camera 2 m in front of the origin on +x, looking back along -x, z up, 90 deg hfov: f = w / 2
+    cam = Camera.look_at([2.0, 0.0, 0.0], [0.0, 0.0, 0.0], width=640, height=480, hfov_deg=90.0)
+    assert cam.K[0, 0] == pytest.approx(320.0, abs=EXACT_PX)
+    np.testing.assert_allclose(cam.project(np.zeros(3)), [319.5, 239.5], atol=EXACT_PX)
+    # image right is world +y for a camera facing -x (the person's left appears on the right)
+    np.testing.assert_allclose(cam.project([0.0, 0.5, 0.0]), [319.5 + 320 * 0.5 / 2.0, 239.5], atol=EXACT_PX)
+    # world up is image up (v decreases)
+    np.testing.assert_allclose(cam.project([0.0, 0.0, 0.4]), [319.5, 239.5 - 320 * 0.4 / 2.0], atol=EXACT_PX)
+    assert cam.depth(np.zeros(3)) == pytest.approx(2.0, abs=EXACT_PX)
+    np.testing.assert_allclose(cam.center, [2.0, 0.0, 0.0], atol=EXACT_PX)
+    np.testing.assert_allclose(cam.axis, [-1.0, 0.0, 0.0], atol=EXACT_PX)
+
+
+@pytest.mark.parametrize("dist", [None, DIST], ids=["pinhole", "distorted"])
+def test_project_ray_round_trip(dist: np.ndarray | None) -> None:
+    cam = _camera(dist)
+    rng = np.random.default_rng(1)
+    px = np.c_[rng.uniform(0, cam.width - 1, 300), rng.uniform(0, cam.height - 1, 300)]
+    origin, dirs = cam.ray(px)
+    np.testing.assert_allclose(origin, cam.center, atol=EXACT_PX)
+    np.testing.assert_allclose(np.linalg.norm(dirs, axis=1), 1.0, atol=1e-12)
+    pts = origin + dirs * rng.uniform(0.5, 5.0, (300, 1))
+    tol = EXACT_PX * 1e3 if dist is None else ITERATIVE_PX
+    np.testing.assert_allclose(cam.project(pts), px, atol=tol)
+
+
+@pytest.mark.parametrize("dist", [None, DIST], ids=["pinhole", "distorted"])
+def test_agrees_with_cv2_project_points(dist: np.ndarray | None) -> None:
+    cam = _camera(dist)
+    pts = _points_in_view(cam, np.random.default_rng(2))
+    rvec, _ = cv2.Rodrigues(cam.R)
+    ref, _ = cv2.projectPoints(pts.reshape(-1, 1, 3), rvec, cam.t, cam.K, np.zeros(5) if dist is None else dist)
+    np.testing.assert_allclose(cam.project(pts), ref.reshape(-1, 2), atol=CV2_PX)
+    if dist is not None:  # distortion really moves points (the test would notice it being ignored)
+        assert np.abs(_camera(None).project(pts) - cam.project(pts)).max() > 5.0
+
+
+def test_scaled_keeps_pixel_centre_convention() -> None:
+    cam = _camera(DIST)
+    half = cam.scaled(0.5)
+    assert (half.width, half.height) == (320, 240)
+    pts = _points_in_view(cam, np.random.default_rng(3), 50)
+    np.testing.assert_allclose(half.project(pts), 0.5 * (cam.project(pts) + 0.5) - 0.5, atol=EXACT_PX * 1e3)
+
+
+def test_json_round_trip_and_errors() -> None:
+    cam = _camera(DIST)
+    back = Camera.from_json(cam.to_json())
+    for a in ("K", "R", "t", "dist"):
+        np.testing.assert_array_equal(getattr(back, a), getattr(cam, a))
+    assert (back.width, back.height) == (cam.width, cam.height)
+    bad = cam.to_json()
+    del bad["R"]
+    with pytest.raises(ClipError, match="R"):
+        Camera.from_json(bad)
+    rot = cam.to_json()
+    rot["R"] = (2 * np.eye(3)).tolist()
+    with pytest.raises(ClipError, match="rotation"):
+        Camera.from_json(rot)
+    with pytest.raises(InvalidParameter):
+        Camera.look_at([0, 0, 1], [0, 0, 0], width=64, height=48)  # looking along 'up'
+
+
+def test_look_at_puts_target_at_principal_point() -> None:
+    cam = Camera.look_at([1.7, -0.4, 0.9], [0.1, 0.2, 0.3], width=320, height=240, hfov_deg=55)
+    np.testing.assert_allclose(cam.project([0.1, 0.2, 0.3]), [159.5, 119.5], atol=1e-9)
+    assert cam.K[0, 0] == pytest.approx(160 / math.tan(math.radians(27.5)), rel=1e-12)
