@@ -1,0 +1,387 @@
+"""IK tests: closed forms, finite-difference goal Jacobians, limits, statuses, bad inputs, properties.
+
+Budget: a few seconds (hypothesis examples kept modest).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from helpers import FD_TOL, assert_close, fd_jacobian, urdf
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from humim.exceptions import InvalidFrame, InvalidParameter, ShapeError
+from humim.ik import (
+    IKOptions,
+    IKResult,
+    IKSolver,
+    LineGoal,
+    OrientationGoal,
+    PositionGoal,
+    PostureGoal,
+    solve_ik,
+)
+from humim.skeleton import Skeleton
+
+TOL = 1e-3  # m: the success threshold of the issue
+ANGLE_TOL = math.radians(1.0)
+CLOSED_FORM_TOL = 1e-6  # rad: solving to 1e-10 m on a 0.8 m arm pins the angles far below this
+EE = ["head", "left_hand", "right_hand"]
+L1, L2 = 0.5, 0.3  # planar_2link.urdf
+
+
+def _goals(sk: Skeleton, q: np.ndarray, frames=EE) -> list[PositionGoal]:
+    P = sk.frame_positions(q, frames)
+    return [PositionGoal(f, P[k]) for k, f in enumerate(frames)]
+
+
+def _check_result(sk: Skeleton, r: IKResult) -> None:
+    assert r.q.shape == (sk.nq,)
+    assert np.all(np.isfinite(r.q))
+    assert sk.within_limits(r.q, 0.0), "result outside the joint limits"
+    assert r.status in ("converged", "max-iterations", "stalled", "unreachable")
+    assert r.success == (r.status == "converged")
+    assert all(math.isfinite(e) for e in r.errors)
+
+
+# ---------------------------------------------------------------------------- closed forms
+@pytest.mark.parametrize("method", ["lm", "gradient"])
+def test_planar_two_link_closed_form(method, rng):
+    sk = Skeleton.from_urdf(urdf("planar_2link.urdf"))
+    base_z = sk.frame_positions(np.zeros(2), ["tip"])[0, 2]
+    opts = IKOptions(method=method, tol=1e-10, max_iterations=20000)
+    for _ in range(4):
+        r_t = rng.uniform(0.3, 0.75)
+        phi = rng.uniform(-1.5, 2.5)
+        x, y = r_t * math.cos(phi), r_t * math.sin(phi)
+        # elbow in [0, 3]: the unique solution with sin(theta2) >= 0
+        c2 = (x * x + y * y - L1 * L1 - L2 * L2) / (2 * L1 * L2)
+        t2 = math.acos(c2)
+        t1 = math.atan2(y, x) - math.atan2(L2 * math.sin(t2), L1 + L2 * math.cos(t2))
+        assert -3.0 < t1 < 3.0  # the closed-form solution is within the shoulder limits
+        r = solve_ik(sk, [PositionGoal("tip", [x, y, base_z])], np.array([0.0, 1.5]), options=opts)
+        _check_result(sk, r)
+        assert r.success
+        assert_close(r.q, [t1, t2], CLOSED_FORM_TOL, f"closed form at ({x:.3f}, {y:.3f})")
+
+
+def test_planar_unreachable_points_the_arm_at_the_target():
+    """Beyond reach the best effort is the straight arm pointing at the target (closed form too)."""
+    sk = Skeleton.from_urdf(urdf("planar_2link.urdf"))
+    z = sk.frame_positions(np.zeros(2), ["tip"])[0, 2]
+    phi = 0.7
+    target = [2.0 * math.cos(phi), 2.0 * math.sin(phi), z]
+    r = solve_ik(sk, [PositionGoal("tip", target)], np.array([0.0, 1.0]))
+    _check_result(sk, r)
+    assert not r.success and r.status == "unreachable"
+    # the cost is flat near the optimum (it changes by O(dq^2)), so q is pinned only loosely
+    assert_close(r.q, [phi, 0.0], 1e-2, "stretched toward the target")
+    assert r.errors[0] == pytest.approx(2.0 - (L1 + L2), abs=1e-6)
+
+
+# ---------------------------------------------------------------------------- goal Jacobians
+def _goal_set(sk: Skeleton, q: np.ndarray, rng: np.random.Generator) -> list:
+    R = sk.frame_placement(q, "left_hand")[:3, :3]
+    A = rng.normal(size=(3, 3))
+    W = A @ A.T + 0.1 * np.eye(3)  # a full SPD weight
+    p = sk.frame_positions(q, ["right_hand"])[0]
+    return [
+        PositionGoal("head", rng.normal(size=3), weight=W),
+        PositionGoal("neck", rng.normal(size=3), weight=np.array([1.0, 2.0, 0.5])),
+        OrientationGoal("left_hand", R @ pin.exp3(0.3 * rng.normal(size=3)), weight=2.0),
+        OrientationGoal("right_wrist", pin.exp3(rng.normal(size=3)), form="axes", axes=(0, 1)),
+        LineGoal("right_hand", p + np.array([0.5, -1.0, 0.2]), np.array([0.3, 1.0, 0.1])),  # frame in front
+        LineGoal("left_elbow", p + np.array([-2.0, 0.0, 0.0]), np.array([-1.0, 0.2, 0.0])),  # frame behind
+        PostureGoal(sk.rest(), weight=1e-2),
+    ]
+
+
+def test_goal_jacobians_match_finite_differences(upper_body, rng):
+    solver = IKSolver(upper_body)
+    for q in upper_body.random(rng, 3):
+        goals = _goal_set(upper_body, q, rng)
+        e, J = solver.residual(goals, q)
+        assert e.shape == (3 + 3 + 3 + 6 + 3 + 3,)
+        J_fd = fd_jacobian(lambda x, goals=goals: solver.residual(goals, x)[0], q)
+        assert_close(J, J_fd, FD_TOL, "weighted goal Jacobian")
+
+
+def test_line_goal_residual_is_distance_to_ray(upper_body, rng):
+    q = upper_body.random(rng)
+    p = upper_body.frame_positions(q, ["left_hand"])[0]
+    o, d = np.array([3.0, 0.0, 1.0]), np.array([-1.0, 0.3, 0.1])
+    d_unit = d / np.linalg.norm(d)
+    e, _ = IKSolver(upper_body).residual([LineGoal("left_hand", o, d)], q)
+    v = p - o
+    expected = v - max(v @ d_unit, 0.0) * d_unit
+    assert_close(e, expected, 1e-12, "line residual")
+
+
+# ---------------------------------------------------------------------------- solving
+def test_reachable_problems_cold_and_warm(upper_body, rng):
+    solver = IKSolver(upper_body)
+    for q_true in upper_body.random(rng, 20):
+        goals = _goals(upper_body, q_true)
+        for q0 in (None, upper_body.clamp(q_true + rng.normal(0, 0.05, upper_body.nq))):
+            r = solver.solve(goals, q0)
+            _check_result(upper_body, r)
+            assert r.success, (r.status, r.errors)
+            assert max(r.errors) <= TOL
+            assert_close(upper_body.frame_positions(r.q, EE), [g.target for g in goals], TOL, "FK of result")
+
+
+def test_orientation_and_position_goals(upper_body, rng):
+    for q_true in upper_body.random(rng, 5):
+        M = upper_body.frame_placement(q_true, "right_hand")
+        goals = [
+            PositionGoal("right_hand", M[:3, 3]),
+            OrientationGoal("right_hand", M[:3, :3]),
+            PositionGoal("head", upper_body.frame_positions(q_true, ["head"])[0]),
+        ]
+        q0 = upper_body.clamp(q_true + rng.normal(0, 0.2, upper_body.nq))
+        r = solve_ik(upper_body, goals, q0)
+        _check_result(upper_body, r)
+        assert r.success, (r.status, r.errors)
+        assert r.orientation_error <= ANGLE_TOL and r.position_error <= TOL
+        R = upper_body.frame_placement(r.q, "right_hand")[:3, :3]
+        assert np.linalg.norm(pin.log3(R.T @ M[:3, :3])) <= ANGLE_TOL
+
+
+def test_two_axis_orientation_form(upper_body, rng):
+    q_true = upper_body.random(rng)
+    R = upper_body.frame_placement(q_true, "left_hand")[:3, :3]
+    r = solve_ik(
+        upper_body,
+        [OrientationGoal("left_hand", R, form="axes")],
+        upper_body.clamp(q_true + rng.normal(0, 0.2, upper_body.nq)),
+    )
+    assert r.success and r.errors[0] <= ANGLE_TOL
+
+
+def test_line_goal_puts_the_hand_on_a_camera_ray(upper_body, rng):
+    q_true = upper_body.random(rng)
+    p = upper_body.frame_positions(q_true, ["left_hand"])[0]
+    cam = np.array([2.5, 0.3, 1.2])
+    r = solve_ik(upper_body, [LineGoal("left_hand", cam, p - cam), PostureGoal(upper_body.rest(), 1e-4)])
+    _check_result(upper_body, r)
+    assert r.success
+    h = upper_body.frame_positions(r.q, ["left_hand"])[0]
+    d = (p - cam) / np.linalg.norm(p - cam)
+    assert np.linalg.norm((h - cam) - ((h - cam) @ d) * d) <= TOL and (h - cam) @ d > 0
+
+
+def test_depth_weighted_position_goal(upper_body, rng):
+    """A weight ~0 along a camera's depth axis leaves depth free: the goal is met up to depth."""
+    q_true = upper_body.random(rng)
+    target = upper_body.frame_positions(q_true, ["right_hand"])[0]
+    depth = np.array([1.0, 0.0, 0.0])
+    W = np.eye(3) - (1 - 1e-6) * np.outer(depth, depth)
+    r = solve_ik(upper_body, [PositionGoal("right_hand", target, weight=W)], tol=1e-6, restarts=0)
+    h = upper_body.frame_positions(r.q, ["right_hand"])[0]
+    lateral = (h - target) - ((h - target) @ depth) * depth
+    assert np.linalg.norm(lateral) <= 1e-3
+
+
+def test_matrix_weights_are_memoised_and_identity_is_scalar(upper_body, rng):
+    """W = I (as the tracker passes it) solves exactly like weight 1; equal SPD matrices share a factor."""
+    q_true = upper_body.random(rng)
+    P = upper_body.frame_positions(q_true, EE)
+    q0 = upper_body.clamp(q_true + rng.normal(0, 0.05, upper_body.nq))
+    r1 = solve_ik(upper_body, [PositionGoal(f, P[k], np.eye(3)) for k, f in enumerate(EE)], q0)
+    r2 = solve_ik(upper_body, [PositionGoal(f, P[k]) for k, f in enumerate(EE)], q0)
+    assert_close(r1.q, r2.q, 0.0, "identity weight")
+    W = np.diag([1.0, 1.0, 0.1])
+    g1, g2 = PositionGoal("head", P[0], W), PositionGoal("head", P[0], W.copy())
+    assert g1._s is g2._s
+    assert_close(g1._s.T @ g1._s, W, 1e-12, "Cholesky factor")
+
+
+def test_posture_goal_pulls_toward_the_reference(upper_body, rng):
+    """Goals leave 15 of 24 joints free; the posture term picks the solution near q_ref."""
+    n_better = 0
+    for q_true in upper_body.random(rng, 5):
+        q_ref = upper_body.clamp(q_true + rng.normal(0, 0.05, upper_body.nq))
+        goals = _goals(upper_body, q_true)
+        r = solve_ik(upper_body, [*goals, PostureGoal(q_ref, weight=1e-2)])  # cold start at the rest pose
+        r0 = solve_ik(upper_body, goals)
+        assert r.success and r0.success
+        assert r.errors[-1] == pytest.approx(math.sqrt(np.mean((r.q - q_ref) ** 2)))
+        n_better += r.errors[-1] < 0.5 * math.sqrt(np.mean((r0.q - q_ref) ** 2))
+    assert n_better >= 4
+
+
+def test_posture_bias_is_small(upper_body, rng):
+    """A weak posture pull moves the reached goals by far less than the tolerance."""
+    q_true = upper_body.random(rng)
+    goals = [*_goals(upper_body, q_true), PostureGoal(upper_body.rest(), weight=1e-4)]
+    r = solve_ik(upper_body, goals, q_true, tol=1e-9, max_iterations=200)  # iterate to the biased optimum
+    assert max(r.errors[:3]) < 0.2 * TOL
+
+
+def test_unreachable_goal_gives_best_effort(upper_body):
+    rest = upper_body.rest()
+    shoulder = upper_body.frame_positions(rest, ["left_shoulder"])[0]
+    target = shoulder + np.array([0.0, 3.0, 0.0])  # 3 m beyond the shoulder: out of reach
+    r = solve_ik(upper_body, [PositionGoal("left_hand", target)], rest)
+    _check_result(upper_body, r)
+    assert not r.success and r.status == "unreachable"
+    h_rest = upper_body.frame_positions(rest, ["left_hand"])[0]
+    assert r.errors[0] < np.linalg.norm(h_rest - target) - 0.3  # it moved a long way toward the target
+
+
+def test_gradient_method_warm(upper_body, rng):
+    q_true = upper_body.random(rng)
+    q0 = upper_body.clamp(q_true + rng.normal(0, 0.03, upper_body.nq))
+    r = solve_ik(upper_body, _goals(upper_body, q_true), q0, method="gradient")
+    _check_result(upper_body, r)
+    assert r.success and r.iterations > 1
+
+
+def test_continuous_joints_and_locked_legs(rng):
+    for path, locked in (
+        (urdf("continuous.urdf"), ()),
+        (
+            urdf("full_body.urdf"),
+            [
+                f"{s}_{j}"
+                for s in ("left", "right")
+                for j in ("hip_flex", "hip_abd", "hip_rot", "knee", "ankle", "subtalar")
+            ],
+        ),
+    ):
+        sk = Skeleton.from_urdf(path, locked_joints=locked)
+        frames = ["tip"] if "tip" in sk.frame_names else EE
+        solver = IKSolver(sk)
+        for q_true in sk.random(rng, 5):
+            r = solver.solve(_goals(sk, q_true, frames))
+            _check_result(sk, r)
+            assert r.success, (path.stem, r.status, r.errors)
+            assert np.all(np.abs(r.q[~np.isfinite(sk.lower)]) <= math.pi)  # continuous angles wrapped
+
+
+def test_solver_reuse_matches_fresh_solver(upper_body, rng):
+    """Cached plans per goal structure must not leak state between different structures."""
+    solver = IKSolver(upper_body, options=IKOptions(restarts=0))
+    q_true = upper_body.random(rng)
+    a = _goals(upper_body, q_true)
+    b = [*_goals(upper_body, q_true, ["left_hand"]), PostureGoal(upper_body.rest(), 1e-3)]
+    M = upper_body.frame_placement(q_true, "head")
+    c = [OrientationGoal("head", M[:3, :3]), PositionGoal("right_hand", a[2].target, weight=[1, 2, 3])]
+    for goals in (a, b, c, a, c, b):
+        r1 = solver.solve(goals)
+        r2 = IKSolver(upper_body, options=IKOptions(restarts=0)).solve(goals)
+        assert_close(r1.q, r2.q, 0.0, "reused solver")
+        assert r1.errors == r2.errors
+
+
+def test_inlined_unit_weight_path_matches_generic_path(upper_body, rng):
+    """The inlined loop for unit-weight position goals must take exactly the generic loop's iterates."""
+    opts = IKOptions(restarts=2, time_budget=60.0)  # no wall-clock cut: both run the same starts
+    fast, generic = IKSolver(upper_body, options=opts), IKSolver(upper_body, options=opts)
+    generic._use_unit_path = False
+    for i, q_true in enumerate(upper_body.random(rng, 40)):
+        P = upper_body.frame_positions(q_true, EE)
+        if i % 3 == 2:
+            P[1:] += rng.normal(0, 0.2, (2, 3))  # often unreachable within the limits
+        goals = [PositionGoal(f, P[k]) for k, f in enumerate(EE)]
+        if i % 2:
+            goals.append(PostureGoal(q_true, 1e-3))
+        q0 = None if i % 4 == 0 else upper_body.clamp(q_true + rng.normal(0, 0.1, upper_body.nq))
+        a, b = fast.solve(goals, q0), generic.solve(goals, q0)
+        assert np.array_equal(a.q, b.q) and a.iterations == b.iterations and a.status == b.status
+
+
+def test_restarts_are_seeded(upper_body, rng):
+    goals = _goals(upper_body, upper_body.random(rng))
+    opts = IKOptions(max_iterations=2, restarts=3, time_budget=10.0, seed=7)  # forces restarts
+    r1, r2 = solve_ik(upper_body, goals, options=opts), solve_ik(upper_body, goals, options=opts)
+    assert r1.starts == r2.starts == 4
+    assert_close(r1.q, r2.q, 0.0, "same seed, same result")
+
+
+def test_result_is_frozen(upper_body):
+    r = solve_ik(upper_body, _goals(upper_body, upper_body.rest()))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        r.success = False  # type: ignore[misc]
+    with pytest.raises(ValueError):
+        r.q[0] = 1.0
+    assert r.status == "converged" and r.iterations == 0 and r.time > 0
+
+
+# ---------------------------------------------------------------------------- bad inputs
+def test_bad_inputs_raise_clear_errors(upper_body):
+    rest = upper_body.rest()
+    ok = PositionGoal("head", [0.0, 0.0, 1.0])
+    with pytest.raises(InvalidFrame, match="unknown frame 'hed'.*valid frames: .*head"):
+        solve_ik(upper_body, [PositionGoal("hed", [0.0, 0.0, 1.0])])
+    with pytest.raises(InvalidParameter, match="finite"):
+        PositionGoal("head", [0.0, np.nan, 1.0])
+    with pytest.raises(ShapeError, match=r"shape \(3,\)"):
+        PositionGoal("head", [0.0, 1.0])
+    with pytest.raises(InvalidParameter, match="positive definite"):
+        PositionGoal("head", [0, 0, 1], weight=np.diag([1.0, -1.0, 1.0]))
+    with pytest.raises(InvalidParameter, match="symmetric"):
+        PositionGoal("head", [0, 0, 1], weight=np.array([[1.0, 0.5, 0], [0, 1, 0], [0, 0, 1]]))
+    with pytest.raises(InvalidParameter, match="positive"):
+        PositionGoal("head", [0, 0, 1], weight=-1.0)
+    with pytest.raises(InvalidParameter, match="rotation matrix"):
+        OrientationGoal("head", 2 * np.eye(3))
+    with pytest.raises(InvalidParameter, match="non-zero"):
+        LineGoal("head", [0, 0, 0], [0, 0, 0])
+    with pytest.raises(ShapeError, match=r"q0 must have shape \(24,\)"):
+        solve_ik(upper_body, [ok], np.zeros(23))
+    with pytest.raises(InvalidParameter, match="q0 is not finite at joints"):
+        solve_ik(upper_body, [ok], np.full(24, np.inf))
+    with pytest.raises(ShapeError, match="PostureGoal.q_ref"):
+        solve_ik(upper_body, [ok, PostureGoal(rest[:5])])
+    with pytest.raises(InvalidParameter, match="method"):
+        IKOptions(method="newton")  # type: ignore[arg-type]
+    with pytest.raises(InvalidParameter, match="tol"):
+        IKOptions(tol=0.0)
+    with pytest.raises(InvalidParameter, match="expected PositionGoal"):
+        solve_ik(upper_body, [ok, "head"])  # type: ignore[list-item]
+    with pytest.raises(InvalidParameter, match="unexpected keyword"):
+        solve_ik(upper_body, [ok], restart=3)
+    with pytest.raises(InvalidParameter, match="at least one goal"):
+        solve_ik(upper_body, [])
+
+
+# ---------------------------------------------------------------------------- properties
+_SETTINGS = settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+
+
+@_SETTINGS
+@given(seed=st.integers(0, 2**32 - 1), warm=st.booleans())
+def test_property_random_reachable_targets_are_reached(upper_body, seed, warm):
+    rng = np.random.default_rng(seed)
+    q_true = upper_body.random(rng)
+    q0 = upper_body.clamp(q_true + rng.normal(0, 0.1, upper_body.nq)) if warm else None
+    r = solve_ik(upper_body, _goals(upper_body, q_true), q0, time_budget=1.0)
+    _check_result(upper_body, r)
+    assert r.success, (seed, r.status, r.errors)
+
+
+_finite = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    targets=st.lists(st.tuples(_finite, _finite, _finite), min_size=3, max_size=3),
+    q0=st.lists(st.floats(-50, 50, allow_nan=False), min_size=24, max_size=24),
+    w=st.floats(1e-6, 1e6),
+    posture=st.booleans(),
+)
+def test_property_any_finite_input_gives_finite_in_limit_result(upper_body, targets, q0, w, posture):
+    goals = [PositionGoal(f, t, weight=w) for f, t in zip(EE, targets, strict=True)]
+    if posture:
+        goals.append(PostureGoal(np.asarray(q0), weight=1e-3))
+    r = solve_ik(upper_body, goals, np.asarray(q0), max_iterations=30, restarts=1, time_budget=0.01)
+    _check_result(upper_body, r)
+    assert math.isfinite(r.cost)
