@@ -1,9 +1,10 @@
-"""``humim demo`` (temporary): an IK demonstration on the default body.
+"""``humim demo``: the main job (synthetic clip -> tracking -> evaluation), or ``--ik``: the IK demo.
 
-Solves a sequence of head and hand goals (a smooth synthetic motion: FK of joint trajectories),
-warm-starting each solve from the previous one with a small posture pull, as the end-effector
-tracker will, and prints per-step errors and timings. The tracker demo will replace it; the IK
-demo stays available as :func:`run_ik_demo`.
+:func:`run_tracking_demo` renders a short default clip, tracks it with the end-effector tracker,
+evaluates it against the ground truth and prints a table and where the outputs are.
+:func:`run_ik_demo` solves a sequence of head and hand goals (FK of smooth joint trajectories),
+warm-starting each solve from the previous one with a small posture pull, and prints errors and
+timings.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import argparse
 import math
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -82,17 +84,71 @@ def run_ik_demo(steps: int = 60, seed: int = 0, *, verbose: bool = True) -> dict
     return out
 
 
+def run_tracking_demo(out: Path, *, seconds: float = 10.0, particles: int = 25, seed: int = 0,
+                      width: int = 640, height: int = 480, motion: str = "routine", overlay: bool = True,
+                      report: bool = True) -> dict:
+    """Make a default synthetic clip, track it (end-effector tracker), evaluate it; print a table.
+
+    Returns the metrics dict. Outputs: ``out/clip`` (the clip) and ``out/result`` (poses.csv,
+    summary.json, metrics.json, overlay.mp4, report.html when matplotlib is installed).
+    """
+    from ..metrics import evaluate, format_table
+    from ..pipeline import track_clip
+    from ..synth import SynthSettings, make_clip
+    from ..trackers import TrackerSettings
+
+    out = Path(out)
+    clip_dir, result = out / "clip", out / "result"
+    print(f"humim demo: rendering a {seconds:g} s synthetic clip ({motion}, {width}x{height}) -> {clip_dir}",
+          file=sys.stderr)
+    make_clip(clip_dir, SynthSettings(seconds=seconds, width=width, height=height, motion=motion, seed=seed))
+    print(f"humim demo: tracking with the end-effector tracker, {particles} particles", file=sys.stderr)
+    summary = track_clip(clip_dir, result, tracker="end-effector",
+                         settings=TrackerSettings(n_particles=particles, seed=seed), overlay=overlay)
+    metrics = evaluate(result, clip_dir)
+    from ..export import write_json
+
+    write_json(result / "metrics.json", metrics.to_dict())
+    print(format_table(metrics))
+    outputs = [result / "poses.csv", result / "summary.json", result / "metrics.json"]
+    if overlay:
+        outputs.append(result / "overlay.mp4")
+    if report:
+        try:
+            from ..report import write_report
+
+            outputs.append(write_report(result, clip_dir))
+        except ImportError as e:  # matplotlib is the optional 'report' extra
+            print(f"humim demo: no report.html ({e})", file=sys.stderr)
+    print(f"\ntracked {summary.frames_done} frames at {summary.frames_per_second:.1f} frames/s "
+          f"({1e3 * summary.seconds_per_frame:.1f} ms per frame, whole pipeline)")
+    print("outputs:")
+    for p in outputs:
+        print(f"  {p}")
+    print(f"  clip: {clip_dir}  (view: humim view {result} {clip_dir})")
+    return metrics.to_dict()
+
+
 def _run(args: argparse.Namespace) -> int:
-    out = run_ik_demo(steps=args.steps, seed=args.seed)
-    if out["success_rate"] < 1.0:
-        print("some goals were not reached", file=sys.stderr)
-        return 1
+    if args.ik:
+        out = run_ik_demo(steps=args.steps, seed=args.seed)
+        if out["success_rate"] < 1.0:
+            print("some goals were not reached", file=sys.stderr)
+            return 1
+        return 0
+    run_tracking_demo(Path(args.out), seconds=args.seconds, particles=args.particles, seed=args.seed,
+                      report=not args.no_report)
     return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add the (temporary) ``demo`` subcommand."""
-    p = sub.add_parser("demo", help="IK demonstration on the default body (temporary)")
-    p.add_argument("--steps", type=int, default=60)
+    """Add the ``demo`` subcommand."""
+    p = sub.add_parser("demo", help="the main job: make a synthetic clip, track it, evaluate, report")
+    p.add_argument("--out", default="humim-demo", help="output folder (default ./humim-demo)")
+    p.add_argument("--seconds", type=float, default=10.0, help="clip length [s] (default 10)")
+    p.add_argument("--particles", type=int, default=25, help="end-effector particles (default 25)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-report", action="store_true", help="skip report.html")
+    p.add_argument("--ik", action="store_true", help="run the IK demonstration instead")
+    p.add_argument("--steps", type=int, default=60, help="IK demonstration: number of goal sets")
     p.set_defaults(func=_run)

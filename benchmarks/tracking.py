@@ -1,0 +1,173 @@
+"""The paper's experiment: end-effector vs full-pose tracker, error against time per frame.
+
+Run ``python benchmarks/tracking.py`` (or ``humim bench tracking``). On one default synthetic clip
+and several seeds, tracks with full-pose (FP) and end-effector (EE) particle filters at several
+particle counts, evaluates each run against the clip's ground truth and prints: mean 3-D error
+over head, hands and elbows (mm), mean 2-D error (px), fraction of frames tracked, seconds per
+frame (whole pipeline) — medians over seeds — and the speed-up of EE-25 over FP-5000 and over the
+cheapest FP configuration that matches its accuracy, all measured in this one run. Long
+configurations run on the first ``--fp-frames`` frames only; the table says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from humim.metrics import evaluate  # noqa: E402
+from humim.pipeline import track_clip  # noqa: E402
+from humim.synth import SynthSettings, make_clip  # noqa: E402
+from humim.trackers import TrackerSettings  # noqa: E402
+
+
+def _parse_counts(text: str) -> list[int]:
+    return [int(x) for x in text.split(",") if x.strip()]
+
+
+def run_config(clip: Path, kind: str, n: int, seed: int, frames: int | None, work: Path,
+               depth_weight: float = 1.0) -> dict:
+    out = work / f"{kind}-{n}-s{seed}-d{depth_weight:g}"
+    settings = TrackerSettings(n_particles=n, seed=seed, depth_weight=depth_weight)
+    t0 = time.perf_counter()
+    summary = track_clip(clip, out, tracker=kind, settings=settings, max_frames=frames, progress=False)
+    wall = time.perf_counter() - t0
+    m = evaluate(out, clip).to_dict()
+    return {
+        "tracker": kind, "particles": n, "seed": seed, "frames": summary.frames_done,
+        "depth_weight": depth_weight,
+        "seconds_per_frame": summary.seconds_per_frame, "wall_seconds": wall,
+        "error_mm": m["mean_3d_error_mm_head_hands_elbows"], "error_px": m["mean_2d_error_px"],
+        "tracked_fraction": m["fraction_tracked"], "stages": summary.stage_seconds_per_frame,
+    }
+
+
+def _median(rows: list[dict], key: str) -> float:
+    return float(statistics.median(r[key] for r in rows))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark; returns an exit code."""
+    p = argparse.ArgumentParser(prog="benchmarks/tracking.py", description=__doc__.splitlines()[0])
+    p.add_argument("--clip", type=Path, default=None, help="clip folder (default: make the default clip)")
+    p.add_argument("--seconds", type=float, default=20.0, help="length of the generated default clip [s]")
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--ee", type=_parse_counts, default=[10, 25, 50, 100], help="EE particle counts")
+    p.add_argument("--fp", type=_parse_counts, default=[100, 500, 1000, 5000], help="FP particle counts")
+    p.add_argument("--fp-frames", type=int, default=60,
+                   help="FP configurations with >= --long particles run on the first N frames only")
+    p.add_argument("--long", type=int, default=1000, help="particle count from which a FP run is 'long'")
+    p.add_argument("--depth-weight", type=float, default=None,
+                   help="also run EE-25 with this depth weight (the paper's proposed improvement)")
+    p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "tracking.json")
+    p.add_argument("--plot", type=Path, default=ROOT / "docs" / "tracking.png")
+    a = p.parse_args(argv)
+
+    with tempfile.TemporaryDirectory(prefix="humim-bench-") as tmp:
+        work = Path(tmp)
+        clip = a.clip
+        if clip is None:
+            clip = make_clip(work / "clip", SynthSettings(seconds=a.seconds), progress=False)
+        rows: list[dict] = []
+        configs = [("end-effector", n, None) for n in a.ee]
+        configs += [("full-pose", n, a.fp_frames if n >= a.long else None) for n in a.fp]
+        # EE-25 also on the short part, so the long FP runs have a same-frames comparison
+        configs.append(("end-effector", 25, a.fp_frames))
+        for kind, n, frames in configs:
+            for seed in range(a.seeds):
+                r = run_config(clip, kind, n, seed, frames, work)
+                r["part"] = frames is not None
+                rows.append(r)
+                print(f"  {kind:12s} N={n:5d} seed={seed} frames={r['frames']:4d} "
+                      f"{r['error_mm']:7.1f} mm {r['error_px']:6.1f} px {r['seconds_per_frame'] * 1e3:9.1f} ms/frame",
+                      file=sys.stderr)
+        if a.depth_weight is not None:
+            for seed in range(a.seeds):
+                r = run_config(clip, "end-effector", 25, seed, None, work, depth_weight=a.depth_weight)
+                r["part"] = False
+                rows.append(r)
+
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["tracker"], r["particles"], r["part"], r["depth_weight"]), []).append(r)
+    table = []
+    for (kind, n, part, dw), rs in groups.items():
+        table.append({
+            "tracker": kind, "particles": n, "frames": rs[0]["frames"], "part_of_clip": part, "depth_weight": dw,
+            "error_mm": _median(rs, "error_mm"), "error_px": _median(rs, "error_px"),
+            "tracked_fraction": _median(rs, "tracked_fraction"),
+            "seconds_per_frame": _median(rs, "seconds_per_frame"), "seeds": len(rs),
+        })
+    print("\n| tracker | particles | frames | 3-D error head+hands+elbows (mm) | 2-D error (px) | tracked | s/frame |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for t in table:
+        name = t["tracker"] + (f" (depth weight {t['depth_weight']:g})" if t["depth_weight"] != 1.0 else "")
+        frames = f"{t['frames']}" + (" (first part)" if t["part_of_clip"] else "")
+        print(f"| {name} | {t['particles']} | {frames} | {t['error_mm']:.1f} | {t['error_px']:.1f} | "
+              f"{100 * t['tracked_fraction']:.0f}% | {t['seconds_per_frame']:.4f} |")
+
+    def find(kind: str, n: int, part: bool) -> dict | None:
+        return next((t for t in table if t["tracker"] == kind and t["particles"] == n
+                     and t["part_of_clip"] == part and t["depth_weight"] == 1.0), None)
+
+    verdict = {}
+    ee_part = find("end-effector", 25, True)
+    fp_big = find("full-pose", max(a.fp), max(a.fp) >= a.long)
+    if ee_part and fp_big:
+        verdict["speedup_ee25_over_fp_max"] = fp_big["seconds_per_frame"] / ee_part["seconds_per_frame"]
+        verdict["ee25_error_mm"] = ee_part["error_mm"]
+        verdict[f"fp{max(a.fp)}_error_mm"] = fp_big["error_mm"]
+        matched = [t for t in table if t["tracker"] == "full-pose" and t["part_of_clip"] == (t["particles"] >= a.long)
+                   and t["error_mm"] <= ee_part["error_mm"]]
+        if matched:
+            cheapest = min(matched, key=lambda t: t["seconds_per_frame"])
+            verdict["cheapest_fp_matching_ee25"] = cheapest["particles"]
+            verdict["speedup_at_matched_accuracy"] = cheapest["seconds_per_frame"] / ee_part["seconds_per_frame"]
+        else:
+            verdict["cheapest_fp_matching_ee25"] = None
+            verdict["note"] = "no full-pose configuration matched EE-25's accuracy"
+    ee_full = find("end-effector", 25, False)
+    if ee_full:
+        verdict["ee25_frames_per_second"] = 1.0 / ee_full["seconds_per_frame"]
+    print("\n" + json.dumps(verdict, indent=2))
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text(json.dumps({"table": table, "runs": rows, "verdict": verdict}, indent=2))
+    print(f"wrote {a.out}", file=sys.stderr)
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for kind, marker in (("end-effector", "o"), ("full-pose", "s")):
+            pts = sorted((t for t in table if t["tracker"] == kind and t["depth_weight"] == 1.0
+                          and t["part_of_clip"] == (kind == "full-pose" and t["particles"] >= a.long)),
+                         key=lambda t: t["particles"])
+            ax.plot([t["seconds_per_frame"] for t in pts], [t["error_mm"] for t in pts], marker=marker, label=kind)
+            for t in pts:
+                ax.annotate(str(t["particles"]), (t["seconds_per_frame"], t["error_mm"]), fontsize=8)
+        ax.set_xscale("log")
+        ax.set_xlabel("seconds per frame (whole pipeline)")
+        ax.set_ylabel("mean 3-D error, head+hands+elbows (mm)")
+        ax.legend()
+        ax.grid(True, which="both", alpha=0.3)
+        fig.tight_layout()
+        a.plot.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(a.plot, dpi=110)
+        print(f"wrote {a.plot}", file=sys.stderr)
+    except ImportError:
+        print("matplotlib not installed: no plot (pip install humim[report])", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

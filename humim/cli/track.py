@@ -1,0 +1,55 @@
+"""``humim track CLIP --tracker end-effector|full-pose --particles N --out DIR [--overlay] [--view]``."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+
+from ..pipeline import track_clip
+from ..trackers import TRACKERS, TrackerSettings
+
+
+def settings_from_args(args: argparse.Namespace) -> TrackerSettings:
+    """TrackerSettings from the common tracking options."""
+    s = TrackerSettings(n_particles=args.particles, seed=args.seed)
+    if args.depth_weight is not None:
+        s = replace(s, depth_weight=args.depth_weight)
+    if args.estimate is not None:
+        s = replace(s, estimate=args.estimate)
+    return s
+
+
+def add_tracking_options(p: argparse.ArgumentParser, *, particles: int = 25) -> None:
+    """Options shared by ``track`` and ``demo``."""
+    p.add_argument("--tracker", choices=sorted(TRACKERS), default="end-effector",
+                   help="state space of the particle filter (default: end-effector)")
+    p.add_argument("--particles", type=int, default=particles, help=f"number of particles (default {particles})")
+    p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same result)")
+    p.add_argument("--depth-weight", type=float, default=None,
+                   help="IK goal weight along the camera axis (end-effector tracker; default 1 = isotropic)")
+    p.add_argument("--estimate", choices=("mean", "map"), default=None, help="pose estimate per frame")
+    p.add_argument("--overlay", action="store_true", help="also write overlay.mp4 with the estimated skeleton")
+    p.add_argument("--view", action="store_true", help="show tracking live in the browser viewer (meshcat)")
+    p.add_argument("--max-frames", type=int, default=None, help="track only the first N frames")
+
+
+def _run(args: argparse.Namespace) -> int:
+    from ..io import load_clip
+
+    clip = load_clip(args.clip, scene=args.camera, init=args.init)
+    summary = track_clip(clip, args.out, tracker=args.tracker, settings=settings_from_args(args),
+                         overlay=args.overlay, view=args.view, max_frames=args.max_frames)
+    print(f"tracked {summary.frames_done}/{summary.frames_total} frames with {summary.tracker} "
+          f"({args.particles} particles) at {summary.frames_per_second:.1f} frames/s -> {args.out}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``track`` subcommand."""
+    p = sub.add_parser("track", help="track a clip (folder, or a video with --camera and --init)")
+    p.add_argument("clip", help="clip folder (DESIGN.md contract) or a video file")
+    p.add_argument("--out", required=True, help="result folder (poses.csv, summary.json, overlay.mp4)")
+    p.add_argument("--camera", default=None, help="scene.json for a plain video file")
+    p.add_argument("--init", default=None, help="init.json for a plain video file")
+    add_tracking_options(p)
+    p.set_defaults(func=_run)

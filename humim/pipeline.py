@@ -1,0 +1,202 @@
+"""Track a clip end to end: decode, track, write ``poses.csv`` / ``summary.json`` / ``overlay.mp4``.
+
+The result folder follows DESIGN.md. Rows are written and flushed frame by frame, so a run that
+fails midway (an unreadable frame, an interrupt) keeps every frame already done, and
+``summary.json`` says where and why it stopped.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from .camera import Camera
+from .exceptions import ClipError, HumimError
+from .export import POSES_CSV, SUMMARY_JSON, PosesWriter, write_json
+from .ik import PositionGoal, PostureGoal, solve_ik
+from .io import Clip, VideoWriter, load_clip
+from .observation import ObservationModel
+from .skeleton import Skeleton
+from .trackers import TrackerSettings, make_tracker
+
+
+@dataclass
+class TrackSummary:
+    """What a tracking run did (also written as summary.json)."""
+
+    tracker: str
+    clip: str
+    out: str
+    frames_done: int
+    frames_total: int
+    fps_video: float
+    frames_per_second: float
+    seconds_per_frame: float
+    seconds_total: float
+    stage_seconds_per_frame: dict[str, float]
+    settings: dict[str, Any]
+    complete: bool = True
+    error: str | None = None
+    outputs: dict[str, str] = field(default_factory=dict)
+
+
+def initial_pose(skeleton: Skeleton, init: dict[str, Any], source: str = "init.json") -> np.ndarray:
+    """q at the first frame from init.json: ``joints`` (name -> rad) and/or ``end_effectors`` (role -> xyz).
+
+    With end-effector positions only, IK from the rest pose finds a pose reaching them; with both, the
+    joints are used as the IK start.
+    """
+    if not isinstance(init, dict) or not (init.get("joints") or init.get("end_effectors")):
+        raise ClipError(f"{source}: needs 'joints' {{name: angle}} and/or 'end_effectors' {{name: [x, y, z]}}")
+    joints = init.get("joints") or {}
+    if not isinstance(joints, dict):
+        raise ClipError(f"{source}: 'joints' must be an object name -> angle")
+    try:
+        q = skeleton.q_from_dict(joints)
+    except HumimError as e:
+        raise ClipError(f"{source}: {e}") from e
+    ee = init.get("end_effectors") or {}
+    if ee and not joints:
+        goals = []
+        for role, xyz in ee.items():
+            frame = skeleton.end_effectors.get(role, role)
+            try:
+                skeleton.frame_id(frame)
+                target = np.asarray(xyz, dtype=float).reshape(3)
+            except (HumimError, ValueError) as e:
+                raise ClipError(f"{source}: end_effectors[{role!r}]: {e}") from e
+            goals.append(PositionGoal(frame, target, 1.0))
+        goals.append(PostureGoal(skeleton.rest(), 1e-4))
+        res = solve_ik(skeleton, goals, skeleton.rest())
+        q = res.q
+    return skeleton.clamp(q)
+
+
+def draw_skeleton(image: np.ndarray, camera: Camera, skeleton: Skeleton, q: np.ndarray,
+                  color: tuple[int, int, int] = (40, 255, 40)) -> np.ndarray:
+    """Overlay of the skeleton at q (limb axes and keypoints, projected through ``camera``) on a copy."""
+    out = image.copy()
+    A, B, _ = skeleton.limb_segments(q)
+    kp = skeleton.keypoint_positions(q)
+    ok = camera.depth(np.concatenate([A, B, kp])) > 0.05
+    a2, b2, k2 = camera.project(A), camera.project(B), camera.project(kp)
+    L = len(A)
+    for i in range(L):
+        if ok[i] and ok[L + i]:
+            cv2.line(out, tuple(np.round(a2[i]).astype(int)), tuple(np.round(b2[i]).astype(int)), color, 2,
+                     cv2.LINE_AA)
+    for j, p in enumerate(k2):
+        if ok[2 * L + j]:
+            cv2.circle(out, tuple(np.round(p).astype(int)), 4, (0, 0, 255), -1, cv2.LINE_AA)
+    return out
+
+
+def _progress(done: int, total: int, t0: float, final: bool = False) -> None:
+    el = time.perf_counter() - t0
+    fps = done / el if el > 0 else 0.0
+    end = "\n" if final else "\r"
+    print(f"  frame {done}/{total}  {fps:5.1f} frames/s", end=end, file=sys.stderr, flush=True)
+
+
+def track_clip(
+    clip: str | Path | Clip,
+    out: str | Path,
+    *,
+    tracker: str = "end-effector",
+    settings: TrackerSettings | None = None,
+    overlay: bool = False,
+    view: bool = False,
+    max_frames: int | None = None,
+    progress: bool = True,
+    observation_params: Any = None,
+) -> TrackSummary:
+    """Track a clip and write the result folder ``out``. Returns the summary.
+
+    Raises ClipError for bad input; a failure after the first frame still leaves poses.csv with
+    the frames done and a summary.json with ``complete = false`` and the error, then re-raises.
+    """
+    settings = settings if settings is not None else TrackerSettings()
+    c = clip if isinstance(clip, Clip) else load_clip(clip)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    skeleton = c.skeleton()
+    q0 = initial_pose(skeleton, c.init, str(Path(c.folder) / "init.json"))
+    reader = c.frames()
+    total = len(reader)
+    if max_frames is not None:
+        total = min(total, int(max_frames))
+    it = iter(reader)
+    try:
+        _, first = next(it)
+    except StopIteration:
+        raise ClipError(f"{c.video}: the video has no frames") from None
+    background = c.background if c.background is not None else c.estimate_background()
+    kwargs = {} if observation_params is None else {"params": observation_params}
+    obs = ObservationModel(skeleton, c.camera, first, q0, background=background, **kwargs)
+    trk = make_tracker(tracker, skeleton, c.camera, obs, q0, settings)
+    kp_names = list(skeleton.keypoints)
+    stage: dict[str, float] = {}
+    done = 0
+    error: str | None = None
+    writer = PosesWriter(out / POSES_CSV, skeleton.joint_names, kp_names)
+    ov = VideoWriter(out / "overlay.mp4", c.fps, (c.camera.width, c.camera.height)) if overlay else None
+    live = None
+    if view:
+        from .viewer import LiveViewer
+
+        live = LiveViewer(skeleton, c.camera)  # prints its URL
+    t0 = time.perf_counter()
+
+    def frames():
+        yield 0, first
+        yield from it
+
+    try:
+        for index, image in frames():
+            if done >= total:
+                break
+            t_dec = time.perf_counter()
+            st = trk.step(image)
+            for k, v in st.seconds.items():
+                stage[k] = stage.get(k, 0.0) + v
+            writer.write(index, index / c.fps, st.q, skeleton.keypoint_positions(st.q))
+            if ov is not None:
+                ov.write(draw_skeleton(image, c.camera, skeleton, st.q))
+            if live is not None:
+                truth_q = None
+                if c.truth is not None and index < len(c.truth.q) and c.truth.joint_names == skeleton.joint_names:
+                    truth_q = c.truth.q[index]
+                live.update(image, st.q, truth_q=truth_q)
+            done += 1
+            stage["output"] = stage.get("output", 0.0) + (time.perf_counter() - t_dec - st.seconds["total"])
+            if progress and (done % 10 == 0 or done == total):
+                _progress(done, total, t0)
+    except (HumimError, KeyboardInterrupt) as e:
+        error = f"{type(e).__name__}: {e}"
+        raise
+    finally:
+        elapsed = time.perf_counter() - t0
+        writer.close()
+        if ov is not None:
+            ov.close()
+        if live is not None:
+            live.close()
+        if progress:
+            _progress(done, total, t0, final=True)
+        summary = TrackSummary(
+            tracker=tracker, clip=str(c.folder), out=str(out), frames_done=done, frames_total=total,
+            fps_video=float(c.fps), frames_per_second=done / elapsed if elapsed > 0 else 0.0,
+            seconds_per_frame=elapsed / done if done else float("nan"), seconds_total=elapsed,
+            stage_seconds_per_frame={k: v / max(done, 1) for k, v in stage.items()},
+            settings={**asdict(settings), "ik": asdict(settings.ik)}, complete=error is None and done == total,
+            error=error,
+            outputs={"poses": POSES_CSV, **({"overlay": "overlay.mp4"} if overlay else {})},
+        )
+        write_json(out / SUMMARY_JSON, asdict(summary))
+    return summary

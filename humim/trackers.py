@@ -1,0 +1,319 @@
+"""Particle-filter trackers: full-pose (state = joint angles) and end-effector (state = head/hand positions).
+
+Both wire the generic :mod:`humim.filter` to the skeleton, the IK solver, the motion model and
+the observation model; they know nothing of files (see :mod:`humim.pipeline` for clips).
+
+Full-pose tracker
+    state s = q (N, nq) [rad]; motion: second-order extrapolation (Eq. 7 of Engell-Nørregård et
+    al. 2009) plus Gaussian noise, clamped to the joint limits; weight = p(I | q).
+End-effector tracker
+    state s = positions of the skeleton's end-effectors (N, 3E) [m] (E = 3 for head and hands),
+    expressed in the camera frame (x right, y down, z depth) so that the motion noise can be
+    smaller along the poorly observed depth axis; motion: Eq. 7 in that space. Each particle keeps
+    its own joint vector, which warm-starts its IK solve and pulls the free joints toward it (a
+    posture goal), so a particle stays on one IK branch (elbow up or down) from frame to frame;
+    the state is then replaced by the end-effector positions the IK actually reached (within the
+    joint limits); weight = p(I | q_IK). Optional depth weighting: position goals get weight
+    ``depth_weight`` along the camera's optical axis (monocular depth is poorly observed), 1 across.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Protocol
+
+import numpy as np
+
+from .camera import Camera
+from .exceptions import InvalidParameter
+from .filter import FilterOptions, ParticleFilter, Particles
+from .ik import IKOptions, IKSolver, PositionGoal, PostureGoal
+from .motion import SecondOrderMotion
+from .skeleton import Skeleton
+
+EE_ROLES = ("head", "left_hand", "right_hand")
+
+
+class Observation(Protocol):
+    """What a tracker needs of an observation model."""
+
+    def prepare(self, image: np.ndarray) -> object: ...
+
+    def log_likelihood(self, image: object, Q: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class TrackerSettings:
+    """Settings shared by both trackers.
+
+    Attributes:
+        n_particles: number of particles.
+        seed: random seed (same seed, same result).
+        joint_sigma: full-pose motion noise per frame [rad] (all joints), scaled per joint by
+            ``joint_sigma_scale`` (name -> factor).
+        ee_sigma: end-effector motion noise per frame [m] across the camera's optical axis.
+        ee_depth_sigma: end-effector motion noise per frame [m] along the optical axis (depth is
+            poorly observed by one camera: smaller noise keeps particles from drifting in depth).
+        velocity_damping: factor on the extrapolated velocity in Eq. 7 (1 = pure Eq. 7).
+        posture_weight: IK pull toward each particle's previous joint vector (end-effector tracker)
+            [1/rad^2, relative to position goals of weight 1 per m^2].
+        rest_weight: IK pull toward the rest pose (a weak prior against implausible drift).
+        depth_weight: IK goal weight along the camera's optical axis (1 = isotropic; < 1 = the
+            paper's depth weighting).
+        estimate: "mean" (weighted mean of the joint vectors) or "map" (maximum-weight particle).
+        resampling: resampling scheme name; ess_threshold: resample when ESS < threshold * N.
+        ik: IK options for the end-effector tracker.
+        likelihood_scale: factor on the log-likelihood (a temperature: < 1 flattens a sharp likelihood
+            so that few particles keep some diversity).
+        layers: weighing rounds per frame; each extra round resamples and jitters the particles with
+            the motion noise times ``layer_decay ** round`` (annealed search, as Deutscher et al. 2000);
+            costs ``layers`` times the likelihood and IK work.
+    """
+
+    n_particles: int = 25
+    seed: int = 0
+    joint_sigma: float = 0.05
+    joint_sigma_scale: dict[str, float] = field(default_factory=dict)
+    ee_sigma: float = 0.02
+    ee_depth_sigma: float = 0.01
+    velocity_damping: float = 0.6
+    posture_weight: float = 1e-2
+    rest_weight: float = 0.0
+    layers: int = 1
+    layer_decay: float = 0.5
+    likelihood_scale: float = 1.0
+    depth_weight: float = 1.0
+    estimate: str = "mean"
+    resampling: str = "systematic"
+    ess_threshold: float = 0.5
+    ik: IKOptions = field(default_factory=lambda: IKOptions(max_iterations=30, restarts=0))
+
+    def __post_init__(self) -> None:
+        if int(self.n_particles) < 1:
+            raise InvalidParameter(f"n_particles must be >= 1, got {self.n_particles}")
+        for name in ("joint_sigma", "ee_sigma", "ee_depth_sigma", "posture_weight", "rest_weight", "depth_weight"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0:
+                raise InvalidParameter(f"tracker setting {name!r} must be finite and >= 0, got {v}")
+        if not isinstance(self.layers, int) or self.layers < 1:
+            raise InvalidParameter(f"layers must be an int >= 1, got {self.layers!r}")
+        if not 0 < self.layer_decay <= 1 or not 0 < self.likelihood_scale:
+            raise InvalidParameter("layer_decay must be in (0, 1] and likelihood_scale > 0")
+        if self.estimate not in ("mean", "map"):
+            raise InvalidParameter(f"estimate must be 'mean' or 'map', got {self.estimate!r}")
+
+
+@dataclass(frozen=True)
+class TrackStep:
+    """Result of one frame: estimated q (nq,) [rad], timings [s], filter diagnostics."""
+
+    t: int
+    q: np.ndarray
+    ess: float
+    resampled: bool
+    max_log_likelihood: float
+    seconds: dict[str, float]
+
+
+class _Tracker:
+    kind = "base"
+
+    def __init__(self, skeleton: Skeleton, camera: Camera, observation: Observation,
+                 q0: np.ndarray, settings: TrackerSettings) -> None:
+        self.skeleton = skeleton
+        self.camera = camera
+        self.observation = observation
+        self.settings = settings
+        self.rng = np.random.default_rng(settings.seed)
+        self.q0 = skeleton.clamp(skeleton.check_q(q0, "initial pose"))
+        self.t = 0
+        self.pf = ParticleFilter(
+            self, None,
+            n_particles=settings.n_particles,
+            options=FilterOptions(resampling=settings.resampling, ess_threshold=settings.ess_threshold),
+            rng=self.rng,
+        )
+
+    def step(self, image: np.ndarray) -> TrackStep:
+        """Track one frame (BGR uint8 image); returns the estimate.
+
+        The first frame is the one ``q0`` describes: its particles are weighed without a motion step.
+        """
+        timings: dict[str, float] = {}
+        t0 = time.perf_counter()
+        prepared = self.observation.prepare(image)
+        t1 = time.perf_counter()
+        timings["prepare"] = t1 - t0
+        if self.t > 0:
+            self.pf.predict()  # calls self.sample
+        t2 = time.perf_counter()
+        timings["predict"] = t2 - t1
+        Q = self._joint_vectors()
+        logl = self.settings.likelihood_scale * self.observation.log_likelihood(prepared, Q)
+        t3 = time.perf_counter()
+        timings["likelihood"] = t3 - t2
+        self.pf.weigh(log_likelihood=logl)
+        for layer in range(1, self.settings.layers):
+            # annealing-style refinement within the frame: resample, jitter with shrinking noise, re-weigh
+            # (after resampling the weights are uniform, so the new weights are the likelihoods alone)
+            t4 = time.perf_counter()
+            self.pf.resample()
+            scale = self.settings.layer_decay ** layer
+            p = self.pf.particles
+            self.pf.set_particles(**self._jitter(self.rng, p, scale))
+            t5 = time.perf_counter()
+            Q = self._joint_vectors()
+            logl = self.settings.likelihood_scale * self.observation.log_likelihood(prepared, Q)
+            self.pf.weigh(log_likelihood=logl)
+            timings["predict"] += t5 - t4
+            timings["likelihood"] += time.perf_counter() - t5
+        t3 = time.perf_counter()
+        ess = self.pf.ess
+        if self.settings.estimate == "map":
+            q_est = Q[int(np.argmax(self.pf.log_weights))].copy()
+        else:
+            q_est = self.skeleton.clamp(self.pf.weighted_mean(Q))
+        resampled = self.pf.resample_if_needed()
+        timings["filter"] = time.perf_counter() - t3
+        timings["total"] = time.perf_counter() - t0
+        self.t += 1
+        return TrackStep(self.t - 1, q_est, float(ess), bool(resampled), float(np.max(logl)), timings)
+
+    # subclass hooks
+    def sample(self, rng: np.random.Generator, particles: Particles) -> Particles:  # pragma: no cover
+        """The proposal of the filter: move every particle one frame."""
+        raise NotImplementedError
+
+    def _jitter(self, rng: np.random.Generator, particles: Particles, scale: float) -> dict[str, np.ndarray]:
+        """Refinement move within a frame: noise of ``scale`` times the motion noise, no velocity term.
+
+        Returns the new ``state`` and aux arrays for ``ParticleFilter.set_particles``.
+        """
+        raise NotImplementedError  # pragma: no cover
+
+    def _joint_vectors(self) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+class FullPoseTracker(_Tracker):
+    """Particle filter over all joint angles (the paper's baseline)."""
+
+    kind = "full-pose"
+
+    def __init__(self, skeleton: Skeleton, camera: Camera, observation: Observation, q0: np.ndarray,
+                 settings: TrackerSettings = TrackerSettings(n_particles=1000)) -> None:
+        super().__init__(skeleton, camera, observation, q0, settings)
+        sigma = np.full(skeleton.nq, settings.joint_sigma)
+        for name, f in settings.joint_sigma_scale.items():
+            sigma[skeleton.joint_index(name)] *= f
+        self.motion = SecondOrderMotion(sigma, lower=skeleton.lower, upper=skeleton.upper,
+                                        damping=settings.velocity_damping)
+        N = settings.n_particles
+        Q = np.repeat(self.q0[None], N, axis=0)
+        self.pf.initialize(Q, aux={"prev": Q.copy()})
+
+    def sample(self, rng: np.random.Generator, particles: Particles) -> Particles:
+        """Eq. 7 in joint space, clamped to the limits."""
+        S = particles.state
+        return particles.with_state(self.motion.sample(rng, S, particles.aux["prev"]), prev=S)
+
+    def _jitter(self, rng: np.random.Generator, particles: Particles, scale: float) -> dict[str, np.ndarray]:
+        S = particles.state
+        noisy = S + scale * self.motion.sigma * rng.standard_normal(S.shape)
+        return {"state": self.skeleton.clamp(noisy)}
+
+    def _joint_vectors(self) -> np.ndarray:
+        return self.pf.state
+
+
+class EndEffectorTracker(_Tracker):
+    """Particle filter over end-effector positions; IK recovers the joint angles of each particle."""
+
+    kind = "end-effector"
+
+    def __init__(self, skeleton: Skeleton, camera: Camera, observation: Observation, q0: np.ndarray,
+                 settings: TrackerSettings = TrackerSettings()) -> None:
+        super().__init__(skeleton, camera, observation, q0, settings)
+        self.frames = skeleton.require_end_effectors(EE_ROLES)
+        self._fids = skeleton.frame_ids(self.frames)
+        self.solver = IKSolver(skeleton, options=settings.ik)
+        a = camera.axis
+        self._W = np.eye(3) + (settings.depth_weight - 1.0) * np.outer(a, a)
+        E = len(self.frames)
+        sigma = np.tile([settings.ee_sigma, settings.ee_sigma, settings.ee_depth_sigma], E)
+        self.motion = SecondOrderMotion(sigma, damping=settings.velocity_damping)
+        self._rest_goal = PostureGoal(skeleton.rest(), settings.rest_weight) if settings.rest_weight > 0 else None
+        N = settings.n_particles
+        s0 = self._to_state(skeleton.frame_positions(self.q0, self.frames))
+        S = np.repeat(s0[None], N, axis=0)
+        Q = np.repeat(self.q0[None], N, axis=0)
+        self.pf.initialize(S, aux={"prev": S.copy(), "q": Q})
+        self.ik_iterations = 0
+        self.ik_calls = 0
+
+    def _to_state(self, p_world: np.ndarray) -> np.ndarray:
+        """(E, 3) world positions -> (3E,) camera-frame state."""
+        return self.camera.to_camera(p_world).ravel()
+
+    def _to_world(self, state: np.ndarray) -> np.ndarray:
+        """(3E,) camera-frame state -> (E, 3) world positions."""
+        return (state.reshape(-1, 3) - self.camera.t) @ self.camera.R
+
+    def _solve(self, state: np.ndarray, q_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        targets = self._to_world(state)
+        goals = [PositionGoal(f, targets[k], self._W) for k, f in enumerate(self.frames)]
+        goals.append(PostureGoal(q_prev, self.settings.posture_weight))
+        if self._rest_goal is not None:
+            goals.append(self._rest_goal)
+        res = self.solver.solve(goals, q_prev)
+        self.ik_iterations += res.iterations
+        self.ik_calls += 1
+        reached = self.skeleton.frame_positions(res.q, self._fids)
+        return res.q, self._to_state(reached)
+
+    def sample(self, rng: np.random.Generator, particles: Particles) -> Particles:
+        """Eq. 7 in end-effector space, then IK per particle from its own joint vector."""
+        S = particles.state
+        proposal = self.motion.sample(rng, S, particles.aux["prev"])
+        Qp = particles.aux["q"]
+        Qn = np.empty_like(Qp)
+        Sn = np.empty_like(proposal)
+        for i in range(len(S)):
+            Qn[i], Sn[i] = self._solve(proposal[i], Qp[i])
+        return particles.with_state(Sn, prev=S, q=Qn)
+
+    def _jitter(self, rng: np.random.Generator, particles: Particles, scale: float) -> dict[str, np.ndarray]:
+        S = particles.state
+        noisy = S + scale * self.motion.sigma * rng.standard_normal(S.shape)
+        Qp = particles.aux["q"]
+        Qn = np.empty_like(Qp)
+        Sn = np.empty_like(noisy)
+        for i in range(len(S)):
+            Qn[i], Sn[i] = self._solve(noisy[i], Qp[i])
+        return {"state": Sn, "q": Qn}
+
+    def _joint_vectors(self) -> np.ndarray:
+        return self.pf.aux["q"]
+
+
+TRACKERS: dict[str, Callable[..., _Tracker]] = {
+    "end-effector": EndEffectorTracker,
+    "full-pose": FullPoseTracker,
+}
+
+
+def make_tracker(kind: str, skeleton: Skeleton, camera: Camera, observation: Observation, q0: np.ndarray,
+                 settings: TrackerSettings) -> _Tracker:
+    """A tracker by name ("end-effector" or "full-pose")."""
+    try:
+        cls = TRACKERS[kind]
+    except KeyError:
+        raise InvalidParameter(f"unknown tracker {kind!r}; valid: {', '.join(TRACKERS)}") from None
+    return cls(skeleton, camera, observation, q0, settings)
+
+
+def with_particles(settings: TrackerSettings, n: int) -> TrackerSettings:
+    """Copy of the settings with another particle count."""
+    return replace(settings, n_particles=n)

@@ -1,0 +1,188 @@
+"""Trackers and the tracking pipeline on short synthetic clips with exact ground truth."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from humim.exceptions import ClipError, InvalidParameter
+from humim.export import read_poses
+from humim.io import load_clip
+from humim.metrics import evaluate
+from humim.pipeline import initial_pose, track_clip
+from humim.skeleton import DEFAULT_URDF
+from humim.synth import SynthSettings, make_clip
+from humim.trackers import TrackerSettings
+
+pytestmark = pytest.mark.slow
+
+#: Clip used by most tests: 3 s of shoulder abduction, small images so each run takes ~1 s.
+CLIP_SETTINGS = SynthSettings(seconds=3.0, fps=15, width=320, height=240, motion="shoulder_abduction", seed=3,
+                              video="png")
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return make_clip(tmp_path_factory.mktemp("clip") / "abduction", CLIP_SETTINGS, progress=False)
+
+
+def _static_baseline(clip: Path, out: Path) -> dict:
+    """Metrics of 'tracking' that holds the init pose in every frame: what no tracker at all scores."""
+    from humim.export import PosesWriter
+
+    c = load_clip(clip)
+    sk = c.skeleton()
+    q0 = initial_pose(sk, c.init)
+    with PosesWriter(out / "poses.csv", sk.joint_names, list(sk.keypoints)) as w:
+        for i in range(len(c.truth.q)):
+            w.write(i, i / c.fps, q0, sk.keypoint_positions(q0))
+    return evaluate(out, clip).to_dict()
+
+
+EVAL_KEYPOINTS = ("head", "left_hand", "right_hand", "left_elbow", "right_elbow")
+
+
+def _mean_2d(metrics: dict) -> float:
+    kp = dict(metrics["keypoints"])
+    return float(np.mean([kp[k]["mean_2d_px"] for k in EVAL_KEYPOINTS]))
+
+
+def test_end_effector_tracker_follows_clip(clip: Path, tmp_path: Path) -> None:
+    summary = track_clip(clip, tmp_path / "ee", settings=TrackerSettings(n_particles=25, seed=0), progress=False)
+    assert summary.complete and summary.frames_done == summary.frames_total == 45
+    m = evaluate(tmp_path / "ee", clip).to_dict()
+    (tmp_path / "static").mkdir()
+    base = _static_baseline(clip, tmp_path / "static")
+    # Head, hands and elbows move ~20 px on average from their first-frame position in this clip
+    # (~0.2 m). A tracker that follows the motion must be far better in the image, where a single
+    # camera observes it directly: at most half the static error and under 10 px (3 % of the image
+    # width); in 3-D (depth is weakly observed monocularly) it must still beat the static pose.
+    err2d, base2d = _mean_2d(m), _mean_2d(base)
+    assert err2d < min(10.0, base2d / 2), (err2d, base2d)
+    assert m["mean_3d_error_mm_head_hands_elbows"] < base["mean_3d_error_mm_head_hands_elbows"]
+    poses = read_poses(tmp_path / "ee")
+    c = load_clip(clip)
+    sk = c.skeleton()
+    assert np.all(poses.q >= sk.lower - 1e-9) and np.all(poses.q <= sk.upper + 1e-9)
+    assert np.all(np.isfinite(poses.q)) and np.all(np.isfinite(poses.keypoints))
+    s = json.loads((tmp_path / "ee" / "summary.json").read_text())
+    assert s["complete"] and s["frames_per_second"] > 0 and s["settings"]["n_particles"] == 25
+
+
+def test_same_seed_same_result(clip: Path, tmp_path: Path) -> None:
+    kw = dict(max_frames=12, progress=False)
+    track_clip(clip, tmp_path / "a", settings=TrackerSettings(n_particles=10, seed=5), **kw)
+    track_clip(clip, tmp_path / "b", settings=TrackerSettings(n_particles=10, seed=5), **kw)
+    track_clip(clip, tmp_path / "c", settings=TrackerSettings(n_particles=10, seed=6), **kw)
+    a, b, c = (read_poses(tmp_path / x) for x in "abc")
+    np.testing.assert_array_equal(a.q, b.q)
+    assert not np.array_equal(a.q[1:], c.q[1:])
+
+
+def test_full_pose_tracker_runs_within_limits(clip: Path, tmp_path: Path) -> None:
+    summary = track_clip(clip, tmp_path / "fp", tracker="full-pose", max_frames=10,
+                         settings=TrackerSettings(n_particles=200, seed=1), progress=False)
+    assert summary.frames_done == 10
+    poses = read_poses(tmp_path / "fp")
+    sk = load_clip(clip).skeleton()
+    assert np.all(poses.q >= sk.lower - 1e-12) and np.all(poses.q <= sk.upper + 1e-12)
+    m = evaluate(tmp_path / "fp", clip).to_dict()
+    assert m["mean_2d_error_px"] < 15.0  # first 10 frames: the arms have barely left the init pose
+
+
+def test_overlay_video_written(clip: Path, tmp_path: Path) -> None:
+    track_clip(clip, tmp_path / "ov", settings=TrackerSettings(n_particles=5), max_frames=5, overlay=True,
+               progress=False)
+    cap = cv2.VideoCapture(str(tmp_path / "ov" / "overlay.mp4"))
+    n = 0
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        n += 1
+        assert img.shape == (240, 320, 3)
+    assert n == 5
+
+
+def test_init_from_end_effectors_only(clip: Path) -> None:
+    c = load_clip(clip)
+    sk = c.skeleton()
+    q_true = c.truth.q[0]
+    ee = {role: sk.frame_positions(q_true, [f])[0].tolist() for role, f in sk.end_effectors.items()}
+    q = initial_pose(sk, {"end_effectors": ee})
+    reached = sk.frame_positions(q, list(sk.end_effectors.values()))
+    np.testing.assert_allclose(reached, np.array(list(ee.values())), atol=2e-3)  # IK tolerance 1 mm + posture
+
+
+def _copy_clip(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst)
+    return dst
+
+
+def test_missing_scene_json_is_named(clip: Path, tmp_path: Path) -> None:
+    bad = _copy_clip(clip, tmp_path / "bad")
+    (bad / "scene.json").unlink()
+    with pytest.raises(ClipError, match="scene.json"):
+        track_clip(bad, tmp_path / "out", progress=False)
+
+
+def test_video_size_must_match_camera(clip: Path, tmp_path: Path) -> None:
+    bad = _copy_clip(clip, tmp_path / "bad")
+    scene = json.loads((bad / "scene.json").read_text())
+    scene["camera"]["width"] = 640
+    (bad / "scene.json").write_text(json.dumps(scene))
+    with pytest.raises(ClipError, match="320x240"):
+        track_clip(bad, tmp_path / "out", progress=False)
+
+
+def test_init_naming_unknown_joint(clip: Path, tmp_path: Path) -> None:
+    bad = _copy_clip(clip, tmp_path / "bad")
+    init = json.loads((bad / "init.json").read_text())
+    init["joints"]["left_elbow_flex"] = 0.3
+    (bad / "init.json").write_text(json.dumps(init))
+    with pytest.raises(ClipError, match="left_elbow_flex"):
+        track_clip(bad, tmp_path / "out", progress=False)
+
+
+def test_unreadable_frame_midway_keeps_done_frames(clip: Path, tmp_path: Path) -> None:
+    bad = _copy_clip(clip, tmp_path / "bad")
+    frames = sorted((bad / "frames").iterdir())
+    frames[20].write_bytes(b"not a png")
+    out = tmp_path / "out"
+    with pytest.raises(ClipError, match=frames[20].name):
+        track_clip(bad, out, settings=TrackerSettings(n_particles=5), progress=False)
+    poses = read_poses(out)
+    assert len(poses) == 20 and list(poses.frame) == list(range(20))
+    s = json.loads((out / "summary.json").read_text())
+    assert not s["complete"] and s["frames_done"] == 20 and frames[20].name in s["error"]
+
+
+def test_bad_settings_rejected() -> None:
+    with pytest.raises(InvalidParameter, match="n_particles"):
+        TrackerSettings(n_particles=0)
+    with pytest.raises(InvalidParameter, match="ee_sigma"):
+        TrackerSettings(ee_sigma=float("nan"))
+
+
+def test_other_urdf_with_renamed_frames(tmp_path: Path) -> None:
+    """Any URDF: end-effector frames under other names, mapped in scene.json."""
+    text = DEFAULT_URDF.read_text()
+    for old, new in (('"head"', '"cranium_centre"'), ('"left_hand"', '"l_palm"'), ('"right_hand"', '"r_palm"')):
+        text = text.replace(old, new)
+    urdf = tmp_path / "renamed.urdf"
+    urdf.write_text(text)
+    clip = make_clip(tmp_path / "clip", SynthSettings(seconds=1.0, fps=15, width=240, height=180,
+                                                      motion="waving", urdf=str(urdf), video="png"),
+                     progress=False)
+    scene = json.loads((clip / "scene.json").read_text())
+    scene["end_effectors"] = {"head": "cranium_centre", "left_hand": "l_palm", "right_hand": "r_palm"}
+    (clip / "scene.json").write_text(json.dumps(scene))
+    summary = track_clip(clip, tmp_path / "out", settings=TrackerSettings(n_particles=8), progress=False)
+    assert summary.complete
+    m = evaluate(tmp_path / "out", clip).to_dict()
+    assert np.isfinite(m["mean_2d_error_px"]) and m["mean_2d_error_px"] < 15.0
