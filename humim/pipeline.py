@@ -175,7 +175,7 @@ def track_clip(
                 live.update(image, st.q, truth_q=truth_q)
             done += 1
             stage["output"] = stage.get("output", 0.0) + (time.perf_counter() - t_dec - st.seconds["total"])
-            if progress and (done % 10 == 0 or done == total):
+            if progress and done % 10 == 0 and done < total:
                 _progress(done, total, t0)
     except (HumimError, KeyboardInterrupt) as e:
         error = f"{type(e).__name__}: {e}"

@@ -234,7 +234,7 @@ class Skeleton:
             self._frame_ids.setdefault(f.name, i)
         self.frame_names: list[str] = list(self._frame_ids)
         ee = dict(end_effectors) if end_effectors is not None else {}
-        for role, fr in ee.items():
+        for fr in ee.values():
             self.frame_id(fr)
         self.end_effectors: dict[str, str] = ee
         if keypoints is None:
