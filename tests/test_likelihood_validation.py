@@ -168,3 +168,39 @@ def test_distorted_lens_clip(tmp_path: Path) -> None:
     Q[:, i] = grid
     err = math.degrees(grid[int(np.argmax(m.log_likelihood(frames[f], Q)))] - q[i])
     assert abs(err) <= SWEEP_MEDIAN_TOL
+
+
+#: Depth test: a hand moved this far along its camera ray (IK re-solving the arm, the hand's image
+#: position unchanged) must score below the truth in at least DEPTH_WIN_MIN of the cases. The
+#: only cue is the arm's foreshortening (tens of working-resolution pixels of silhouette). On this
+#: clip (36 cases) the capsule-only model with squared per-limb background fractions won 89 %;
+#: box outlines + the linear silhouette term win 100 %; 0.95 allows one loss in 36.
+DEPTH_OFFSET_M = 0.1
+DEPTH_WIN_MIN = 0.95
+
+
+def test_truth_beats_depth_errors_along_the_camera_ray(clip_data: dict) -> None:
+    from humim.ik import IKOptions, IKSolver, PositionGoal, PostureGoal
+
+    m = clip_data["model"]
+    sk = m.skeleton
+    cam = clip_data["clip"].camera
+    solver = IKSolver(sk, options=IKOptions(max_iterations=100))
+    roles = [sk.end_effectors[r] for r in ("head", "left_hand", "right_hand")]
+    wins, gaps = [], []
+    for f in FRAMES:
+        q = clip_data["q"][f]
+        g = sk.frame_positions(q, roles)
+        Q = [q]
+        for k in (1, 2):
+            ray = (g[k] - cam.center) / np.linalg.norm(g[k] - cam.center)
+            for s in (-1.0, 1.0):
+                t = g.copy()
+                t[k] = t[k] + s * DEPTH_OFFSET_M * ray
+                goals = [PositionGoal(fr, t[i]) for i, fr in enumerate(roles)] + [PostureGoal(q, 1e-3)]
+                Q.append(solver.solve(goals, q).q)
+        ll = m.log_likelihood(clip_data["frames"][f], np.array(Q))
+        wins.extend(ll[0] > ll[1:])
+        gaps.extend(ll[0] - ll[1:])
+    assert np.mean(wins) >= DEPTH_WIN_MIN, (np.mean(wins), np.round(gaps, 2))
+    assert np.median(gaps) > 0

@@ -8,6 +8,7 @@ its distance to the segment is below the radius), nearest hit wins.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -214,6 +215,57 @@ def test_nearer_limb_owns_overlap() -> None:
         assert (lab[both] == ref[both]).mean() > 0.85
 
 
+def raycast_box(camera: Camera, centre: np.ndarray, axes: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """(H, W) bool: pixels whose ray meets the box (slab method, independent of the projector)."""
+    H, W = camera.height, camera.width
+    vv, uu = np.mgrid[0:H, 0:W]
+    C, d = camera.ray(np.stack([uu.ravel(), vv.ravel()], 1).astype(float))
+    o = (C - centre) @ axes  # ray origin and direction in box coordinates
+    dd = d @ axes
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1 = (-half - o) / dd
+        t2 = (half - o) / dd
+    lo = np.nanmax(np.minimum(t1, t2), axis=1)
+    hi = np.nanmin(np.maximum(t1, t2), axis=1)
+    return ((lo <= hi) & (hi > 0)).reshape(H, W)
+
+
+@pytest.mark.parametrize("dist", [None, [-0.25, 0.08, 0.001, -0.001, 0.0]], ids=["pinhole", "distorted"])
+def test_box_outline_matches_exact_raycast(dist: list[float] | None) -> None:
+    """The hull of the projected corners is the box's silhouette (exact up to pixel quantisation and
+    the straight hull edges between distorted corners)."""
+    cam = make_camera(160, 120, dist)
+    proj = LimbProjector(cam)
+    rng = np.random.default_rng(14)
+    half = np.array([[0.1, 0.15, 0.19], [0.04, 0.015, 0.066]])  # a torso and a flat hand
+    for _ in range(4):
+        rot = [np.linalg.qr(rng.normal(size=(3, 3)))[0] for _ in range(2)]
+        axes = np.array([r * np.sign(np.linalg.det(r)) for r in rot])[None]
+        centre = np.array([[0.0, 0.0, 0.4], [0.1, 0.3, 0.6]])[None] + rng.normal(0, 0.05, (1, 2, 3))
+        uv, depth, valid = proj.box_outlines(centre, axes, half, rounding=0.0)
+        assert valid.all() and uv.shape[:2] == (1, 2) and 4 <= uv.shape[2] <= 8
+        for l in range(2):
+            c = np.zeros((cam.height, cam.width), np.uint8)
+            cv2.fillConvexPoly(c, proj.fixed_point(uv[0, l]), 1, cv2.LINE_8, proj.shift)
+            ref = raycast_box(cam, centre[0, l], axes[0, l], half[l])
+            iou = (c.astype(bool) & ref).sum() / (c.astype(bool) | ref).sum()
+            assert iou > LIMB_IOU_MIN, (l, iou)
+            assert c.sum() == pytest.approx(proj.expected_pixels(uv)[0, l], rel=0.2)
+    # the fully bevelled box lies between the box and its inscribed ellipsoid (every bevel plane is
+    # tangent to it): points of the ellipsoid project inside the outline, up to the 0.5 px inset
+    uv_r, _, _ = proj.box_outlines(centre, axes, half, rounding=1.0)
+    assert np.all(proj.polygon_area(uv_r) < proj.polygon_area(uv))
+    u = rng.normal(size=(400, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    for l in range(2):
+        pts = cam.project(centre[0, l] + (u * half[l]) @ axes[0, l].T)
+        poly = uv_r[0, l].astype(np.float32)
+        inside = [cv2.pointPolygonTest(poly, (float(x), float(y)), True) for x, y in pts]
+        assert min(inside) > -0.75, (l, min(inside))
+    with pytest.raises(InvalidParameter):
+        proj.box_outlines(centre, axes, half, rounding=1.5)
+
+
 def test_limb_behind_camera_is_invalid() -> None:
     cam = make_camera(160, 120)
     proj = LimbProjector(cam)
@@ -272,7 +324,8 @@ def test_log_likelihood_finite_for_any_pose_in_limits(scene: dict, skeleton: Ske
     p = m.params
     L = len(skeleton.limbs)
     # every distance is in [0, 1]: the energy is bounded
-    assert np.all(ll >= -(p.alpha_colour + p.alpha_texture + p.alpha_background) * L - p.alpha_missed - 1e-9)
+    bound = (p.alpha_colour + p.alpha_texture + p.alpha_background) * L + p.alpha_missed + p.alpha_silhouette
+    assert np.all(ll >= -p.scale * bound - 1e-9)
     assert np.all(ll <= 1e-12)
 
 
@@ -385,3 +438,55 @@ def test_no_background_disables_background_term(scene: dict, skeleton: Skeleton)
     t = m.terms(scene["img1"], np.vstack([scene["q0"], scene["q1"]]))
     np.testing.assert_array_equal(t["background"], 0.0)
     assert t["colour"][1] > t["colour"][0]  # img1 shows q1
+
+
+def test_silhouette_distance_is_one_minus_dice(scene: dict, skeleton: Skeleton) -> None:
+    """d_S from the per-limb counts equals 1 - Dice of the painted model silhouette and the mask."""
+    m = scene["model"]
+    rng = np.random.default_rng(15)
+    Q = np.vstack([scene["q1"], skeleton.clamp(scene["q1"] + rng.normal(0, 0.2, (3, skeleton.nq)))])
+    prepared = m.prepare(scene["img1"])
+    d = m.distances(prepared, Q)
+    uv, depth, valid, _, _ = m._outlines(Q)
+    labels = m.projector.paint(uv, depth, valid)
+    fg = prepared.foreground
+    for n in range(len(Q)):
+        body = labels[n] > 0
+        dice = 2 * (body & fg).sum() / (body.sum() + fg.sum())
+        assert d["silhouette"][n] == pytest.approx(1 - dice, abs=1e-12)
+    assert d["silhouette"][0] < d["silhouette"][1:].min()
+
+
+def test_depth_error_along_the_ray_is_penalised(scene: dict, skeleton: Skeleton) -> None:
+    """Monocular depth cue: the left hand moved 15 cm along its camera ray (IK keeps its image
+    position) changes the arm's foreshortening; the silhouette term must prefer the truth."""
+    from humim.ik import PositionGoal, PostureGoal, solve_ik
+
+    m = scene["model"]
+    q1 = scene["q1"]
+    frames = [skeleton.end_effectors[r] for r in ("head", "left_hand", "right_hand")]
+    g = skeleton.frame_positions(q1, frames)
+    ray = g[1] - scene["camera"].center
+    ray /= np.linalg.norm(ray)
+    Q = [q1]
+    for s in (-0.15, 0.15):
+        t = g.copy()
+        t[1] += s * ray
+        res = solve_ik(skeleton, [PositionGoal(f, t[k]) for k, f in enumerate(frames)] + [PostureGoal(q1, 1e-3)],
+                       q1)
+        # the image position of the hand hardly changes (< 1.5 px at 320 px): only the arm's shape does
+        moved = scene["camera"].project(skeleton.frame_positions(res.q, frames[1:2]))
+        assert np.linalg.norm(moved - scene["camera"].project(g[1:2])) < 1.5
+        Q.append(res.q)
+    d = m.distances(scene["img1"], np.array(Q))
+    assert d["silhouette"][0] < d["silhouette"][1:].min()
+    ll = m.log_likelihood(scene["img1"], np.array(Q))
+    assert ll[0] > ll[1:].max()
+
+
+def test_scale_multiplies_log_likelihood(scene: dict, skeleton: Skeleton) -> None:
+    m2 = ObservationModel(skeleton, scene["camera"], scene["ref"], scene["q0"], background=scene["bg"],
+                          params=replace(scene["model"].params, scale=0.5 * scene["model"].params.scale))
+    Q = np.vstack([scene["q0"], scene["q1"]])
+    np.testing.assert_allclose(m2.log_likelihood(scene["img1"], Q),
+                               0.5 * scene["model"].log_likelihood(scene["img1"], Q), rtol=1e-12)

@@ -1,20 +1,32 @@
 """The observation model p(I | pose) (Engell-Nørregård et al. 2009, Sec. 3.2; Hauberg et al. 2009).
 
-For a joint configuration q every limb l (a capsule of :attr:`Skeleton.limbs`) is projected into
-a region R_l of the image (with occlusion between limbs, :mod:`.projection`) at a *working
-resolution* (the image downscaled to ``params.work_width`` pixels wide; the cost does not grow
-with the video size). Then
+For a joint configuration q every limb l of :attr:`Skeleton.limbs` is projected into a region R_l
+of the image (with occlusion between limbs, :mod:`.projection`) at a *working resolution* (the
+image downscaled to ``params.work_width`` pixels wide; the cost does not grow with the video
+size). A limb's outline is its capsule's, except for ``shape == "box"`` limbs (torso, pelvis,
+hands of the default model), whose outline is the convex hull of their projected, slightly
+bevelled box corners (``params.box_outlines``, ``params.box_rounding``): the capsule of a box is
+too narrow across its wide side (uncovered torso sides) and too wide across its thin side (a
+flat hand seen edge-on), and both biased the background terms against the true pose. Then
 
-    -log p(I | q) = sum_l [ α_C d_C,l² + α_T d_T,l² + α_B d_B,l² ] + α_M d_M²        (Eqs. 8–9)
+    -log p(I | q) = k · ( sum_l [ α_C d_C,l² + α_T d_T,l² + α_B d_B,l² ] + α_M d_M² + α_S d_S )
+                                                                                 (Eqs. 8–9, + d_S)
 
 * d_C,l — EMD between the hue–saturation histogram of R_l and the limb's model histogram;
 * d_T,l — EMD between the gradient-orientation/magnitude histogram of R_l (orientation relative
   to the limb's projected axis) and its model;
   (both: sliced EMD over the polar grids of :mod:`.features`, in [0, 1]; see :mod:`.emd`);
 * d_B,l — fraction of R_l's pixels that the foreground mask calls background (per limb);
-* d_M — whole body: fraction of the foreground mask that no limb covers (catches limbs drawn
-  inside the body while the real arm is elsewhere; an extension of the per-limb silhouette term,
-  weighted separately).
+* d_M — whole body: fraction of the foreground mask that no limb covers;
+* d_S — whole-body silhouette mismatch, 1 - Dice(model silhouette, foreground mask) =
+  (model pixels on background + foreground pixels no limb covers) / (model pixels + foreground
+  pixels), used *linearly*: every mismatched pixel costs the same wherever it is. This is the
+  term that sees monocular depth: a hand moved along its camera ray (IK re-solving the arm)
+  keeps its image position but changes the arm's foreshortening and the elbow's image position,
+  i.e. some tens of pixels of a limb silhouette. The squared per-limb fractions d_B,l² and d_M²
+  are nearly flat near their minimum (a 20-pixel error in a 1000-pixel body moves d_M² by ~1e-3),
+  so on their own they barely penalise a too-short or too-long forearm.
+* k = ``params.scale``, an inverse temperature (see Scale below).
 
 Occlusion and the image border: with ``v_l`` = visible pixels / projected area (in [0, 1]) and
 ``o_l`` = fraction of the outline outside the image,
@@ -25,16 +37,32 @@ Occlusion and the image border: with ``v_l`` = visible pixels / projected area (
 so a limb outside the image costs the maximum distance 1 (penalised, never an error), and the
 occluded part of a limb costs d_occ: by default the mean distance of the configuration's visible
 limbs (weighted by visible pixels), so hiding a limb behind the body is neither rewarded nor
-penalised by the appearance terms (the missed-foreground term still sees it); a configuration
+penalised by the appearance terms (the silhouette term still sees it); a configuration
 with no visible limb gets d_occ = 1. All distances lie in [0, 1], so the energy is finite for
 every pose.
 
 Model histograms are learned from a reference image (usually the first frame) at the initial
 pose; :meth:`ObservationModel.update_model` blends in new observations slowly.
 
-Scale: the α's set how peaked p(I | q) is. With the defaults, moving all 24 joints of the default
-model by ±5° lowers log p by ~35 on the synthetic clips (±15°: ~85, ±30°: ~100); a particle filter
-with few particles may prefer all α's scaled down together (the ranking does not change).
+Weights (defaults, measured with ``benchmarks/likelihood_tracking.py`` on 8 synthetic motions):
+the silhouette carries the geometry (α_S = 300), the appearance terms are kept but lowered
+(α_C = 100, α_T = 20; per-limb histograms of limbs a few pixels wide at the working resolution
+drift with foreshortening and shading, ±0.5–1 nat of noise that used to swamp the depth cue),
+α_B = 1, α_M = 0 (subsumed by d_S). With these, the true pose out-scores a hand moved 10 cm along
+its camera ray in ~99 % of frames (was ~86 %) and 20 cm in 100 % (was ~97 %), and out-scores the
+end-effector tracker's estimate in 100 % of frames (was ~94 %; 56–73 % on elbow/shoulder flexion
+and abduction).
+
+Scale: k sets how peaked p(I | q) is without changing the ranking. At the default k = 1 a hand
+10 cm off in depth costs ~5 nats, 20 cm ~13 nats, 5 cm sideways ~11 nats, and moving all 24
+joints of the default model by ±5° ~74 nats (±15°: ~140, ±30°: ~165); a 25-particle end-effector
+filter then has a median ESS of ~1.8 (the previous model: ~2.5). k = 0.25 keeps more diversity
+(ESS ~5.6; k = 0.1: ~10) but did not track better with the end-effector tracker's default
+proposal (mean 3-D error over 4 clips x 6 seeds: 206 mm at k = 0.25, 191 mm at k = 1, 205 mm for
+the previous model), whose failures are in its search (depth drift the particles never explore),
+not in the scorer: the truth out-scores every particle in every frame. Lower k (or a tracker's
+``likelihood_scale``, which multiplies it) when the proposal explores more (more particles,
+larger depth noise, annealing).
 
 Cost: :meth:`ObservationModel.prepare` does all per-pixel work once per frame (downscale, HSV,
 gradients, foreground mask) and stores one integer bin code per pixel and feature. Scoring a
@@ -53,6 +81,7 @@ from typing import Any, Literal
 
 import cv2
 import numpy as np
+import pinocchio as pin
 
 from ..camera import Camera
 from ..exceptions import InvalidParameter, ShapeError
@@ -60,7 +89,7 @@ from ..skeleton import Skeleton
 from .background import foreground_mask
 from .emd import SlicedEMD, emd_exact, polar_marginal_emd
 from .features import COLOUR_GRID, TEXTURE_GRID, PolarGrid, colour_codes, rotate_sectors, texture_codes
-from .projection import LimbProjector
+from .projection import LimbProjector, pad_polygons
 
 TERMS = ("colour", "texture", "background")
 
@@ -74,6 +103,18 @@ class LikelihoodParams:
         alpha_texture: α_T, weight of d_T² per limb [nats].
         alpha_background: α_B, weight of d_B² per limb [nats].
         alpha_missed: α_M, weight of the whole-body missed-foreground term d_M² [nats].
+        alpha_silhouette: α_S, weight of the whole-body silhouette mismatch d_S (linear, not
+            squared) [nats]: d_S = (model pixels on background + foreground pixels no limb
+            covers) / (model pixels + foreground pixels) = 1 - Dice(model silhouette, mask). Every
+            mismatched pixel costs the same, so a too-short (foreshortened) or too-long projected
+            limb is penalised in proportion to the pixels it gets wrong, whatever the limb's size.
+        scale: overall factor on log p (an inverse temperature) [1]: the α's fix the ranking of
+            poses, ``scale`` how peaked p is, i.e. how much diversity a particle filter keeps.
+            Recommended: 1 (default) for the end-effector tracker with its default proposal and
+            25 particles (median ESS ~1.8); 0.25 keeps ESS ~5-6 of 25, 0.1 ~10 (module docstring).
+        box_outlines: project ``shape == "box"`` limbs as the hull of their (bevelled) box corners
+            (:meth:`LimbProjector.box_outlines`) instead of their capsule approximation.
+        box_rounding: corner bevel of box outlines in [0, 1] (0 = sharp box; 1 = octagonal section).
         work_width: working image width [px]; the input is area-downscaled to it (never upscaled).
         occluded_distance: distance d_occ in [0, 1] given to the occluded part of a limb (colour,
             texture); None (default): the mean observed distance of the configuration's visible
@@ -98,10 +139,14 @@ class LikelihoodParams:
         colour_grid, texture_grid: the polar histogram grids.
     """
 
-    alpha_colour: float = 300.0
-    alpha_texture: float = 60.0
-    alpha_background: float = 5.0
-    alpha_missed: float = 10.0
+    alpha_colour: float = 100.0
+    alpha_texture: float = 20.0
+    alpha_background: float = 1.0
+    alpha_missed: float = 0.0
+    alpha_silhouette: float = 300.0
+    scale: float = 1.0
+    box_outlines: bool = True
+    box_rounding: float = 0.5
     work_width: int = 160
     occluded_distance: float | None = None
     fg_threshold: float = 25.0
@@ -119,14 +164,16 @@ class LikelihoodParams:
     texture_grid: PolarGrid = field(default=TEXTURE_GRID)
 
     def __post_init__(self) -> None:
-        for name in ("alpha_colour", "alpha_texture", "alpha_background", "alpha_missed", "fg_threshold",
-                     "dark_value"):
+        for name in ("alpha_colour", "alpha_texture", "alpha_background", "alpha_missed", "alpha_silhouette",
+                     "scale", "fg_threshold", "dark_value"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise InvalidParameter(f"LikelihoodParams.{name} must be finite and >= 0, got {v!r}")
         if self.occluded_distance is not None and not 0 <= self.occluded_distance <= 1:
             raise InvalidParameter(f"LikelihoodParams.occluded_distance must be in [0, 1], "
                                    f"got {self.occluded_distance}")
+        if not 0.0 <= self.box_rounding <= 1.0:
+            raise InvalidParameter(f"LikelihoodParams.box_rounding must be in [0, 1], got {self.box_rounding}")
         if self.texture_scale <= 0:
             raise InvalidParameter(f"LikelihoodParams.texture_scale must be > 0, got {self.texture_scale}")
         for name in ("work_width", "n_directions", "chunk"):
@@ -211,12 +258,68 @@ class ObservationModel:
         self._sliced_c = SlicedEMD(params.colour_grid.centres, params.n_directions)
         self._sliced_t = SlicedEMD(params.texture_grid.centres, params.n_directions)
         self._bg_small = None if background is None else self._downscale(background, "background")
+        self._init_geometry()
         self.timings: dict[str, float] = {}
         ref = self.prepare(reference_image)
         q0 = self.skeleton.check_q(reference_q, "reference_q")
         obs = self._observe(ref, q0[None])
         self.model_colour, self.model_texture, self.limb_has_model = self._model_from(obs)
         self.timings.clear()
+
+    def _init_geometry(self) -> None:
+        sk = self.skeleton
+        limbs = sk.limbs
+        fids = np.array([sk.frame_id(lb.frame) for lb in limbs], dtype=int)
+        uniq, inv = np.unique(fids, return_inverse=True)
+        self._fids = [int(u) for u in uniq]
+        self._limb_frame = inv
+        self._start = np.array([lb.start for lb in limbs], dtype=float).reshape(-1, 3)
+        self._end = np.array([lb.end for lb in limbs], dtype=float).reshape(-1, 3)
+        self._radii = np.array([lb.radius for lb in limbs], dtype=float)
+        box = [i for i, lb in enumerate(limbs) if self.params.box_outlines and lb.shape == "box"
+               and len(lb.size) == 3 and min(lb.size) > 0]
+        self._box = np.array(box, dtype=int)
+        self._box_c = np.array([limbs[i].T_frame_shape[:3, 3] for i in box]).reshape(-1, 3)
+        self._box_R = np.array([limbs[i].T_frame_shape[:3, :3] for i in box]).reshape(-1, 3, 3)
+        self._box_half = 0.5 * np.array([limbs[i].size for i in box], dtype=float).reshape(-1, 3)
+
+    def _outlines(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Batch kinematics and limb outlines: uv (N, L, P, 2), depth, valid, axis angle (N, L),
+        seconds spent in kinematics."""
+        t0 = time.perf_counter()
+        sk = self.skeleton
+        N, F = len(Q), len(self._fids)
+        R = np.empty((N, F, 3, 3))
+        t = np.empty((N, F, 3))
+        model, data = sk.model, sk.data
+        fk = pin.framesForwardKinematics
+        for n in range(N):
+            fk(model, data, sk.to_pinocchio(Q[n]))
+            om = data.oMf
+            for k, f in enumerate(self._fids):
+                R[n, k] = om[f].rotation
+                t[n, k] = om[f].translation
+        Rl, tl = R[:, self._limb_frame], t[:, self._limb_frame]
+        A = np.einsum("nlij,lj->nli", Rl, self._start) + tl
+        B = np.einsum("nlij,lj->nli", Rl, self._end) + tl
+        t_kin = time.perf_counter() - t0
+        proj = self.projector
+        uv, depth, valid = proj.project(A, B, self._radii)
+        if len(self._box):
+            bi = self._box
+            Rb, tb = Rl[:, bi], tl[:, bi]
+            Cb = np.einsum("nlij,lj->nli", Rb, self._box_c) + tb
+            Axb = np.einsum("nlij,ljk->nlik", Rb, self._box_R)
+            uvb, db, vb = proj.box_outlines(Cb, Axb, self._box_half, rounding=self.params.box_rounding,
+                                            n_points=proj.n_points)
+            uv = pad_polygons(uv, uvb.shape[2]).copy()
+            uv[:, bi] = uvb
+            depth[:, bi] = db
+            valid[:, bi] = vb
+        cam = self.work_camera
+        d = cam.project(B) - cam.project(A)
+        axis = np.arctan2(d[..., 1], d[..., 0])
+        return uv, depth, valid, axis, t_kin
 
     # ------------------------------------------------------------------ construction from a clip
     @classmethod
@@ -305,12 +408,12 @@ class ObservationModel:
             t0 = time.perf_counter()
             Qc = Q[s:s + chunk]
             n = len(Qc)
-            A, B, radii = self.skeleton.limb_segments_batch(Qc)
-            t0 = self._tick("kinematics", t0)
-            uv, depth, valid = self.projector.project(A, B, radii)
+            uv, depth, valid, axis_c, t_kin = self._outlines(Qc)
+            self.timings["kinematics"] = self.timings.get("kinematics", 0.0) + t_kin
+            t0 += t_kin
             area[s:s + n] = np.where(valid, self.projector.expected_pixels(uv), 0.0)
             outside[s:s + n] = self.projector.outside_fraction(uv, valid)
-            axis[s:s + n] = self.projector.axis_angle(uv)
+            axis[s:s + n] = axis_c
             # paint only the bounding box of this chunk's outlines (within the image)
             if valid.any():
                 pts = uv[valid]
@@ -376,7 +479,8 @@ class ObservationModel:
         """Per-limb distances in [0, 1] of configurations Q (N, nq) (or (nq,)).
 
         Returns dict: "colour", "texture", "background" (N, L) (after the occlusion / border mixing
-        of the module docstring), "missed" (N,), and the raw "visible" v_l, "outside" o_l (N, L).
+        of the module docstring), "missed" d_M (N,), "silhouette" d_S (N,), and the raw "visible"
+        v_l, "outside" o_l (N, L).
         """
         frame = self.prepare(image)
         Q = self._check_Q(Q)
@@ -406,22 +510,29 @@ class ObservationModel:
             out["background"] = o + (1 - o) * vis * d_b
             nf = frame.n_foreground
             out["missed"] = np.clip((nf - obs.fg.sum(axis=1)) / max(nf, 1), 0.0, 1.0)
+            fg_in = obs.fg.sum(axis=1)
+            model_px = n.sum(axis=1)
+            out["silhouette"] = np.clip((model_px - fg_in + nf - fg_in) / np.maximum(model_px + nf, 1.0),
+                                        0.0, 1.0)
         else:
             out["background"] = np.zeros_like(dc)
             out["missed"] = np.zeros(len(Q))
+            out["silhouette"] = np.zeros(len(Q))
         self._tick("distances", t0)
         return out
 
     def terms(self, image: np.ndarray | PreparedFrame, Q: np.ndarray) -> dict[str, np.ndarray]:
-        """Each term's log-likelihood contribution (N,): "colour" = -α_C Σ_l d_C², "texture",
-        "background" = -(α_B Σ_l d_B² + α_M d_M²). Their sum is :meth:`log_likelihood`."""
+        """Each term's log-likelihood contribution (N,): "colour" = -k α_C Σ_l d_C², "texture",
+        "background" = -k (α_B Σ_l d_B² + α_M d_M² + α_S d_S) (k = ``params.scale``). Their sum is
+        :meth:`log_likelihood`."""
         d = self.distances(image, Q)
         p = self.params
+        k = p.scale
         return {
-            "colour": -p.alpha_colour * np.sum(d["colour"] ** 2, axis=1),
-            "texture": -p.alpha_texture * np.sum(d["texture"] ** 2, axis=1),
-            "background": -(p.alpha_background * np.sum(d["background"] ** 2, axis=1)
-                            + p.alpha_missed * d["missed"] ** 2),
+            "colour": -k * p.alpha_colour * np.sum(d["colour"] ** 2, axis=1),
+            "texture": -k * p.alpha_texture * np.sum(d["texture"] ** 2, axis=1),
+            "background": -k * (p.alpha_background * np.sum(d["background"] ** 2, axis=1)
+                                + p.alpha_missed * d["missed"] ** 2 + p.alpha_silhouette * d["silhouette"]),
         }
 
     def log_likelihood(self, image: np.ndarray | PreparedFrame, Q: np.ndarray) -> np.ndarray:

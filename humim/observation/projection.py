@@ -7,6 +7,15 @@ lying in the plane through the end point perpendicular to the viewing ray (the s
 sphere of radius r seen from the camera, to first order in r / distance). The points are projected
 with :meth:`Camera.project`, so lens distortion bends the outline as it bends the limb.
 
+Box limbs (``Limb.shape == "box"``, e.g. a torso, pelvis or hand given as a URDF box): the capsule
+approximation of a box is wrong both ways (too narrow across its widest side, too wide across its
+thinnest, e.g. a flat hand seen edge-on), so :meth:`LimbProjector.box_outlines` projects the
+box's corner points instead and fills their convex hull (``cv2.convexHull``, padded to a fixed
+vertex count by repeating the last vertex). With ``rounding`` r in (0, 1] each corner is cut:
+the points are the permutations of (±h_x, ±λ h_y, ±λ h_z) with λ = 1 - r (1 - tan 22.5°),
+whose hull is a box with bevelled edges (r = 1: an octagonal section, between the box and its
+inscribed ellipsoid), for bodies that a box only bounds.
+
 Occlusion: each configuration's limbs are painted far to near (by the depth of the capsule's
 mid point) into a label image (0 = no limb, l + 1 = limb l), so nearer limbs own their pixels.
 Painting uses ``cv2.fillConvexPoly`` with sub-pixel vertices (``shift`` fractional bits).
@@ -21,6 +30,32 @@ import numpy as np
 
 from ..camera import Camera
 from ..exceptions import InvalidParameter, ShapeError
+
+
+def box_points(rounding: float = 0.0) -> np.ndarray:
+    """Unit corner points (K, 3) of a box with half sizes 1 (8 corners), or of a bevelled box
+    (24 points: the permutations of (±1, ±λ, ±λ), λ = 1 - rounding (1 - tan 22.5°))."""
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)
+    if rounding <= 0:
+        return corners
+    lam = 1.0 - rounding * (1.0 - math.tan(math.pi / 8))
+    pts = []
+    for k in range(3):
+        c = corners * lam
+        c[:, k] = corners[:, k]
+        pts.append(c)
+    return np.concatenate(pts)
+
+
+def pad_polygons(uv: np.ndarray, n_points: int) -> np.ndarray:
+    """Polygons (..., P, 2) padded to (..., n_points, 2) by repeating their last vertex."""
+    P = uv.shape[-2]
+    if n_points < P:
+        raise InvalidParameter(f"cannot pad {P}-vertex polygons to {n_points}")
+    if n_points == P:
+        return uv
+    tail = np.repeat(uv[..., -1:, :], n_points - P, axis=-2)
+    return np.concatenate([uv, tail], axis=-2)
 
 
 class LimbProjector:
@@ -108,6 +143,49 @@ class LimbProjector:
         mid = 0.5 * (np.asarray(A, dtype=float) + np.asarray(B, dtype=float))
         return uv, self.camera.depth(mid), valid
 
+    def box_outlines(self, centre: np.ndarray, axes: np.ndarray, half: np.ndarray, *,
+                     rounding: float = 0.0, n_points: int | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Image outlines of boxes: the convex hull of their projected (bevelled) corner points.
+
+        Args:
+            centre: (N, L, 3) world box centres [m]; axes: (N, L, 3, 3) world directions of the
+                box edges (columns); half: (L, 3) half edge lengths [m].
+            rounding: corner cut in [0, 1] (module docstring); 0 = the exact box.
+            n_points: at least this many vertices per returned polygon (default: as many as the
+                largest hull of the batch); hulls with fewer vertices repeat their last one.
+
+        Returns uv (N, L, P, 2) ordered convex polygons [px], depth (N, L) of the centres [m],
+        valid (N, L) (every corner point deeper than ``near``). The half sizes are reduced by
+        ``inset`` pixels at the centre's depth, as for capsules.
+        """
+        C = np.asarray(centre, dtype=float)
+        Ax = np.asarray(axes, dtype=float)
+        h = np.asarray(half, dtype=float)
+        if C.ndim != 3 or Ax.shape != C.shape + (3,) or h.shape != (C.shape[1], 3):
+            raise ShapeError(f"box centre (N, L, 3), axes (N, L, 3, 3), half (L, 3) expected, got "
+                             f"{C.shape}, {Ax.shape}, {h.shape}")
+        if not 0.0 <= rounding <= 1.0:
+            raise InvalidParameter(f"box rounding must be in [0, 1], got {rounding}")
+        S = box_points(rounding)
+        depth = self.camera.depth(C)
+        hh = h[None] - (self.inset * np.maximum(depth, 0.0) / self._f)[..., None]
+        hh = np.maximum(hh, 0.0)
+        pts = C[:, :, None, :] + np.einsum("nlij,nlkj->nlki", Ax, S[None, None] * hh[:, :, None, :])
+        uv, z = self.camera.project_with_depth(pts)
+        valid = np.all(z > self.near, axis=-1)
+        uv = np.clip(uv, -self._lim, self._lim)
+        hull = cv2.convexHull
+        hulls = [hull(v, clockwise=False)[:, 0] for v in uv.reshape(-1, len(S), 2).astype(np.float32)]
+        P = max(max((len(v) for v in hulls), default=1), 0 if n_points is None else int(n_points))
+        res = np.empty((len(hulls), P, 2))
+        for i, v in enumerate(hulls):
+            m = len(v)
+            res[i, :m] = v
+            res[i, m:] = v[-1]
+        out = res.reshape(uv.shape[:2] + (P, 2))
+        return out, depth, valid
+
     def polygon_area(self, uv: np.ndarray) -> np.ndarray:
         """(N, L) area [px²] of polygons (N, L, P, 2) (shoelace formula, absolute value).
 
@@ -117,7 +195,8 @@ class LimbProjector:
         return 0.5 * np.abs(np.sum(x * np.roll(y, -1, axis=-1) - np.roll(x, -1, axis=-1) * y, axis=-1))
 
     def axis_angle(self, uv: np.ndarray) -> np.ndarray:
-        """(N, L) image angle [rad] of each limb's projected axis (from its A end to its B end)."""
+        """(N, L) image angle [rad] of each limb's projected axis (from its A end to its B end), for
+        the capsule outlines of :meth:`project` (the likelihood projects A and B instead)."""
         # the mean of each half circle lies on the axis beyond its end point
         d = uv[..., :self.n_arc, :].mean(axis=-2) - uv[..., self.n_arc:, :].mean(axis=-2)
         return np.arctan2(d[..., 1], d[..., 0])
