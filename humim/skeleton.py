@@ -559,19 +559,32 @@ class Skeleton:
             E = np.array([lb.end for lb in self.limbs]).reshape(-1, 3)
             self._limb_cache = (uniq, inv, S, E, np.array([lb.radius for lb in self.limbs]))
         uniq, inv, S, E, radii = self._limb_cache
-        N = Q.shape[0]
-        R = np.empty((N, len(uniq), 3, 3))
-        t = np.empty((N, len(uniq), 3))
-        for n in range(N):
-            pin.framesForwardKinematics(self.model, self.data, self.to_pinocchio(Q[n]))
-            om = self.data.oMf
-            for k, f in enumerate(uniq):
-                R[n, k] = om[f].rotation
-                t[n, k] = om[f].translation
+        R, t = self.frame_placements_batch(Q, uniq)
         Rl, tl = R[:, inv], t[:, inv]
         A = np.einsum("nlij,lj->nli", Rl, S) + tl
         B = np.einsum("nlij,lj->nli", Rl, E) + tl
         return A, B, radii
+
+    def frame_placements_batch(self, Q: np.ndarray, frame_ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Rotations (N, F, 3, 3) and translations (N, F, 3) of frames (ids) for configurations (N, nq).
+
+        The batch forward kinematics of the likelihood and of :meth:`limb_segments_batch`; Q is not
+        validated (hot path).
+        """
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        ids = [int(f) for f in frame_ids]
+        N = Q.shape[0]
+        R = np.empty((N, len(ids), 3, 3))
+        t = np.empty((N, len(ids), 3))
+        model, data, fk = self.model, self.data, pin.framesForwardKinematics
+        for n in range(N):
+            fk(model, data, self.to_pinocchio(Q[n]))
+            om = data.oMf
+            for k, f in enumerate(ids):
+                M = om[f]
+                R[n, k] = M.rotation
+                t[n, k] = M.translation
+        return R, t
 
     @property
     def up(self) -> np.ndarray:

@@ -60,6 +60,10 @@ class TrackerSettings:
         posture_weight: IK pull toward each particle's previous joint vector (end-effector tracker)
             [1/rad^2, relative to position goals of weight 1 per m^2].
         rest_weight: IK pull toward the rest pose (a weak prior against implausible drift).
+        ee_joint_sigma: end-effector tracker: noise [rad] added to each particle's previous joint vector
+            before its IK solve (warm start and posture reference), so that the joints the
+            end-effector goals leave free (the elbow's swivel about the shoulder-hand axis, the trunk
+            versus neck split) are explored too.
         depth_weight: IK goal weight along the camera's optical axis (1 = isotropic; < 1 = the
             paper's depth weighting).
         estimate: "mean" (weighted mean of the joint vectors) or "map" (maximum-weight particle).
@@ -81,6 +85,7 @@ class TrackerSettings:
     velocity_damping: float = 0.6
     posture_weight: float = 1e-2
     rest_weight: float = 0.0
+    ee_joint_sigma: float = 0.0
     layers: int = 1
     layer_decay: float = 0.5
     likelihood_scale: float = 1.0
@@ -93,7 +98,8 @@ class TrackerSettings:
     def __post_init__(self) -> None:
         if int(self.n_particles) < 1:
             raise InvalidParameter(f"n_particles must be >= 1, got {self.n_particles}")
-        for name in ("joint_sigma", "ee_sigma", "ee_depth_sigma", "posture_weight", "rest_weight", "depth_weight"):
+        for name in ("joint_sigma", "ee_sigma", "ee_depth_sigma", "posture_weight", "rest_weight", "depth_weight",
+                     "ee_joint_sigma"):
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise InvalidParameter(f"tracker setting {name!r} must be finite and >= 0, got {v}")
@@ -253,6 +259,13 @@ class EndEffectorTracker(_Tracker):
         self.ik_iterations = 0
         self.ik_calls = 0
 
+    def _jitter_joints(self, rng: np.random.Generator, Q: np.ndarray, scale: float) -> np.ndarray:
+        """Previous joint vectors (N, nq) plus ``ee_joint_sigma * scale`` noise, within limits."""
+        sigma = self.settings.ee_joint_sigma * scale
+        if sigma <= 0:
+            return Q
+        return self.skeleton.clamp(Q + sigma * rng.standard_normal(Q.shape))
+
     def _to_state(self, p_world: np.ndarray) -> np.ndarray:
         """(E, 3) world positions -> (3E,) camera-frame state."""
         return self.camera.to_camera(p_world).ravel()
@@ -277,7 +290,7 @@ class EndEffectorTracker(_Tracker):
         """Eq. 7 in end-effector space, then IK per particle from its own joint vector."""
         S = particles.state
         proposal = self.motion.sample(rng, S, particles.aux["prev"])
-        Qp = particles.aux["q"]
+        Qp = self._jitter_joints(rng, particles.aux["q"], 1.0)
         Qn = np.empty_like(Qp)
         Sn = np.empty_like(proposal)
         for i in range(len(S)):
@@ -287,7 +300,7 @@ class EndEffectorTracker(_Tracker):
     def _jitter(self, rng: np.random.Generator, particles: Particles, scale: float) -> dict[str, np.ndarray]:
         S = particles.state
         noisy = S + scale * self.motion.sigma * rng.standard_normal(S.shape)
-        Qp = particles.aux["q"]
+        Qp = self._jitter_joints(rng, particles.aux["q"], scale)
         Qn = np.empty_like(Qp)
         Sn = np.empty_like(noisy)
         for i in range(len(S)):

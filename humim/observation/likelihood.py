@@ -81,7 +81,6 @@ from typing import Any, Literal
 
 import cv2
 import numpy as np
-import pinocchio as pin
 
 from ..camera import Camera
 from ..exceptions import InvalidParameter, ShapeError
@@ -287,18 +286,7 @@ class ObservationModel:
         """Batch kinematics and limb outlines: uv (N, L, P, 2), depth, valid, axis angle (N, L),
         seconds spent in kinematics."""
         t0 = time.perf_counter()
-        sk = self.skeleton
-        N, F = len(Q), len(self._fids)
-        R = np.empty((N, F, 3, 3))
-        t = np.empty((N, F, 3))
-        model, data = sk.model, sk.data
-        fk = pin.framesForwardKinematics
-        for n in range(N):
-            fk(model, data, sk.to_pinocchio(Q[n]))
-            om = data.oMf
-            for k, f in enumerate(self._fids):
-                R[n, k] = om[f].rotation
-                t[n, k] = om[f].translation
+        R, t = self.skeleton.frame_placements_batch(Q, self._fids)
         Rl, tl = R[:, self._limb_frame], t[:, self._limb_frame]
         A = np.einsum("nlij,lj->nli", Rl, self._start) + tl
         B = np.einsum("nlij,lj->nli", Rl, self._end) + tl
