@@ -186,3 +186,17 @@ def test_other_urdf_with_renamed_frames(tmp_path: Path) -> None:
     assert summary.complete
     m = evaluate(tmp_path / "out", clip).to_dict()
     assert np.isfinite(m["mean_2d_error_px"]) and m["mean_2d_error_px"] < 15.0
+
+
+def test_search_options_deterministic_and_within_limits(clip: Path, tmp_path: Path) -> None:
+    """Annealing layers, joint noise before IK, depth weighting and a likelihood temperature together."""
+    s = TrackerSettings(n_particles=8, seed=2, layers=2, ee_joint_sigma=0.03, depth_weight=0.2,
+                        likelihood_scale=0.5, estimate="map")
+    track_clip(clip, tmp_path / "a", settings=s, max_frames=8, progress=False)
+    track_clip(clip, tmp_path / "b", settings=s, max_frames=8, progress=False)
+    a, b = read_poses(tmp_path / "a"), read_poses(tmp_path / "b")
+    np.testing.assert_array_equal(a.q, b.q)
+    sk = load_clip(clip).skeleton()
+    assert np.all(a.q >= sk.lower - 1e-9) and np.all(a.q <= sk.upper + 1e-9)
+    with pytest.raises(InvalidParameter, match="layers"):
+        TrackerSettings(layers=0)
