@@ -6,7 +6,8 @@ particle counts, evaluates each run against the clip's ground truth and prints: 
 over head, hands and elbows (mm), mean 2-D error (px), fraction of frames tracked, seconds per
 frame (whole pipeline) — medians over seeds — and the speed-up of EE-25 over FP-5000 and over the
 cheapest FP configuration that matches its accuracy, all measured in this one run. Long
-configurations run on the first ``--fp-frames`` frames only; the table says so.
+configurations run on the first ``--fp-frames`` frames only; every configuration runs on those
+frames too, so that the comparison (and the plot) is on the same frames; the table says which.
 """
 
 from __future__ import annotations
@@ -63,24 +64,37 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ee", type=_parse_counts, default=[10, 25, 50, 100], help="EE particle counts")
     p.add_argument("--fp", type=_parse_counts, default=[100, 500, 1000, 5000], help="FP particle counts")
     p.add_argument("--fp-frames", type=int, default=60,
-                   help="FP configurations with >= --long particles run on the first N frames only")
-    p.add_argument("--long", type=int, default=1000, help="particle count from which a FP run is 'long'")
+                   help="every configuration runs on the first N frames (the same-frames comparison)")
+    p.add_argument("--long", type=int, default=1000,
+                   help="FP configurations with at least this many particles run on the first part only")
     p.add_argument("--depth-weight", type=float, default=None,
                    help="also run EE-25 with this depth weight (the paper's proposed improvement)")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "tracking.json")
     p.add_argument("--plot", type=Path, default=ROOT / "docs" / "tracking.png")
+    p.add_argument("--from-json", type=Path, default=None,
+                   help="do not track: summarise the runs of an earlier --out file again")
     a = p.parse_args(argv)
+    if a.from_json is not None:
+        rows = json.loads(a.from_json.read_text())["runs"]
+    else:
+        rows = _run_all(a)
+    return _summarise(a, rows)
 
+
+def _run_all(a: argparse.Namespace) -> list[dict]:
+    """Track every configuration for every seed; returns one row per run."""
     with tempfile.TemporaryDirectory(prefix="humim-bench-") as tmp:
         work = Path(tmp)
         clip = a.clip
         if clip is None:
             clip = make_clip(work / "clip", SynthSettings(seconds=a.seconds), progress=False)
         rows: list[dict] = []
-        configs = [("end-effector", n, None) for n in a.ee]
-        configs += [("full-pose", n, a.fp_frames if n >= a.long else None) for n in a.fp]
-        # EE-25 also on the short part, so the long FP runs have a same-frames comparison
-        configs.append(("end-effector", 25, a.fp_frames))
+        # every configuration on the first part (the same frames for all: the fair comparison, and the
+        # plot), and those below --long particles also on the whole clip
+        configs = [("end-effector", n, a.fp_frames) for n in a.ee]
+        configs += [("full-pose", n, a.fp_frames) for n in a.fp]
+        configs += [("end-effector", n, None) for n in a.ee]
+        configs += [("full-pose", n, None) for n in a.fp if n < a.long]
         for kind, n, frames in configs:
             for seed in range(a.seeds):
                 r = run_config(clip, kind, n, seed, frames, work)
@@ -94,7 +108,11 @@ def main(argv: list[str] | None = None) -> int:
                 r = run_config(clip, "end-effector", 25, seed, None, work, depth_weight=a.depth_weight)
                 r["part"] = False
                 rows.append(r)
+    return rows
 
+
+def _summarise(a: argparse.Namespace, rows: list[dict]) -> int:
+    """Print the table and verdict, write the JSON and the plot."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         groups.setdefault((r["tracker"], r["particles"], r["part"], r["depth_weight"]), []).append(r)
@@ -118,22 +136,30 @@ def main(argv: list[str] | None = None) -> int:
         return next((t for t in table if t["tracker"] == kind and t["particles"] == n
                      and t["part_of_clip"] == part and t["depth_weight"] == 1.0), None)
 
-    verdict = {}
+    verdict: dict = {}
     ee_part = find("end-effector", 25, True)
+    ee_whole = find("end-effector", 25, False)
     fp_big = find("full-pose", max(a.fp), max(a.fp) >= a.long)
     if ee_part and fp_big:
         verdict["speedup_ee25_over_fp_max"] = fp_big["seconds_per_frame"] / ee_part["seconds_per_frame"]
-        verdict["ee25_error_mm"] = ee_part["error_mm"]
-        verdict[f"fp{max(a.fp)}_error_mm"] = fp_big["error_mm"]
-        matched = [t for t in table if t["tracker"] == "full-pose" and t["part_of_clip"] == (t["particles"] >= a.long)
-                   and t["error_mm"] <= ee_part["error_mm"]]
-        if matched:
-            cheapest = min(matched, key=lambda t: t["seconds_per_frame"])
-            verdict["cheapest_fp_matching_ee25"] = cheapest["particles"]
-            verdict["speedup_at_matched_accuracy"] = cheapest["seconds_per_frame"] / ee_part["seconds_per_frame"]
-        else:
-            verdict["cheapest_fp_matching_ee25"] = None
-            verdict["note"] = "no full-pose configuration matched EE-25's accuracy"
+        verdict["ee25_error_mm_first_part"] = ee_part["error_mm"]
+        verdict[f"fp{max(a.fp)}_error_mm_first_part"] = fp_big["error_mm"]
+    # matched accuracy: the cheapest FP configuration at least as accurate as EE-25 on the same frames
+    for label, ee, part in (("first_part", ee_part, True), ("whole_clip", ee_whole, False)):
+        if ee is None:
+            continue
+        fps = [t for t in table if t["tracker"] == "full-pose" and t["depth_weight"] == 1.0
+               and t["part_of_clip"] == part]
+        better = [t for t in fps if t["error_mm"] <= ee["error_mm"]]
+        if better:
+            cheapest = min(better, key=lambda t: t["seconds_per_frame"])
+            verdict[f"{label}_cheapest_fp_as_accurate_as_ee25"] = cheapest["particles"]
+            verdict[f"{label}_speedup_at_matched_accuracy"] = cheapest["seconds_per_frame"] / ee["seconds_per_frame"]
+        elif fps:
+            slowest = max(fps, key=lambda t: t["seconds_per_frame"])
+            verdict[f"{label}_cheapest_fp_as_accurate_as_ee25"] = f"> {slowest['particles']} (none tried)"
+            verdict[f"{label}_speedup_at_matched_accuracy_at_least"] = (
+                slowest["seconds_per_frame"] / ee["seconds_per_frame"])
     ee_full = find("end-effector", 25, False)
     if ee_full:
         verdict["ee25_frames_per_second"] = 1.0 / ee_full["seconds_per_frame"]
@@ -150,9 +176,9 @@ def main(argv: list[str] | None = None) -> int:
         fig, ax = plt.subplots(figsize=(6, 4))
         for kind, marker in (("end-effector", "o"), ("full-pose", "s")):
             pts = sorted((t for t in table if t["tracker"] == kind and t["depth_weight"] == 1.0
-                          and t["part_of_clip"] == (kind == "full-pose" and t["particles"] >= a.long)),
-                         key=lambda t: t["particles"])
-            ax.plot([t["seconds_per_frame"] for t in pts], [t["error_mm"] for t in pts], marker=marker, label=kind)
+                          and t["part_of_clip"]), key=lambda t: t["particles"])
+            ax.plot([t["seconds_per_frame"] for t in pts], [t["error_mm"] for t in pts], marker=marker,
+                    label=f"{kind} (first {a.fp_frames} frames)")
             for t in pts:
                 ax.annotate(str(t["particles"]), (t["seconds_per_frame"], t["error_mm"]), fontsize=8)
         ax.set_xscale("log")
