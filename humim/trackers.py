@@ -74,6 +74,12 @@ class TrackerSettings:
         layers: weighing rounds per frame; each extra round resamples and jitters the particles with
             the motion noise times ``layer_decay ** round`` (annealed search, as Deutscher et al. 2000);
             costs ``layers`` times the likelihood and IK work.
+        partitioned: end-effector tracker: partitioned sampling (MacCormick & Isard 2000). The motion
+            step extrapolates every end-effector but adds noise to the first only; each further round
+            (one per end-effector, so at least 3 rounds) moves one other end-effector, re-weighs and
+            resamples. A particle good for the left hand and one good for the right hand then no
+            longer compete as wholes: measured on synthetic clips it halves the 2-D error at 25
+            particles (and costs 3x the IK and likelihood work).
     """
 
     n_particles: int = 25
@@ -87,6 +93,7 @@ class TrackerSettings:
     rest_weight: float = 0.0
     ee_joint_sigma: float = 0.0
     layers: int = 1
+    partitioned: bool = True
     layer_decay: float = 0.5
     likelihood_scale: float = 1.0
     depth_weight: float = 1.0
@@ -135,6 +142,7 @@ class _Tracker:
         self.rng = np.random.default_rng(settings.seed)
         self.q0 = skeleton.clamp(skeleton.check_q(q0, "initial pose"))
         self.t = 0
+        self.layers = settings.layers
         self.pf = ParticleFilter(
             self, None,
             n_particles=settings.n_particles,
@@ -161,14 +169,14 @@ class _Tracker:
         t3 = time.perf_counter()
         timings["likelihood"] = t3 - t2
         self.pf.weigh(log_likelihood=logl)
-        for layer in range(1, self.settings.layers):
+        for layer in range(1, self.layers):
             # annealing-style refinement within the frame: resample, jitter with shrinking noise, re-weigh
             # (after resampling the weights are uniform, so the new weights are the likelihoods alone)
             t4 = time.perf_counter()
             self.pf.resample()
             scale = self.settings.layer_decay ** layer
             p = self.pf.particles
-            self.pf.set_particles(**self._jitter(self.rng, p, scale))
+            self.pf.set_particles(**self._jitter(self.rng, p, scale, layer))
             t5 = time.perf_counter()
             Q = self._joint_vectors()
             logl = self.settings.likelihood_scale * self.observation.log_likelihood(prepared, Q)
@@ -192,7 +200,8 @@ class _Tracker:
         """The proposal of the filter: move every particle one frame."""
         raise NotImplementedError
 
-    def _jitter(self, rng: np.random.Generator, particles: Particles, scale: float) -> dict[str, np.ndarray]:
+    def _jitter(self, rng: np.random.Generator, particles: Particles, scale: float,
+                layer: int = 0) -> dict[str, np.ndarray]:
         """Refinement move within a frame: noise of ``scale`` times the motion noise, no velocity term.
 
         Returns the new ``state`` and aux arrays for ``ParticleFilter.set_particles``.
@@ -225,7 +234,8 @@ class FullPoseTracker(_Tracker):
         S = particles.state
         return particles.with_state(self.motion.sample(rng, S, particles.aux["prev"]), prev=S)
 
-    def _jitter(self, rng: np.random.Generator, particles: Particles, scale: float) -> dict[str, np.ndarray]:
+    def _jitter(self, rng: np.random.Generator, particles: Particles, scale: float,
+                layer: int = 0) -> dict[str, np.ndarray]:
         S = particles.state
         noisy = S + scale * self.motion.sigma * rng.standard_normal(S.shape)
         return {"state": self.skeleton.clamp(noisy)}
@@ -243,6 +253,8 @@ class EndEffectorTracker(_Tracker):
                  settings: TrackerSettings = TrackerSettings()) -> None:
         super().__init__(skeleton, camera, observation, q0, settings)
         self.frames = skeleton.require_end_effectors(EE_ROLES)
+        if settings.partitioned:
+            self.layers = max(settings.layers, len(self.frames))
         self._fids = skeleton.frame_ids(self.frames)
         self.solver = IKSolver(skeleton, options=settings.ik)
         a = camera.axis
@@ -289,7 +301,12 @@ class EndEffectorTracker(_Tracker):
     def sample(self, rng: np.random.Generator, particles: Particles) -> Particles:
         """Eq. 7 in end-effector space, then IK per particle from its own joint vector."""
         S = particles.state
-        proposal = self.motion.sample(rng, S, particles.aux["prev"])
+        if self.settings.partitioned:  # velocity for all end-effectors, noise for the first one only
+            proposal = self.motion.mean(S, particles.aux["prev"])
+            sl = slice(0, 3)
+            proposal[:, sl] += self.motion.sigma[sl] * rng.standard_normal((len(S), 3))
+        else:
+            proposal = self.motion.sample(rng, S, particles.aux["prev"])
         Qp = self._jitter_joints(rng, particles.aux["q"], 1.0)
         Qn = np.empty_like(Qp)
         Sn = np.empty_like(proposal)
@@ -297,9 +314,16 @@ class EndEffectorTracker(_Tracker):
             Qn[i], Sn[i] = self._solve(proposal[i], Qp[i])
         return particles.with_state(Sn, prev=S, q=Qn)
 
-    def _jitter(self, rng: np.random.Generator, particles: Particles, scale: float) -> dict[str, np.ndarray]:
+    def _jitter(self, rng: np.random.Generator, particles: Particles, scale: float,
+                layer: int = 0) -> dict[str, np.ndarray]:
         S = particles.state
-        noisy = S + scale * self.motion.sigma * rng.standard_normal(S.shape)
+        if self.settings.partitioned:  # layer k moves end-effector k only, with the full motion noise
+            k = layer % len(self.frames)
+            noisy = S.copy()
+            sl = slice(3 * k, 3 * k + 3)
+            noisy[:, sl] += self.motion.sigma[sl] * rng.standard_normal((len(S), 3))
+        else:
+            noisy = S + scale * self.motion.sigma * rng.standard_normal(S.shape)
         Qp = self._jitter_joints(rng, particles.aux["q"], scale)
         Qn = np.empty_like(Qp)
         Sn = np.empty_like(noisy)

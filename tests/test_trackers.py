@@ -190,7 +190,7 @@ def test_other_urdf_with_renamed_frames(tmp_path: Path) -> None:
 
 def test_search_options_deterministic_and_within_limits(clip: Path, tmp_path: Path) -> None:
     """Annealing layers, joint noise before IK, depth weighting and a likelihood temperature together."""
-    s = TrackerSettings(n_particles=8, seed=2, layers=2, ee_joint_sigma=0.03, depth_weight=0.2,
+    s = TrackerSettings(n_particles=8, seed=2, layers=2, partitioned=False, ee_joint_sigma=0.03, depth_weight=0.2,
                         likelihood_scale=0.5, estimate="map")
     track_clip(clip, tmp_path / "a", settings=s, max_frames=8, progress=False)
     track_clip(clip, tmp_path / "b", settings=s, max_frames=8, progress=False)
