@@ -133,7 +133,7 @@ def evaluate_motion(folder: Path, args: argparse.Namespace, params: LikelihoodPa
                 model.update_model(img, st.q, args.update_rate)
             ll = model.log_likelihood(img, np.stack([truth[t], st.q]))
             gaps.append(float(ll[0] - ll[1]))
-            best.append(float(ll[0] - st.max_log_likelihood / settings.likelihood_scale))
+            best.append(float(ll[0] - st.max_log_likelihood))
             errs.append(float(np.linalg.norm(sk.frame_positions(st.q, kp_frames) - kp_t[t, idx], axis=1).mean()))
             ess.append(st.ess)
         a = np.array(gaps[1:])

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -65,12 +65,12 @@ class TrackerSettings:
             end-effector goals leave free (the elbow's swivel about the shoulder-hand axis, the trunk
             versus neck split) are explored too.
         depth_weight: IK goal weight along the camera's optical axis (1 = isotropic; < 1 = the
-            paper's depth weighting).
+            paper's depth weighting). Note: the IK stops once every goal is within its 1 mm
+            tolerance in all three axes, so for reachable targets the weight shapes only the path of
+            the solve, not its end point; it matters where goals conflict (unreachable targets).
         estimate: "mean" (weighted mean of the joint vectors) or "map" (maximum-weight particle).
         resampling: resampling scheme name; ess_threshold: resample when ESS < threshold * N.
         ik: IK options for the end-effector tracker.
-        likelihood_scale: factor on the log-likelihood (a temperature: < 1 flattens a sharp likelihood
-            so that few particles keep some diversity).
         layers: weighing rounds per frame; each extra round resamples and jitters the particles with
             the motion noise times ``layer_decay ** round`` (annealed search, as Deutscher et al. 2000);
             costs ``layers`` times the likelihood and IK work.
@@ -95,7 +95,6 @@ class TrackerSettings:
     layers: int = 1
     partitioned: bool = True
     layer_decay: float = 0.5
-    likelihood_scale: float = 1.0
     depth_weight: float = 1.0
     estimate: str = "mean"
     resampling: str = "systematic"
@@ -112,8 +111,8 @@ class TrackerSettings:
                 raise InvalidParameter(f"tracker setting {name!r} must be finite and >= 0, got {v}")
         if not isinstance(self.layers, int) or self.layers < 1:
             raise InvalidParameter(f"layers must be an int >= 1, got {self.layers!r}")
-        if not 0 < self.layer_decay <= 1 or not 0 < self.likelihood_scale:
-            raise InvalidParameter("layer_decay must be in (0, 1] and likelihood_scale > 0")
+        if not 0 < self.layer_decay <= 1:
+            raise InvalidParameter(f"layer_decay must be in (0, 1], got {self.layer_decay!r}")
         if self.estimate not in ("mean", "map"):
             raise InvalidParameter(f"estimate must be 'mean' or 'map', got {self.estimate!r}")
 
@@ -165,7 +164,7 @@ class _Tracker:
         t2 = time.perf_counter()
         timings["predict"] = t2 - t1
         Q = self._joint_vectors()
-        logl = self.settings.likelihood_scale * self.observation.log_likelihood(prepared, Q)
+        logl = self.observation.log_likelihood(prepared, Q)
         t3 = time.perf_counter()
         timings["likelihood"] = t3 - t2
         self.pf.weigh(log_likelihood=logl)
@@ -179,7 +178,7 @@ class _Tracker:
             self.pf.set_particles(**self._jitter(self.rng, p, scale, layer))
             t5 = time.perf_counter()
             Q = self._joint_vectors()
-            logl = self.settings.likelihood_scale * self.observation.log_likelihood(prepared, Q)
+            logl = self.observation.log_likelihood(prepared, Q)
             self.pf.weigh(log_likelihood=logl)
             timings["predict"] += t5 - t4
             timings["likelihood"] += time.perf_counter() - t5
@@ -350,7 +349,3 @@ def make_tracker(kind: str, skeleton: Skeleton, camera: Camera, observation: Obs
         raise InvalidParameter(f"unknown tracker {kind!r}; valid: {', '.join(TRACKERS)}") from None
     return cls(skeleton, camera, observation, q0, settings)
 
-
-def with_particles(settings: TrackerSettings, n: int) -> TrackerSettings:
-    """Copy of the settings with another particle count."""
-    return replace(settings, n_particles=n)

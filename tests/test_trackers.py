@@ -190,10 +190,13 @@ def test_other_urdf_with_renamed_frames(tmp_path: Path) -> None:
 
 def test_search_options_deterministic_and_within_limits(clip: Path, tmp_path: Path) -> None:
     """Annealing layers, joint noise before IK, depth weighting and a likelihood temperature together."""
+    from humim.observation import LikelihoodParams
+
     s = TrackerSettings(n_particles=8, seed=2, layers=2, partitioned=False, ee_joint_sigma=0.03, depth_weight=0.2,
-                        likelihood_scale=0.5, estimate="map")
-    track_clip(clip, tmp_path / "a", settings=s, max_frames=8, progress=False)
-    track_clip(clip, tmp_path / "b", settings=s, max_frames=8, progress=False)
+                        estimate="map")
+    kw = dict(settings=s, max_frames=8, progress=False, observation_params=LikelihoodParams(scale=0.5))
+    track_clip(clip, tmp_path / "a", **kw)
+    track_clip(clip, tmp_path / "b", **kw)
     a, b = read_poses(tmp_path / "a"), read_poses(tmp_path / "b")
     np.testing.assert_array_equal(a.q, b.q)
     sk = load_clip(clip).skeleton()

@@ -60,9 +60,8 @@ filter then has a median ESS of ~1.8 (the previous model: ~2.5). k = 0.25 keeps 
 (ESS ~5.6; k = 0.1: ~10) but did not track better with the end-effector tracker's default
 proposal (mean 3-D error over 4 clips x 6 seeds: 206 mm at k = 0.25, 191 mm at k = 1, 205 mm for
 the previous model), whose failures are in its search (depth drift the particles never explore),
-not in the scorer: the truth out-scores every particle in every frame. Lower k (or a tracker's
-``likelihood_scale``, which multiplies it) when the proposal explores more (more particles,
-larger depth noise, annealing).
+not in the scorer: the truth out-scores every particle in every frame. Lower k when the proposal
+explores more (more particles, larger depth noise, annealing).
 
 Cost: :meth:`ObservationModel.prepare` does all per-pixel work once per frame (downscale, HSV,
 gradients, foreground mask) and stores one integer bin code per pixel and feature. Scoring a
