@@ -8,6 +8,11 @@ frame (whole pipeline) — medians over seeds — and the speed-up of EE-25 over
 cheapest FP configuration that matches its accuracy, all measured in this one run. Long
 configurations run on the first ``--fp-frames`` frames only; every configuration runs on those
 frames too, so that the comparison (and the plot) is on the same frames; the table says which.
+
+It also runs 2-D *oracles* (``run_oracle``; ``--no-oracle`` skips them): IK on the true image
+positions of head and hands (and elbows), with the trackers' minimal-change prior for depth. They
+read the truth, so they are not trackers: they measure how much 3-D error monocular depth
+ambiguity leaves on this clip even when the 2-D tracking is perfect.
 """
 
 from __future__ import annotations
@@ -19,6 +24,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
@@ -51,6 +58,55 @@ def run_config(clip: Path, kind: str, n: int, seed: int, frames: int | None, wor
     }
 
 
+ORACLE_POSTURE_WEIGHT = 1e-2  # the end-effector tracker's default PostureGoal weight
+
+
+def run_oracle(clip: Path, keypoints: tuple[str, ...], pixel_noise: float, seed: int, frames: int | None,
+               work: Path) -> dict:
+    """A bound on what the 2-D evidence alone gives: IK on the *true* image positions of ``keypoints``.
+
+    Not a tracker (it reads truth.npz). Per frame, each keypoint's frame must lie on the camera ray
+    through its true projection (plus ``pixel_noise`` px of Gaussian noise: a detector's error),
+    a LineGoal; depth is left to the same minimal-change prior the end-effector tracker uses (a
+    PostureGoal toward the previous frame's solution), starting from init.json. Its 3-D error is
+    what monocular depth ambiguity costs even with perfect (or detector-grade) 2-D tracking.
+    """
+    from humim.export import PosesWriter
+    from humim.ik import IKOptions, IKSolver, LineGoal, PostureGoal
+    from humim.io import load_clip
+    from humim.pipeline import initial_pose
+
+    c = load_clip(clip)
+    sk, cam, truth = c.skeleton(), c.camera, c.truth
+    frame_of = dict(sk.keypoints)
+    frame_of.update(zip(("head", "left_hand", "right_hand"), sk.require_end_effectors(
+        ("head", "left_hand", "right_hand")), strict=True))
+    cols = [truth.keypoint_names.index(k) for k in keypoints]
+    solver = IKSolver(sk, options=IKOptions(max_iterations=50, restarts=0))
+    rng = np.random.default_rng(seed)
+    q = initial_pose(sk, c.init)
+    n = len(truth.q) if frames is None else min(frames, len(truth.q))
+    label = "+".join(keypoints)
+    out = work / f"oracle-{label}-px{pixel_noise:g}-s{seed}"
+    t0 = time.perf_counter()
+    with PosesWriter(out / "poses.csv", sk.joint_names, list(sk.keypoints)) as w:
+        for t in range(n):
+            uv = cam.project(truth.keypoints[t, cols]) + pixel_noise * rng.standard_normal((len(cols), 2))
+            origin, dirs = cam.ray(uv)
+            goals: list = [LineGoal(frame_of[k], origin, d) for k, d in zip(keypoints, dirs, strict=True)]
+            goals.append(PostureGoal(q, ORACLE_POSTURE_WEIGHT))
+            q = solver.solve(goals, q).q
+            w.write(t, t / c.fps, q, sk.keypoint_positions(q))
+    wall = time.perf_counter() - t0
+    m = evaluate(out, clip).to_dict()
+    return {
+        "tracker": f"oracle ({label}, {pixel_noise:g} px)", "particles": 0, "seed": seed, "frames": n,
+        "depth_weight": 1.0, "seconds_per_frame": wall / max(n, 1), "wall_seconds": wall,
+        "error_mm": m["mean_3d_error_mm_head_hands_elbows"], "error_px": m["mean_2d_error_px"],
+        "tracked_fraction": m["fraction_tracked"], "stages": {},
+    }
+
+
 def _median(rows: list[dict], key: str) -> float:
     return float(statistics.median(r[key] for r in rows))
 
@@ -69,6 +125,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="FP configurations with at least this many particles run on the first part only")
     p.add_argument("--depth-weight", type=float, default=None,
                    help="also run EE-25 with this depth weight (the paper's proposed improvement)")
+    p.add_argument("--no-oracle", dest="oracle", action="store_false",
+                   help="skip the 2-D oracle rows (IK on the true image positions: the depth-ambiguity floor)")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "tracking.json")
     p.add_argument("--plot", type=Path, default=ROOT / "docs" / "tracking.png")
     p.add_argument("--from-json", type=Path, default=None,
@@ -103,6 +161,17 @@ def _run_all(a: argparse.Namespace) -> list[dict]:
                 print(f"  {kind:12s} N={n:5d} seed={seed} frames={r['frames']:4d} "
                       f"{r['error_mm']:7.1f} mm {r['error_px']:6.1f} px {r['seconds_per_frame'] * 1e3:9.1f} ms/frame",
                       file=sys.stderr)
+        if a.oracle:
+            # the floor set by monocular depth ambiguity: perfect / detector-grade 2-D, same prior as EE
+            for kps, px in ((("head", "left_hand", "right_hand"), 0.0), (("head", "left_hand", "right_hand"), 3.0),
+                            (("head", "left_hand", "right_hand", "left_elbow", "right_elbow"), 0.0)):
+                for frames in (a.fp_frames, None):
+                    for seed in range(a.seeds if px > 0 else 1):
+                        r = run_oracle(clip, kps, px, seed, frames, work)
+                        r["part"] = frames is not None
+                        rows.append(r)
+                        print(f"  {r['tracker']:40s} seed={seed} frames={r['frames']:4d} {r['error_mm']:7.1f} mm "
+                              f"{r['error_px']:6.1f} px", file=sys.stderr)
         if a.depth_weight is not None:
             for seed in range(a.seeds):
                 r = run_config(clip, "end-effector", 25, seed, None, work, depth_weight=a.depth_weight)
@@ -129,7 +198,7 @@ def _summarise(a: argparse.Namespace, rows: list[dict]) -> int:
     for t in table:
         name = t["tracker"] + (f" (depth weight {t['depth_weight']:g})" if t["depth_weight"] != 1.0 else "")
         frames = f"{t['frames']}" + (" (first part)" if t["part_of_clip"] else "")
-        print(f"| {name} | {t['particles']} | {frames} | {t['error_mm']:.1f} | {t['error_px']:.1f} | "
+        print(f"| {name} | {t['particles'] or '—'} | {frames} | {t['error_mm']:.1f} | {t['error_px']:.1f} | "
               f"{100 * t['tracked_fraction']:.0f}% | {t['seconds_per_frame']:.4f} |")
 
     def find(kind: str, n: int, part: bool) -> dict | None:
@@ -160,6 +229,9 @@ def _summarise(a: argparse.Namespace, rows: list[dict]) -> int:
             verdict[f"{label}_cheapest_fp_as_accurate_as_ee25"] = f"> {slowest['particles']} (none tried)"
             verdict[f"{label}_speedup_at_matched_accuracy_at_least"] = (
                 slowest["seconds_per_frame"] / ee["seconds_per_frame"])
+    for t in table:  # the depth-ambiguity floors (2-D oracle rows)
+        if t["tracker"].startswith("oracle"):
+            verdict[f"{t['tracker']}_{'first_part' if t['part_of_clip'] else 'whole_clip'}_error_mm"] = t["error_mm"]
     ee_full = find("end-effector", 25, False)
     if ee_full:
         verdict["ee25_frames_per_second"] = 1.0 / ee_full["seconds_per_frame"]
@@ -181,6 +253,11 @@ def _summarise(a: argparse.Namespace, rows: list[dict]) -> int:
                     label=f"{kind} (first {a.fp_frames} frames)")
             for t in pts:
                 ax.annotate(str(t["particles"]), (t["seconds_per_frame"], t["error_mm"]), fontsize=8)
+        for t in table:
+            if t["tracker"].startswith("oracle") and t["part_of_clip"] and "0 px" in t["tracker"]:
+                ax.axhline(t["error_mm"], ls="--", lw=0.8, color="grey")
+                ax.annotate(t["tracker"].replace("oracle", "2-D oracle"), (0.0, t["error_mm"]),
+                            xycoords=("axes fraction", "data"), fontsize=7, color="grey", va="bottom")
         ax.set_xscale("log")
         ax.set_xlabel("seconds per frame (whole pipeline)")
         ax.set_ylabel("mean 3-D error, head+hands+elbows (mm)")

@@ -203,3 +203,25 @@ def test_search_options_deterministic_and_within_limits(clip: Path, tmp_path: Pa
     assert np.all(a.q >= sk.lower - 1e-9) and np.all(a.q <= sk.upper + 1e-9)
     with pytest.raises(InvalidParameter, match="layers"):
         TrackerSettings(layers=0)
+
+
+def test_two_d_oracle_of_the_tracking_benchmark(clip: Path, tmp_path: Path) -> None:
+    """The benchmark's 2-D oracle puts head and hands on their true camera rays (< 0.5 px off).
+
+    With 3 px of detector noise per axis (a mean distance of 3 * sqrt(pi / 2) = 3.8 px, Rayleigh)
+    its reprojection error of those keypoints grows to about that.
+    """
+    from helpers import load_benchmark
+
+    bench = load_benchmark("tracking")
+    kps = ("head", "left_hand", "right_hand")
+    exact = bench.run_oracle(clip, kps, 0.0, 0, None, tmp_path)
+    m = evaluate(tmp_path / "oracle-head+left_hand+right_hand-px0-s0", clip)
+    for k in kps:
+        assert m.keypoints[k].mean_2d_px < 0.5, (k, m.keypoints[k].mean_2d_px)
+    noisy = bench.run_oracle(clip, kps, 3.0, 0, None, tmp_path)
+    mn = evaluate(tmp_path / "oracle-head+left_hand+right_hand-px3-s0", clip)
+    hand_px = [mn.keypoints[k].mean_2d_px for k in kps]
+    assert 1.5 < float(np.mean(hand_px)) < 6.0, hand_px
+    assert exact["frames"] == noisy["frames"] == len(load_clip(clip).truth.q)
+    assert np.isfinite(exact["error_mm"]) and exact["error_mm"] > 0
