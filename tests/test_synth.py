@@ -26,6 +26,7 @@ from humim.synth import (
     make_motion,
     motion_names,
 )
+from humim.synth.clip import DEFAULT_TARGET
 from humim.synth.motions import ROUTINE, min_jerk, self_penetration
 from humim.synth.render import Raycaster, static_primitive
 
@@ -154,6 +155,22 @@ def test_distortion_is_honoured() -> None:
     centroid = np.array([xs.mean(), ys.mean()])
     assert np.linalg.norm(cam_d.project(c) - cam_p.project(c)) > 6
     np.testing.assert_allclose(centroid, cam_d.project(c), atol=1.0)
+
+
+@pytest.mark.parametrize("azimuth", [45.0, 90.0, -60.0])
+def test_camera_azimuth_moves_the_camera_around_the_person(skeleton: Skeleton, azimuth: float) -> None:
+    """The camera circles the chest about the up axis at the same distance and height, still framing it."""
+    front = default_camera(skeleton, SynthSettings(width=320, height=240))
+    cam = default_camera(skeleton, SynthSettings(width=320, height=240, camera_azimuth_deg=azimuth))
+    target = DEFAULT_TARGET
+    a, b = front.center - target, cam.center - target
+    np.testing.assert_allclose(a[2], b[2], atol=1e-9)  # same height
+    np.testing.assert_allclose(np.linalg.norm(a[:2]), np.linalg.norm(b[:2]), atol=1e-9)  # same distance
+    ang = math.degrees(math.atan2(b[1], b[0]) - math.atan2(a[1], a[0]))
+    assert ang == pytest.approx(azimuth, abs=1e-6)  # +: toward the person's left (+y)
+    uv = cam.project(skeleton.keypoint_positions(skeleton.rest()))
+    assert np.all(cam.in_image(uv))
+    np.testing.assert_allclose(cam.project(target[None])[0], [159.5, 119.5], atol=1e-6)  # looks at the chest
 
 
 # ---------------------------------------------------------------------------------------------- body

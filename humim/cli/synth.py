@@ -40,6 +40,7 @@ def _run(args: argparse.Namespace) -> int:
         motion_blur=args.motion_blur,
         illumination_drift=args.illumination_drift,
         camera_distance=args.camera_distance,
+        camera_azimuth_deg=args.camera_azimuth,
         hfov_deg=args.hfov,
         dist=dist,
         video=args.video,
@@ -80,6 +81,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="relative amplitude of slow light changes (default %(default)s)",
     )
     p.add_argument("--camera-distance", type=float, default=None, help="camera distance [m]")
+    p.add_argument("--camera-azimuth", type=float, default=0.0,
+                   help="camera position around the person [deg]: 0 in front, 90 at the left side, -90 at the right")
     p.add_argument("--hfov", type=float, default=d.hfov_deg, help="horizontal field of view [deg]")
     p.add_argument("--dist", default=None, help="lens distortion k1,k2,p1,p2,k3 (e.g. -0.25,0.08,0,0,0)")
     p.add_argument("--video", choices=("mp4", "avi", "png"), default=d.video, help="video format (default mp4)")

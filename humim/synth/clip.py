@@ -37,6 +37,8 @@ class SynthSettings:
         illumination_drift: relative amplitude of slow global light changes (0.05 = ±5 %).
         camera_distance: camera to target distance [m] (None: fit the skeleton's bounding box).
         camera_height: camera height above the target [m] (looks slightly down).
+        camera_azimuth_deg: camera position around the person about the up axis [deg]: 0 in front,
+            90 at the person's left side (for the default model +y), -90 at the right.
         hfov_deg: horizontal field of view [deg].
         dist: lens distortion (k1, k2, p1, p2, k3) applied to the camera, or None.
         video: ``"mp4"`` (mp4v), ``"avi"`` (MJPG) or ``"png"`` (a frames/ folder, lossless).
@@ -56,6 +58,7 @@ class SynthSettings:
     illumination_drift: float = 0.04
     camera_distance: float | None = None
     camera_height: float = 0.3
+    camera_azimuth_deg: float = 0.0
     hfov_deg: float = 60.0
     dist: tuple[float, ...] | None = None
     video: str = "mp4"
@@ -68,6 +71,8 @@ class SynthSettings:
             raise InvalidParameter(f"image size {self.width}x{self.height} is too small (min 16x16)")
         if self.video not in ("mp4", "avi", "png"):
             raise InvalidParameter(f"video must be 'mp4', 'avi' or 'png', got {self.video!r}")
+        if not math.isfinite(self.camera_azimuth_deg):
+            raise InvalidParameter(f"camera_azimuth_deg must be finite, got {self.camera_azimuth_deg}")
         if self.noise_sigma < 0 or self.illumination_drift < 0:
             raise InvalidParameter("noise_sigma and illumination_drift must be >= 0")
 
@@ -94,13 +99,15 @@ def _forward_axis(up: np.ndarray) -> np.ndarray:
 
 
 def default_camera(skeleton: Skeleton, settings: SynthSettings = SynthSettings()) -> Camera:
-    """Webcam-like camera in front of the person, slightly above, looking at the chest.
+    """Webcam-like camera in front of the person (or ``camera_azimuth_deg`` around), looking at the chest.
 
     For the default model the target is :data:`DEFAULT_TARGET`; otherwise the camera is placed
     from the bounding box of the limbs at rest, along ``Skeleton.up`` and the facing axis.
     """
     up = skeleton.up
     fwd = _forward_axis(up)
+    a = math.radians(settings.camera_azimuth_deg)
+    view = math.cos(a) * fwd + math.sin(a) * np.cross(up, fwd)  # from the target to the camera: fwd about up
     default = skeleton.urdf_path is not None and skeleton.urdf_path.resolve() == DEFAULT_URDF.resolve()
     aspect = settings.height / settings.width
     tan_h = math.tan(math.radians(settings.hfov_deg) / 2)
@@ -118,13 +125,13 @@ def default_camera(skeleton: Skeleton, settings: SynthSettings = SynthSettings()
             lo, hi = pts.min(0) - 0.05, pts.max(0) + 0.05
         ext = hi - lo
         target = 0.5 * (lo + hi)
-        side = np.cross(up, fwd)
-        h_ext = float(abs(ext @ up))
-        w_ext = float(abs(ext @ side))
-        d_ext = float(abs(ext @ fwd))
+        side = np.cross(up, view)
+        h_ext = float(np.abs(ext) @ np.abs(up))  # extents of the box seen along view
+        w_ext = float(np.abs(ext) @ np.abs(side))
+        d_ext = float(np.abs(ext) @ np.abs(view))
         fit = max(0.5 * h_ext / (tan_h * aspect), 0.5 * w_ext / tan_h) * 1.4
         distance = settings.camera_distance or max(0.5, fit + 0.5 * d_ext)
-    eye = target + distance * fwd + settings.camera_height * (distance / DEFAULT_DISTANCE) * up
+    eye = target + distance * view + settings.camera_height * (distance / DEFAULT_DISTANCE) * up
     return Camera.look_at(
         eye,
         target,
