@@ -256,8 +256,8 @@ def _summarise(a: argparse.Namespace, rows: list[dict]) -> int:
         for t in table:
             if t["tracker"].startswith("oracle") and t["part_of_clip"] and "0 px" in t["tracker"]:
                 ax.axhline(t["error_mm"], ls="--", lw=0.8, color="grey")
-                ax.annotate(t["tracker"].replace("oracle", "2-D oracle"), (0.0, t["error_mm"]),
-                            xycoords=("axes fraction", "data"), fontsize=7, color="grey", va="bottom")
+                ax.annotate(t["tracker"].replace("oracle", "2-D oracle"), (0.99, t["error_mm"]),
+                            xycoords=("axes fraction", "data"), fontsize=7, color="grey", va="top", ha="right")
         ax.set_xscale("log")
         ax.set_xlabel("seconds per frame (whole pipeline)")
         ax.set_ylabel("mean 3-D error, head+hands+elbows (mm)")
