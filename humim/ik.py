@@ -147,19 +147,24 @@ def _sqrt_weight(weight: object, dim: int, what: str) -> float | np.ndarray:
     )
 
 
-def _point(value: object, what: str) -> np.ndarray:
-    """A read-only copy of a finite 3-vector."""
+def _point(value: object, goal: object, name: str) -> np.ndarray:
+    """A read-only copy of a finite 3-vector, field ``name`` of ``goal`` (named in the error messages)."""
     try:
         a = np.array(value, dtype=float)
     except (TypeError, ValueError) as e:
-        raise InvalidParameter(f"{what} must be a numeric 3-vector, got {value!r}") from e
+        raise InvalidParameter(f"{_goal_name(goal)}.{name} must be a numeric 3-vector, got {value!r}") from e
     if a.shape != (3,):
-        raise ShapeError(f"{what} must have shape (3,), got {a.shape}")
+        raise ShapeError(f"{_goal_name(goal)}.{name} must have shape (3,), got {a.shape}")
     x, y, z = a.tolist()
     if not math.isfinite(x + y + z) and not np.isfinite(a).all():
-        raise InvalidParameter(f"{what} must be finite, got {a}")
+        raise InvalidParameter(f"{_goal_name(goal)}.{name} must be finite, got {a}")
     a.setflags(write=False)
     return a
+
+
+def _goal_name(goal: object) -> str:
+    """``PositionGoal('head')``: how error messages name a goal (built only when an error is raised)."""
+    return f"{type(goal).__name__}({goal.frame!r})"  # type: ignore[attr-defined]
 
 
 # ---------------------------------------------------------------------------- goals
@@ -175,14 +180,17 @@ class PositionGoal:
     target: np.ndarray
     weight: float | np.ndarray = 1.0
     _s: float | np.ndarray = field(init=False, repr=False, compare=False)
+    _key: tuple = field(init=False, repr=False, compare=False)  # goal structure, see IKSolver._plan_key
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "target", _point(self.target, f"PositionGoal({self.frame!r}).target"))
+        d = self.__dict__  # frozen: fields are set through __dict__ (cheaper than object.__setattr__)
+        d["target"] = _point(self.target, self, "target")
         w = self.weight
         if w.__class__ is float and 0.0 < w < math.inf:  # the common case, kept cheap
-            object.__setattr__(self, "_s", math.sqrt(w))
+            d["_s"] = math.sqrt(w)
         else:
-            object.__setattr__(self, "_s", _sqrt_weight(w, 3, f"PositionGoal({self.frame!r}).weight"))
+            d["_s"] = _sqrt_weight(w, 3, f"{_goal_name(self)}.weight")
+        d["_key"] = (type(self), self.frame, None)
 
 
 @dataclass(frozen=True, eq=False)
@@ -200,6 +208,7 @@ class OrientationGoal:
     form: Literal["log", "axes"] = "log"
     axes: tuple[int, int] = (0, 2)
     _s: float | np.ndarray = field(init=False, repr=False, compare=False)
+    _key: tuple = field(init=False, repr=False, compare=False)  # goal structure, see IKSolver._plan_key
 
     def __post_init__(self) -> None:
         what = f"OrientationGoal({self.frame!r})"
@@ -222,6 +231,7 @@ class OrientationGoal:
             raise InvalidParameter(f"{what}.axes must be two distinct frame axes in 0..2, got {self.axes!r}")
         object.__setattr__(self, "axes", ax)
         object.__setattr__(self, "_s", _sqrt_weight(self.weight, 3, f"{what}.weight"))
+        object.__setattr__(self, "_key", (type(self), self.frame, self.form))
 
 
 @dataclass(frozen=True, eq=False)
@@ -237,10 +247,11 @@ class LineGoal:
     direction: np.ndarray
     weight: float | np.ndarray = 1.0
     _s: float | np.ndarray = field(init=False, repr=False, compare=False)
+    _key: tuple = field(init=False, repr=False, compare=False)  # goal structure, see IKSolver._plan_key
 
     def __post_init__(self) -> None:
         what = f"LineGoal({self.frame!r})"
-        object.__setattr__(self, "origin", _point(self.origin, f"{what}.origin"))
+        object.__setattr__(self, "origin", _point(self.origin, self, "origin"))
         d = _vector(self.direction, 3, f"{what}.direction")
         nrm = float(np.linalg.norm(d))
         if nrm < 1e-12:
@@ -249,6 +260,7 @@ class LineGoal:
         d.setflags(write=False)
         object.__setattr__(self, "direction", d)
         object.__setattr__(self, "_s", _sqrt_weight(self.weight, 3, f"{what}.weight"))
+        object.__setattr__(self, "_key", (type(self), self.frame, None))
 
 
 @dataclass(frozen=True, eq=False)
@@ -263,6 +275,7 @@ class PostureGoal:
 
     q_ref: np.ndarray
     weight: float | np.ndarray = 1e-3
+    _key: tuple = field(init=False, repr=False, compare=False)  # goal structure, see IKSolver._plan_key
 
     def __post_init__(self) -> None:
         try:
@@ -275,6 +288,7 @@ class PostureGoal:
             raise InvalidParameter("PostureGoal.q_ref must be finite")
         q.setflags(write=False)
         object.__setattr__(self, "q_ref", q)
+        object.__setattr__(self, "_key", (type(self), None, None))
         w = self.weight
         if w.__class__ is float and 0.0 <= w < math.inf:  # the common case, kept cheap
             return
@@ -530,7 +544,7 @@ class IKSolver:
         """Solve for ``goals`` from ``q0`` (default: the rest pose); q0 is clamped into the limits."""
         t0 = time.perf_counter()
         opt = self.options
-        key = tuple((type(g), getattr(g, "frame", None), getattr(g, "form", None)) for g in goals)
+        key = self._plan_key(goals)
         plan = self._plans.get(key)
         if plan is None:
             if not goals:
@@ -698,12 +712,20 @@ class IKSolver:
         or line goal, 3 or 6 per orientation goal). For diagnostics and tests.
         """
         q = self.skeleton.check_q(q)
-        key = tuple((type(g), getattr(g, "frame", None), getattr(g, "form", None)) for g in goals)
+        key = self._plan_key(goals)
         plan = self._plans.get(key) or _Plan(self, goals)
         self._plans[key] = plan
         self._prepare(plan, goals)
         self._evaluate(plan, q, True)
         return plan.e.copy(), plan.J.copy()
+
+    @staticmethod
+    def _plan_key(goals: Sequence[Goal]) -> tuple:
+        """The goal structure (types, frames, orientation forms) that a plan is cached under."""
+        try:
+            return tuple([g._key for g in goals])  # precomputed by the goals' __post_init__
+        except AttributeError:  # not a goal: _Plan raises the error
+            return tuple((type(g), getattr(g, "frame", None), getattr(g, "form", None)) for g in goals)
 
     def reset_rng(self, seed: int | None = None) -> None:
         """Restart the restart generator (``options.seed`` by default)."""
