@@ -55,6 +55,11 @@ from scipy.linalg.lapack import dposv, dpotrs
 from .exceptions import InvalidFrame, InvalidParameter, ShapeError
 from .skeleton import Skeleton
 
+try:  # np.count_nonzero without its Python wrapper (5x cheaper on small arrays)
+    from numpy._core.multiarray import count_nonzero as _count_nonzero
+except ImportError:  # numpy < 2
+    _count_nonzero = np.count_nonzero
+
 __all__ = [
     "IKOptions",
     "IKResult",
@@ -423,6 +428,7 @@ class _Plan:
         "J_raw",
         "e",
         "J",
+        "JT",
         "scalar_s",
         "S_full",
         "unit",
@@ -479,6 +485,7 @@ class _Plan:
         self.J_raw = np.zeros((m, n))
         self.e = self.e_raw
         self.J = self.J_raw
+        self.JT = self.J_raw.T
         self.scalar_s = np.ones(m)
         self.S_full: np.ndarray | None = None
         self.S_key: tuple | None = None  # weight objects S_cached was built from
@@ -538,6 +545,12 @@ class IKSolver:
         self._has_continuous = bool(self._continuous.any())
         self._ftask = [0.0]  # goal (non-posture) part of the last evaluated cost
         self._use_unit_path = True  # the inlined loop for unit-weight position goals (tests turn it off)
+        # what _run_lm_unit needs, in one tuple (one unpacking instead of many attribute lookups)
+        self._unit_ctx = (
+            self.model, self.data, None if self.skeleton._plain else self._to_pin, self._lo, self._hi, self._diag,
+            pin.computeJointJacobians, pin.forwardKinematics, pin.updateFramePlacement, pin.getFrameJacobian,
+            _LWA, np.subtract, np.maximum, np.minimum, _count_nonzero,
+        )
 
     # ------------------------------------------------------------------ public
     def solve(self, goals: Sequence[Goal], q0: np.ndarray | None = None) -> IKResult:
@@ -865,7 +878,11 @@ class IKSolver:
         to_pin = self._to_pin
         cjj, fk = pin.computeJointJacobians, pin.forwardKinematics
         ufp, gfj, lwa = pin.updateFramePlacement, pin.getFrameJacobian, _LWA
-        items = [[fid, g.target, ev, Jv] for (fid, ev, Jv), g in zip(plan.views, self._goals, strict=True)]
+        # data.oMf[fid].translation is a live view into data: updateFramePlacement refreshes it in place
+        items = [
+            [fid, g.target, ev, Jv, data.oMf[fid].translation]
+            for (fid, ev, Jv), g in zip(plan.views, self._goals, strict=True)
+        ]
         e_raw, J_raw, ew, Jw = plan.e_raw, plan.J_raw, plan.e, plan.J
         unit = plan.unit
         s = plan.scalar_s
@@ -878,13 +895,15 @@ class IKSolver:
             qp = q if plain else to_pin(q)
             if jac:
                 cjj(model, data, qp)
-                for fid, t, ev, Jv in items:
-                    sub(ufp(model, data, fid).translation, t, out=ev)
+                for fid, t, ev, Jv, T in items:
+                    ufp(model, data, fid)
+                    sub(T, t, out=ev)
                     Jv[:] = gfj(model, data, fid, lwa)[:3]
             else:
                 fk(model, data, qp)
-                for fid, t, ev, _Jv in items:
-                    sub(ufp(model, data, fid).translation, t, out=ev)
+                for fid, t, ev, _Jv, T in items:
+                    ufp(model, data, fid)
+                    sub(T, t, out=ev)
             if not unit:
                 S = plan.S_full
                 if S is None:
@@ -895,11 +914,11 @@ class IKSolver:
                     dot(S, e_raw, out=ew)
                     if jac:
                         dot(S, J_raw, out=Jw)
-            f = float(ew @ ew)
+            f = float(ew.dot(ew))
             if pst[0]:
                 cell[0] = f
                 dq = q - pst[2]
-                f += float(pst[1] @ (dq * dq))
+                f += float(pst[1].dot(dq * dq))
             return f
 
         return evaluate, items, pst
@@ -927,11 +946,11 @@ class IKSolver:
             if jac:
                 np.multiply(J, plan.scalar_s[:, None], out=plan.J)
         ew = plan.e
-        f = float(ew @ ew)
+        f = float(ew.dot(ew))
         if self._has_posture:
             self._ftask[0] = f
             dq = q - self._qref
-            f += float(self._wp @ (dq * dq))
+            f += float(self._wp.dot(dq * dq))
         return f
 
     def _evaluate_general(self, plan: _Plan, jac: bool) -> None:
@@ -1063,12 +1082,12 @@ class IKSolver:
                 if alpha == 1.0 and ft_task > _POSTURE_RATE * ft_prev:  # unit steps: the local regime
                     wp *= _POSTURE_SHRINK
                     dq = q - qref
-                    f = ft_task + float(wp @ (dq * dq))
+                    f = ft_task + float(wp.dot(dq * dq))
                 ft_prev = ft_task
             mu = max(nu * opt.damping * f, mu_min)
             J = plan.J
-            g = plan.e @ J
-            H = np.dot(J.T, J, out=Hbuf)
+            g = plan.e.dot(J)
+            H = J.T.dot(J, out=Hbuf)
             if posture:
                 g += wp * (q - qref)
                 Hdiag += wp + mu
@@ -1110,7 +1129,7 @@ class IKSolver:
                     np.maximum(qt, lo, out=qt)
                     np.minimum(qt, hi, out=qt)
                     ft = evaluate(plan, qt, False)
-                    if ft <= f + 2.0 * _ARMIJO * float(g @ (qt - q)):  # Armijo along the projection arc
+                    if ft <= f + 2.0 * _ARMIJO * float(g.dot(qt - q)):  # Armijo along the projection arc
                         accepted = True
                         break
                     alpha *= 0.25
@@ -1149,7 +1168,7 @@ class IKSolver:
             for _c in range(_CHORD):
                 if it >= max_it or self._met(plan):
                     break
-                gc = plan.e @ J
+                gc = plan.e.dot(J)
                 if posture:
                     gc += wp * (q - qref)
                 if has_act:
@@ -1180,21 +1199,16 @@ class IKSolver:
 
         Same iterates as :meth:`_run_lm` (tests check they agree); only Python overhead is removed.
         """
-        model, data = self.model, self.data
-        to_pin = None if self.skeleton._plain else self._to_pin
-        cjj, fk = pin.computeJointJacobians, pin.forwardKinematics
-        ufp, gfj, lwa = pin.updateFramePlacement, pin.getFrameJacobian, _LWA
+        model, data, to_pin, lo, hi, diag, cjj, fk, ufp, gfj, lwa, sub, vmax, vmin, cnz = self._unit_ctx
+        # items: [frame id, target, residual view, Jacobian view, live view of data.oMf[fid].translation]
         items = plan.fast[1]
-        e, J = plan.e_raw, plan.J_raw
+        e, J, JT = plan.e_raw, plan.J_raw, plan.JT
         m = plan.m
         tol2 = self._tol2
         opt = self.options
         damping, mu_min = opt.damping, opt.min_damping
-        lo, hi = self._lo, self._hi
-        diag = self._diag
         posture = self._has_posture
         wp, qref = (self._wp, self._qref) if posture else (None, None)
-        dot, sub, vmax, vmin, cnz = np.dot, np.subtract, np.maximum, np.minimum, np.count_nonzero
         Hbuf, Hdiag = plan.bufs
         nu = 1.0
         ft_prev = math.inf
@@ -1205,14 +1219,15 @@ class IKSolver:
 
         # evaluation at q with the Jacobian
         cjj(model, data, q if to_pin is None else to_pin(q))
-        for fid, t, ev, Jv in items:
-            sub(ufp(model, data, fid).translation, t, out=ev)
+        for fid, t, ev, Jv, T in items:
+            ufp(model, data, fid)
+            sub(T, t, out=ev)
             Jv[:] = gfj(model, data, fid, lwa)[:3]
-        f = float(e @ e)
+        f = float(e.dot(e))
         if posture:
             ft_task = f
             dq = q - qref
-            f += float(wp @ (dq * dq))
+            f += float(wp.dot(dq * dq))
         have_jac = True
         stall = 0
         it = 0
@@ -1225,24 +1240,25 @@ class IKSolver:
                 return q, f, "converged", it
             if not have_jac:
                 cjj(model, data, q if to_pin is None else to_pin(q))
-                for fid, t, ev, Jv in items:
-                    sub(ufp(model, data, fid).translation, t, out=ev)
+                for fid, t, ev, Jv, T in items:
+                    ufp(model, data, fid)
+                    sub(T, t, out=ev)
                     Jv[:] = gfj(model, data, fid, lwa)[:3]
-                f = float(e @ e)
+                f = float(e.dot(e))
                 if posture:
                     ft_task = f
                     dq = q - qref
-                    f += float(wp @ (dq * dq))
+                    f += float(wp.dot(dq * dq))
                 have_jac = True
             if posture:
                 if alpha == 1.0 and ft_task > _POSTURE_RATE * ft_prev:
                     wp *= _POSTURE_SHRINK
                     dq = q - qref
-                    f = ft_task + float(wp @ (dq * dq))
+                    f = ft_task + float(wp.dot(dq * dq))
                 ft_prev = ft_task
             mu = max(nu * damping * f, mu_min)
-            g = e @ J
-            H = dot(J.T, J, out=Hbuf)
+            g = e.dot(J)
+            H = JT.dot(J, out=Hbuf)
             if posture:
                 g += wp * (q - qref)
                 Hdiag += wp + mu
@@ -1283,14 +1299,15 @@ class IKSolver:
                     vmax(qt, lo, out=qt)
                     vmin(qt, hi, out=qt)
                     fk(model, data, qt if to_pin is None else to_pin(qt))
-                    for fid, t, ev, _Jv in items:
-                        sub(ufp(model, data, fid).translation, t, out=ev)
-                    ft = float(e @ e)
+                    for fid, t, ev, _Jv, T in items:
+                        ufp(model, data, fid)
+                        sub(T, t, out=ev)
+                    ft = float(e.dot(e))
                     if posture:
                         ft_task = ft
                         dq = qt - qref
-                        ft += float(wp @ (dq * dq))
-                    if ft <= f + 2.0 * _ARMIJO * float(g @ (qt - q)):
+                        ft += float(wp.dot(dq * dq))
+                    if ft <= f + 2.0 * _ARMIJO * float(g.dot(qt - q)):
                         accepted = True
                         break
                     alpha *= 0.25
@@ -1336,7 +1353,7 @@ class IKSolver:
                         break
                 else:
                     return q, f, "converged", it
-                gc = e @ J
+                gc = e.dot(J)
                 if posture:
                     gc += wp * (q - qref)
                 if has_act:
@@ -1346,13 +1363,14 @@ class IKSolver:
                 vmax(qt, lo, out=qt)
                 vmin(qt, hi, out=qt)
                 fk(model, data, qt if to_pin is None else to_pin(qt))
-                for fid, t, ev, _Jv in items:
-                    sub(ufp(model, data, fid).translation, t, out=ev)
-                fc = float(e @ e)
+                for fid, t, ev, _Jv, T in items:
+                    ufp(model, data, fid)
+                    sub(T, t, out=ev)
+                fc = float(e.dot(e))
                 fc_task = fc
                 if posture:
                     dq = qt - qref
-                    fc += float(wp @ (dq * dq))
+                    fc += float(wp.dot(dq * dq))
                 if fc >= f:
                     f = self._evaluate(plan, q, True)  # rejected: buffers back at q, with a fresh Jacobian
                     if posture:
