@@ -586,7 +586,6 @@ class IKSolver:
             np.maximum(q, self._lo, out=q)
             np.minimum(q, self._hi, out=q)
         self._prepare(plan, goals)
-        unreachable = self._beyond_reach(plan)
         max_it = opt.iterations
         if opt.method != "lm":
             run = self._run_gradient
@@ -595,10 +594,12 @@ class IKSolver:
         else:
             run = self._run_lm
         q_best, f_best, status, iters = run(plan, q, max_it)
-        if status != "converged" and opt.restarts > 0 and not unreachable:
-            return self._finish_with_restarts(plan, goals, q, q_best, f_best, status, iters, t0)
-        if unreachable and status != "converged":
-            status = "unreachable"
+        if status != "converged":  # the reach test only matters (and is only paid) after a failed start
+            if not self._beyond_reach(plan):
+                if opt.restarts > 0:
+                    return self._finish_with_restarts(plan, goals, q, q_best, f_best, status, iters, t0)
+            else:
+                status = "unreachable"
         return self._result(plan, goals, q_best, status, iters, 1, t0, True, f_best)
 
     def _solve_unit(self, plan: _Plan, goals: Sequence[Goal], q0: np.ndarray | None, t0: float) -> IKResult | None:
@@ -650,12 +651,13 @@ class IKSolver:
         self._tol2 = self.options.tol ** 2
         self._atol = self.options.angle_tol
         self._evaluate = plan.fast[0]  # type: ignore[method-assign]
-        unreachable = self._beyond_reach(plan)
         qb, fb, status, iters = self._run_lm_unit(plan, q, self.options.iterations)
-        if status != "converged" and self.options.restarts > 0 and not unreachable:
-            return self._finish_with_restarts(plan, goals, q, qb, fb, status, iters, t0)
-        if unreachable and status != "converged":
-            status = "unreachable"
+        if status != "converged":
+            if not self._beyond_reach(plan):
+                if self.options.restarts > 0:
+                    return self._finish_with_restarts(plan, goals, q, qb, fb, status, iters, t0)
+            else:
+                status = "unreachable"
         e = plan.e_raw.tolist()
         tol2 = self._tol2
         errs = []
