@@ -1115,7 +1115,7 @@ class IKSolver:
             ft = f
             L = H
             for _retry in range(6):
-                L, d, info = dposv(H, g_free, lower=0, overwrite_a=0, overwrite_b=0)  # L: Cholesky factor
+                L, d, info = dposv(H, g_free)  # L: upper Cholesky factor (the defaults; keywords cost f2py 0.5 us)
                 if info != 0:
                     Hdiag += 9.0 * mu
                     mu *= 10.0
@@ -1175,7 +1175,7 @@ class IKSolver:
                     gc += wp * (q - qref)
                 if has_act:
                     gc[act] = 0.0
-                dc, _info = dpotrs(L, gc, lower=0)
+                dc, _info = dpotrs(L, gc)  # upper factor (the default)
                 np.subtract(q, dc, out=qt)
                 np.maximum(qt, lo, out=qt)
                 np.minimum(qt, hi, out=qt)
@@ -1285,7 +1285,7 @@ class IKSolver:
             ft = f
             L = H
             for _retry in range(6):
-                L, d, info = dposv(H, g_free, lower=0, overwrite_a=0, overwrite_b=0)
+                L, d, info = dposv(H, g_free)  # upper factor, H kept (the defaults)
                 if info != 0:
                     Hdiag += 9.0 * mu
                     mu *= 10.0
@@ -1360,7 +1360,7 @@ class IKSolver:
                     gc += wp * (q - qref)
                 if has_act:
                     gc[act] = 0.0
-                dc, _info = dpotrs(L, gc, lower=0)
+                dc, _info = dpotrs(L, gc)
                 sub(q, dc, out=qt)
                 vmax(qt, lo, out=qt)
                 vmin(qt, hi, out=qt)
