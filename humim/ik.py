@@ -173,7 +173,7 @@ def _goal_name(goal: object) -> str:
 
 
 # ---------------------------------------------------------------------------- goals
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class PositionGoal:
     """The origin of ``frame`` at world point ``target`` [m].
 
@@ -185,17 +185,19 @@ class PositionGoal:
     target: np.ndarray
     weight: float | np.ndarray = 1.0
     _s: float | np.ndarray = field(init=False, repr=False, compare=False)
-    _key: tuple = field(init=False, repr=False, compare=False)  # goal structure, see IKSolver._plan_key
 
-    def __post_init__(self) -> None:
-        d = self.__dict__  # frozen: fields are set through __dict__ (cheaper than object.__setattr__)
-        d["target"] = _point(self.target, self, "target")
-        w = self.weight
-        if w.__class__ is float and 0.0 < w < math.inf:  # the common case, kept cheap
-            d["_s"] = math.sqrt(w)
+    def __init__(self, frame: str, target: np.ndarray, weight: float | np.ndarray = 1.0) -> None:
+        # written out: the generated frozen __init__ routes every field through object.__setattr__,
+        # a third of the cost of a goal (built per solve by the trackers)
+        d = self.__dict__
+        d["frame"] = frame
+        d["target"] = _point(target, self, "target")
+        d["weight"] = weight
+        if weight.__class__ is float and 0.0 < weight < math.inf:  # the common case, kept cheap
+            d["_s"] = math.sqrt(weight)
         else:
-            d["_s"] = _sqrt_weight(w, 3, f"{_goal_name(self)}.weight")
-        d["_key"] = (type(self), self.frame, None)
+            d["_s"] = _sqrt_weight(weight, 3, f"{_goal_name(self)}.weight")
+        d["_key"] = (type(self), frame, None)  # plan-cache key (IKSolver._plan_key), not a dataclass field
 
 
 @dataclass(frozen=True, eq=False)
@@ -213,7 +215,6 @@ class OrientationGoal:
     form: Literal["log", "axes"] = "log"
     axes: tuple[int, int] = (0, 2)
     _s: float | np.ndarray = field(init=False, repr=False, compare=False)
-    _key: tuple = field(init=False, repr=False, compare=False)  # goal structure, see IKSolver._plan_key
 
     def __post_init__(self) -> None:
         what = f"OrientationGoal({self.frame!r})"
@@ -236,7 +237,7 @@ class OrientationGoal:
             raise InvalidParameter(f"{what}.axes must be two distinct frame axes in 0..2, got {self.axes!r}")
         object.__setattr__(self, "axes", ax)
         object.__setattr__(self, "_s", _sqrt_weight(self.weight, 3, f"{what}.weight"))
-        object.__setattr__(self, "_key", (type(self), self.frame, self.form))
+        object.__setattr__(self, "_key", (type(self), self.frame, self.form))  # plan-cache key
 
 
 @dataclass(frozen=True, eq=False)
@@ -252,7 +253,6 @@ class LineGoal:
     direction: np.ndarray
     weight: float | np.ndarray = 1.0
     _s: float | np.ndarray = field(init=False, repr=False, compare=False)
-    _key: tuple = field(init=False, repr=False, compare=False)  # goal structure, see IKSolver._plan_key
 
     def __post_init__(self) -> None:
         what = f"LineGoal({self.frame!r})"
@@ -265,7 +265,7 @@ class LineGoal:
         d.setflags(write=False)
         object.__setattr__(self, "direction", d)
         object.__setattr__(self, "_s", _sqrt_weight(self.weight, 3, f"{what}.weight"))
-        object.__setattr__(self, "_key", (type(self), self.frame, None))
+        object.__setattr__(self, "_key", (type(self), self.frame, None))  # plan-cache key
 
 
 @dataclass(frozen=True, eq=False)
@@ -280,7 +280,6 @@ class PostureGoal:
 
     q_ref: np.ndarray
     weight: float | np.ndarray = 1e-3
-    _key: tuple = field(init=False, repr=False, compare=False)  # goal structure, see IKSolver._plan_key
 
     def __post_init__(self) -> None:
         try:
@@ -293,7 +292,7 @@ class PostureGoal:
             raise InvalidParameter("PostureGoal.q_ref must be finite")
         q.setflags(write=False)
         object.__setattr__(self, "q_ref", q)
-        object.__setattr__(self, "_key", (type(self), None, None))
+        object.__setattr__(self, "_key", (type(self), None, None))  # plan-cache key
         w = self.weight
         if w.__class__ is float and 0.0 <= w < math.inf:  # the common case, kept cheap
             return
@@ -738,7 +737,7 @@ class IKSolver:
     def _plan_key(goals: Sequence[Goal]) -> tuple:
         """The goal structure (types, frames, orientation forms) that a plan is cached under."""
         try:
-            return tuple([g._key for g in goals])  # precomputed by the goals' __post_init__
+            return tuple([g._key for g in goals])  # precomputed when the goals are built
         except AttributeError:  # not a goal: _Plan raises the error
             return tuple((type(g), getattr(g, "frame", None), getattr(g, "form", None)) for g in goals)
 
