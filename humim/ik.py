@@ -37,7 +37,7 @@ For many solves with the same goal structure (a particle filter), build one :cla
 call :meth:`IKSolver.solve`: frame ids, buffers and the plan are cached per goal structure, and
 matrix weights are validated and factored once (memoised by value; W = w I counts as a scalar).
 Position goals with unit weights (+ one posture goal) run an inlined copy of the LM loop with the
-same iterates. Typical cost on the 24-DoF body: ~0.1 ms warm, ~0.25 ms cold (benchmarks/ik.py).
+same iterates. Typical cost on the 24-DoF body: ~0.06 ms warm, ~0.2 ms cold (benchmarks/ik.py).
 """
 
 from __future__ import annotations
@@ -409,6 +409,19 @@ class IKResult:
 
 
 # ---------------------------------------------------------------------------- the solver
+def _translations_are_views(data: pin.Data) -> bool:
+    """True when ``data.oMf[i].translation`` is a writable view into ``data`` (checked by writing through it)."""
+    try:
+        T = data.oMf[0].translation
+        old = float(T[0])
+        T[0] = old + 1.0
+        live = float(data.oMf[0].translation[0]) == old + 1.0
+        T[0] = old
+    except (TypeError, ValueError, AttributeError, IndexError):
+        return False
+    return live
+
+
 class _Plan:
     """Per goal structure: frame ids, row slices, buffers, weight layout, reach data."""
 
@@ -543,7 +556,9 @@ class IKSolver:
         self._continuous = ~np.isfinite(self.lower)
         self._has_continuous = bool(self._continuous.any())
         self._ftask = [0.0]  # goal (non-posture) part of the last evaluated cost
-        self._use_unit_path = True  # the inlined loop for unit-weight position goals (tests turn it off)
+        # the fast evaluators read frame positions through live views of data.oMf (pinocchio >= 3)
+        self._fast_ok = _translations_are_views(self.data)
+        self._use_unit_path = self._fast_ok  # the inlined loop for unit-weight position goals (tests turn it off)
         # what _run_lm_unit needs, in one tuple (one unpacking instead of many attribute lookups)
         self._unit_ctx = (
             self.model, self.data, None if self.skeleton._plain else self._to_pin, self._lo, self._hi, self._diag,
@@ -796,7 +811,7 @@ class IKSolver:
             self._has_posture = False
         self._tol2 = self.options.tol**2
         self._atol = self.options.angle_tol
-        if plan.pos_only:
+        if plan.pos_only and self._fast_ok:
             self._make_fast_evaluate(plan)
         else:
             self.__dict__.pop("_evaluate", None)  # the generic method

@@ -296,6 +296,18 @@ def test_inlined_unit_weight_path_matches_generic_path(upper_body, rng):
         assert np.array_equal(a.q, b.q) and a.iterations == b.iterations and a.status == b.status
 
 
+def test_fast_evaluators_read_live_frame_views_or_fall_back(upper_body, rng):
+    """The fast paths read frame positions through views of data.oMf; without them the generic path runs alike."""
+    fast, plain = IKSolver(upper_body), IKSolver(upper_body)
+    assert fast._fast_ok  # pinocchio exposes data.oMf[i].translation as a view into data
+    plain._fast_ok = plain._use_unit_path = False  # what a pinocchio returning copies would get
+    for q_true in upper_body.random(rng, 10):
+        goals = _goals(upper_body, q_true)
+        q0 = upper_body.clamp(q_true + rng.normal(0, 0.1, upper_body.nq))
+        a, b = fast.solve(goals, q0), plain.solve(goals, q0)
+        assert np.array_equal(a.q, b.q) and a.iterations == b.iterations and a.errors == b.errors
+
+
 def test_restarts_are_seeded(upper_body, rng):
     goals = _goals(upper_body, upper_body.random(rng))
     opts = IKOptions(max_iterations=2, restarts=3, time_budget=10.0, seed=7)  # forces restarts
