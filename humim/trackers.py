@@ -13,7 +13,9 @@ End-effector tracker
     its own joint vector, which warm-starts its IK solve and pulls the free joints toward it (a
     posture goal), so a particle stays on one IK branch (elbow up or down) from frame to frame;
     the state is then replaced by the end-effector positions the IK actually reached (within the
-    joint limits); weight = p(I | q_IK). Optional depth weighting: position goals get weight
+    joint limits); weight = p(I | q_IK). Data-driven moves (``detection_fraction``): some particles'
+    hands jump to hand-coloured blobs of the frame, at their own depth, so that a fast hand that
+    escaped the particles is found again. Optional depth weighting: position goals get weight
     ``depth_weight`` along the camera's optical axis (monocular depth is poorly observed), 1 across.
 """
 
@@ -37,7 +39,11 @@ EE_ROLES = ("head", "left_hand", "right_hand")
 
 
 class Observation(Protocol):
-    """What a tracker needs of an observation model."""
+    """What a tracker needs of an observation model.
+
+    The end-effector tracker also uses ``colour_blobs(prepared, limbs, max_blobs=...)`` (see
+    :meth:`humim.observation.ObservationModel.colour_blobs`) when the model has it.
+    """
 
     def prepare(self, image: np.ndarray) -> object: ...
 
@@ -72,6 +78,18 @@ class TrackerSettings:
             paper's depth weighting). Note: the IK stops once every goal is within its 1 mm
             tolerance in all three axes, so for reachable targets the weight shapes only the path of
             the solve, not its end point; it matters where goals conflict (unreachable targets).
+        detection_fraction: end-effector tracker: fraction of the particles whose hand, in the round
+            that moves that hand, jumps to a colour blob of the frame that looks like the hands'
+            model (:meth:`ObservationModel.colour_blobs`) instead of following Eq. 7: the hand goes
+            to the point of the blob's camera ray nearest its proposed position (so it keeps its
+            depth) and starts again at rest (no velocity), IK follows, and the likelihood judges it.
+            The motion model is then a mixture (smooth motion, or a jump to an image detection),
+            so weights stay the likelihood alone. It lets the filter recover a fast hand that
+            escaped the particles. 0 disables it; blobs near the particle's head or its other
+            hand are skipped. Measured (EE-25, 4 seeds, five 10-20 s clips): mean 2-D error 20.3
+            -> 9.0 px and 3-D error 221 -> 168 mm against 0 (0.1 was worse than 0.2); on the
+            benchmark clip's first 60 frames the 3-D error grew (104 -> 152 mm) while the 2-D
+            error fell (5.6 -> 4.4 px).
         estimate: "mean" (weighted mean of the joint vectors) or "map" (maximum-weight particle).
         resampling: resampling scheme name; ess_threshold: resample when ESS < threshold * N.
         ik: IK options for the end-effector tracker.
@@ -100,6 +118,7 @@ class TrackerSettings:
     partitioned: bool = True
     layer_decay: float = 0.5
     depth_weight: float = 1.0
+    detection_fraction: float = 0.2
     estimate: str = "mean"
     resampling: str = "systematic"
     ess_threshold: float = 0.5
@@ -115,6 +134,8 @@ class TrackerSettings:
                 raise InvalidParameter(f"tracker setting {name!r} must be finite and >= 0, got {v}")
         if not isinstance(self.layers, int) or self.layers < 1:
             raise InvalidParameter(f"layers must be an int >= 1, got {self.layers!r}")
+        if not 0.0 <= self.detection_fraction <= 1.0:
+            raise InvalidParameter(f"detection_fraction must be in [0, 1], got {self.detection_fraction!r}")
         if not 0 < self.layer_decay <= 1:
             raise InvalidParameter(f"layer_decay must be in (0, 1], got {self.layer_decay!r}")
         if self.estimate not in ("mean", "map"):
@@ -145,6 +166,7 @@ class _Tracker:
         self.rng = np.random.default_rng(settings.seed)
         self.q0 = skeleton.clamp(skeleton.check_q(q0, "initial pose"))
         self.t = 0
+        self._prepared: object | None = None  # the frame being tracked, as prepared by the observation
         self.layers = settings.layers
         self.pf = ParticleFilter(
             self, None,
@@ -161,6 +183,7 @@ class _Tracker:
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
         prepared = self.observation.prepare(image)
+        self._prepared = prepared
         t1 = time.perf_counter()
         timings["prepare"] = t1 - t0
         if self.t > 0:
@@ -273,6 +296,19 @@ class EndEffectorTracker(_Tracker):
         self.pf.initialize(S, aux={"prev": S.copy(), "q": Q})
         self.ik_iterations = 0
         self.ik_calls = 0
+        # data-driven hand proposals: the limbs moving with each hand frame give the colour model
+        model = skeleton.model
+        limb_joint = [model.frames[skeleton.frame_id(lb.frame)].parentJoint for lb in skeleton.limbs]
+        ee_joint = [model.frames[f].parentJoint for f in self._fids]
+        self._hand_k = [k for k, role in enumerate(EE_ROLES) if role.endswith("hand")]
+        hand_joints = {ee_joint[k] for k in self._hand_k}
+        self._hand_limbs = [i for i, j in enumerate(limb_joint) if j in hand_joints]
+        head_r = [lb.radius for lb, j in zip(skeleton.limbs, limb_joint, strict=True) if j == ee_joint[0]]
+        self._head_radius = max(head_r) if head_r else 0.1  # [m], to skip the face's blob
+        self._detect = (settings.detection_fraction > 0 and bool(self._hand_limbs)
+                        and hasattr(observation, "colour_blobs"))
+        self._blob_cache: tuple[int, tuple[np.ndarray, np.ndarray] | None] = (-1, None)
+        self.detection_jumps = 0
 
     def _jitter_joints(self, rng: np.random.Generator, Q: np.ndarray, scale: float) -> np.ndarray:
         """Previous joint vectors (N, nq) plus ``ee_joint_sigma * scale`` noise, within limits."""
@@ -301,6 +337,90 @@ class EndEffectorTracker(_Tracker):
         reached = self.skeleton.frame_positions(res.q, self._fids)
         return res.q, self._to_state(reached)
 
+    def _blobs(self) -> tuple[np.ndarray, np.ndarray]:
+        """This frame's hand-coloured blobs (uv (k, 2) [px], score (k,)), computed once per frame."""
+        t, cached = self._blob_cache
+        if t != self.t or cached is None:
+            cached = self.observation.colour_blobs(self._prepared, self._hand_limbs, max_blobs=6)  # type: ignore[attr-defined]
+            self._blob_cache = (self.t, cached)
+        return cached
+
+    def _pick_blob(self, rng: np.random.Generator, uv: np.ndarray, score: np.ndarray, state: np.ndarray,
+                   k: int) -> int | None:
+        """A blob for hand k of a particle (camera-frame state (3E,)), or None.
+
+        Skipped: blobs on the particle's head, and blobs within a tenth of the image width of its
+        other hand unless nearer hand k (a hand often gives two blobs, palm and fingers). The others
+        are drawn with probability ~ score * exp(-d^2 / (2 s^2)), d = distance to the particle's
+        hand k in the image, s = a quarter of the image width. (Jumping only particles whose hand
+        is not on a blob already was measured and was worse.)
+        """
+        cam = self.camera
+        P = state.reshape(-1, 3)
+        px = cam.project_camera(P)
+        ok = np.ones(len(uv), dtype=bool)
+        z = max(float(P[0, 2]), 1e-3)
+        r_head = 1.5 * self._head_radius * float(cam.K[0, 0]) / z
+        ok &= np.linalg.norm(uv - px[0], axis=1) > r_head
+        d2 = np.sum((uv - px[k]) ** 2, axis=1)
+        near = (0.1 * cam.width) ** 2
+        for j in self._hand_k:
+            if j != k:
+                dj2 = np.sum((uv - px[j]) ** 2, axis=1)
+                ok &= (dj2 > near) | (d2 < dj2)
+        if not ok.any():
+            return None
+        s = 0.25 * cam.width
+        p = np.where(ok, score * np.exp(-0.5 * d2 / (s * s)), 0.0)
+        tot = float(p.sum())
+        if not tot > 0:
+            return None
+        return int(rng.choice(len(uv), p=p / tot))
+
+    def _onto_rays(self, state: np.ndarray, rays: dict[int, np.ndarray]) -> np.ndarray:
+        """The camera-frame state with end-effector k moved to the nearest point of the ray ``rays[k]``
+        (world direction through the camera centre): the blob's image position at the particle's depth."""
+        out = state.copy()
+        for k, d_world in rays.items():
+            d = self.camera.R @ d_world  # camera frame; the ray starts at the camera centre (origin)
+            p = state[3 * k:3 * k + 3]
+            out[3 * k:3 * k + 3] = d * max(float(p @ d), 0.1)  # in front of the camera
+        return out
+
+    def _solve_all(self, rng: np.random.Generator, proposal: np.ndarray, Qp: np.ndarray, moved: list[int],
+                   prev: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """IK for every particle; for each hand in ``moved``, ``detection_fraction`` of them jump to a blob.
+
+        Returns joint vectors, reached states and the previous states for Eq. 7's velocity: ``prev``
+        except that a hand that jumped starts again at rest (its previous position := its new one),
+        so that the jump is not extrapolated as a velocity into the next frame.
+        """
+        N = len(proposal)
+        jumps: dict[int, dict[int, np.ndarray]] = {}
+        hands = [k for k in moved if k in self._hand_k] if self._detect and self._prepared is not None else []
+        if hands:
+            uv, score = self._blobs()
+            m = int(round(self.settings.detection_fraction * N))
+            if len(uv) and m > 0:
+                _, dirs = self.camera.ray(uv)
+                for k in hands:
+                    for i in rng.choice(N, size=min(m, N), replace=False):
+                        c = self._pick_blob(rng, uv, score, proposal[i], k)
+                        if c is not None:
+                            jumps.setdefault(int(i), {})[k] = dirs[c]
+        Qn = np.empty_like(Qp)
+        Sn = np.empty_like(proposal)
+        for i in range(N):
+            target = self._onto_rays(proposal[i], jumps[i]) if i in jumps else proposal[i]
+            Qn[i], Sn[i] = self._solve(target, Qp[i])
+        self.detection_jumps += len(jumps)
+        if jumps:
+            prev = prev.copy()
+            for i, rays in jumps.items():
+                for k in rays:
+                    prev[i, 3 * k:3 * k + 3] = Sn[i, 3 * k:3 * k + 3]
+        return Qn, Sn, prev
+
     def sample(self, rng: np.random.Generator, particles: Particles) -> Particles:
         """Eq. 7 in end-effector space, then IK per particle from its own joint vector."""
         S = particles.state
@@ -308,14 +428,13 @@ class EndEffectorTracker(_Tracker):
             proposal = self.motion.mean(S, particles.aux["prev"])
             sl = slice(0, 3)
             proposal[:, sl] += self.motion.sigma[sl] * rng.standard_normal((len(S), 3))
+            moved = [0]
         else:
             proposal = self.motion.sample(rng, S, particles.aux["prev"])
+            moved = list(range(len(self.frames)))
         Qp = self._jitter_joints(rng, particles.aux["q"], 1.0)
-        Qn = np.empty_like(Qp)
-        Sn = np.empty_like(proposal)
-        for i in range(len(S)):
-            Qn[i], Sn[i] = self._solve(proposal[i], Qp[i])
-        return particles.with_state(Sn, prev=S, q=Qn)
+        Qn, Sn, prev = self._solve_all(rng, proposal, Qp, moved, S)
+        return particles.with_state(Sn, prev=prev, q=Qn)
 
     def _jitter(self, rng: np.random.Generator, particles: Particles, scale: float,
                 layer: int = 0) -> dict[str, np.ndarray]:
@@ -325,14 +444,13 @@ class EndEffectorTracker(_Tracker):
             noisy = S.copy()
             sl = slice(3 * k, 3 * k + 3)
             noisy[:, sl] += self.motion.sigma[sl] * rng.standard_normal((len(S), 3))
+            moved = [k]
         else:
             noisy = S + scale * self.motion.sigma * rng.standard_normal(S.shape)
+            moved = []  # detections are proposed once per frame, in the motion step
         Qp = self._jitter_joints(rng, particles.aux["q"], scale)
-        Qn = np.empty_like(Qp)
-        Sn = np.empty_like(noisy)
-        for i in range(len(S)):
-            Qn[i], Sn[i] = self._solve(noisy[i], Qp[i])
-        return {"state": Sn, "q": Qn}
+        Qn, Sn, prev = self._solve_all(rng, noisy, Qp, moved, particles.aux["prev"])
+        return {"state": Sn, "q": Qn, "prev": prev}
 
     def _joint_vectors(self) -> np.ndarray:
         return self.pf.aux["q"]

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from humim.exceptions import InvalidParameter
 from humim.io import load_clip
 from humim.observation import ObservationModel
 from humim.synth import SynthSettings, make_clip
@@ -204,3 +205,28 @@ def test_truth_beats_depth_errors_along_the_camera_ray(clip_data: dict) -> None:
         gaps.extend(ll[0] - ll[1:])
     assert np.mean(wins) >= DEPTH_WIN_MIN, (np.mean(wins), np.round(gaps, 2))
     assert np.median(gaps) > 0
+
+
+def test_colour_blobs_find_the_hands(clip_data: dict) -> None:
+    """Hand-coloured blobs (the data-driven proposals of the end-effector tracker) sit on the true hands.
+
+    In at least 90 % of the (frame, hand) pairs of an 8 s routine clip (a hand can be hidden behind
+    the body or the other hand), some blob lies within 6 px (320x240 image; one working pixel is
+    2 px) of the true hand; at most 6 blobs are returned, best first.
+    """
+    m, clip = clip_data["model"], clip_data["clip"]
+    sk = m.skeleton
+    hands = [i for i, lb in enumerate(sk.limbs) if lb.name in ("left_hand_link", "right_hand_link")]
+    names = clip.truth.keypoint_names
+    found = total = 0
+    for f, img in enumerate(clip_data["frames"]):
+        uv, score = m.colour_blobs(img, hands, max_blobs=6)
+        assert uv.shape == (len(score), 2) and len(score) <= 6
+        assert np.all(np.diff(score) <= 0)
+        for hand in ("left_hand", "right_hand"):
+            p = clip.camera.project(clip.truth.keypoints[f, names.index(hand)][None])[0]
+            total += 1
+            found += bool(len(uv)) and float(np.min(np.linalg.norm(uv - p, axis=1))) < 6.0
+    assert found >= 0.9 * total, f"hands found in {found} of {total} frame-hands"
+    with pytest.raises(InvalidParameter, match="limb indices"):
+        m.colour_blobs(clip_data["frames"][0], [len(sk.limbs)])

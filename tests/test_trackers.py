@@ -167,6 +167,75 @@ def test_bad_settings_rejected() -> None:
         TrackerSettings(n_particles=0)
     with pytest.raises(InvalidParameter, match="ee_sigma"):
         TrackerSettings(ee_sigma=float("nan"))
+    with pytest.raises(InvalidParameter, match="detection_fraction"):
+        TrackerSettings(detection_fraction=1.5)
+
+
+def _tracker_on(clip: Path, **settings: object):  # noqa: ANN202 - test helper
+    from humim.observation import ObservationModel
+    from humim.trackers import EndEffectorTracker
+
+    c = load_clip(clip)
+    sk = c.skeleton()
+    q0 = initial_pose(sk, c.init)
+    with c.frames() as reader:
+        frames = [img for _, img in reader]
+    obs = ObservationModel(sk, c.camera, frames[0], q0, background=c.background)
+    return EndEffectorTracker(sk, c.camera, obs, q0, TrackerSettings(**settings)), frames, c
+
+
+def test_detection_jump_lands_on_the_blob_ray_at_the_particles_depth(clip: Path) -> None:
+    """A hand sent to a blob projects onto the blob and keeps its proposed depth along the ray."""
+    trk, frames, c = _tracker_on(clip, seed=0)
+    cam = c.camera
+    state = trk.pf.state[0].copy()
+    uv = cam.project_camera(state.reshape(-1, 3))[1] + np.array([25.0, -15.0])  # 25 px right, 15 up
+    _, d = cam.ray(uv)
+    moved = trk._onto_rays(state, {1: d})
+    np.testing.assert_allclose(cam.project_camera(moved.reshape(-1, 3))[1], uv, atol=1e-6)
+    np.testing.assert_array_equal(moved[[0, 1, 2, 6, 7, 8]], state[[0, 1, 2, 6, 7, 8]])  # others untouched
+    # the nearest ray point: the move is perpendicular to the ray
+    dc = cam.R @ d
+    assert abs(float((moved[3:6] - state[3:6]) @ dc)) < 1e-9
+
+
+def test_jumped_hands_reach_their_blob_and_restart_at_rest(clip: Path) -> None:
+    """With every particle jumping (fraction 1), a lost left hand is solved back onto its blob in
+    the image, and its Eq. 7 velocity is zeroed (previous position := new position)."""
+    trk, frames, c = _tracker_on(clip, seed=0, detection_fraction=1.0)
+    cam = c.camera
+    trk._prepared = trk.observation.prepare(frames[0])
+    uv, _ = trk._blobs()
+    S = trk.pf.state.copy()
+    px = cam.project_camera(S[0].reshape(-1, 3))
+    own = uv[np.argmin(np.linalg.norm(uv - px[1], axis=1))]
+    _, d = cam.ray(px[1] + np.array([0.0, 40.0]))
+    lost = np.array([trk._onto_rays(s, {1: d}) for s in S])
+    Qn, Sn, prev = trk._solve_all(np.random.default_rng(1), lost, trk.pf.aux["q"], [1], lost)
+    hand_px = cam.project_camera(Sn[:, 3:6])
+    assert np.all(np.linalg.norm(hand_px - own, axis=1) < 3.0), hand_px
+    np.testing.assert_array_equal(prev[:, 3:6], Sn[:, 3:6])
+    np.testing.assert_array_equal(prev[:, [0, 1, 2, 6, 7, 8]], lost[:, [0, 1, 2, 6, 7, 8]])
+    assert trk.detection_jumps == len(S)
+
+
+def test_blob_choice_skips_the_face_and_the_other_hand(clip: Path) -> None:
+    """In the first frame the blobs are the face and both hands; a hand moved off its blob is only
+    sent to its own hand's blob(s), never to the face or the other hand."""
+    trk, frames, c = _tracker_on(clip, seed=0)
+    cam = c.camera
+    trk._prepared = trk.observation.prepare(frames[0])
+    uv, score = trk._blobs()
+    state = trk.pf.state[0]
+    rng = np.random.default_rng(0)
+    for k in (1, 2):
+        px = cam.project_camera(state.reshape(-1, 3))
+        own = set(np.flatnonzero(np.linalg.norm(uv - px[k], axis=1) < 0.1 * cam.width).tolist())  # palm, fingers
+        off = px[k] + np.array([0.0, 40.0])  # 40 px lower, same depth
+        _, d = cam.ray(off)
+        lost = trk._onto_rays(state, {k: d})
+        picks = {trk._pick_blob(rng, uv, score, lost, k) for _ in range(50)}
+        assert own and picks <= own, (k, picks, uv.round().tolist(), px.round().tolist())
 
 
 def test_other_urdf_with_renamed_frames(tmp_path: Path) -> None:

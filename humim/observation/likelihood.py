@@ -530,6 +530,43 @@ class ObservationModel:
         t = self.terms(image, Q)
         return t["colour"] + t["texture"] + t["background"]
 
+    # ------------------------------------------------------------------ detection (data-driven proposals)
+    def colour_blobs(self, image: np.ndarray | PreparedFrame, limbs: list[int] | np.ndarray, *,
+                     max_blobs: int = 4, min_ratio: float = 2.0,
+                     min_pixels: int = 2) -> tuple[np.ndarray, np.ndarray]:
+        """Image regions whose colour looks like the given limbs' model (e.g. the hands' skin).
+
+        Per foreground pixel, the ratio r = p(colour | limbs' model histograms) / p(colour | all
+        foreground pixels of this frame); pixels with r >= ``min_ratio`` are grouped into
+        8-connected blobs of at least ``min_pixels`` pixels (working resolution), scored by the sum
+        of r. Without a background model every pixel counts as foreground.
+
+        Returns (uv (k, 2) blob centroids [px, full-resolution image], score (k,)), best first,
+        k <= ``max_blobs`` (possibly 0).
+        """
+        frame = self.prepare(image)
+        idx = np.asarray(limbs, dtype=int).ravel()
+        if idx.size == 0 or idx.min() < 0 or idx.max() >= self.n_limbs:
+            raise InvalidParameter(f"limb indices must be in [0, {self.n_limbs}), got {idx.tolist()}")
+        h, w = frame.foreground.shape
+        cc = frame.codes[0]
+        fg = frame.foreground.ravel() if frame.n_foreground > 0 else np.ones(h * w, dtype=bool)
+        p_fg = np.bincount(cc[fg], minlength=self.n_colour).astype(float)
+        p_fg /= max(p_fg.sum(), 1.0)
+        p_limb = self.model_colour[idx].mean(axis=0)
+        ratio = p_limb / np.maximum(p_fg, 1e-3)
+        r = np.where(fg, ratio[cc], 0.0).reshape(h, w)
+        mask = (r >= min_ratio).astype(np.uint8)
+        n, lab, stats, cent = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        if n <= 1:
+            return np.zeros((0, 2)), np.zeros(0)
+        score = np.bincount(lab.ravel(), weights=r.ravel(), minlength=n)[1:]
+        ok = stats[1:, cv2.CC_STAT_AREA] >= min_pixels
+        order = [i for i in np.argsort(-score) if ok[i]][:max_blobs]
+        f = self.camera.width / self.work_camera.width  # working -> full-resolution pixels
+        uv = (cent[1:][order] + 0.5) * f - 0.5
+        return uv.reshape(-1, 2), score[order]
+
     # ------------------------------------------------------------------ model update
     def update_model(self, image: np.ndarray | PreparedFrame, q: np.ndarray, rate: float = 0.05,
                      *, min_visible: float = 0.5) -> None:
