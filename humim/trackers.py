@@ -69,11 +69,10 @@ class TrackerSettings:
         ee_joint_sigma: end-effector tracker: noise [rad] added to each particle's previous joint vector
             before its IK solve (warm start and posture reference), so that the joints the
             end-effector goals leave free (the elbow's swivel about the shoulder-hand axis, the trunk
-            versus neck split) are explored too. Default 0.05: on the benchmark's 20 s clip (4 seeds)
-            it cut EE-25's whole-clip error from 207 to 139 mm (2-D 10.6 to 8.4 px); on four other
-            10-20 s clips (2 seeds each) the 3-D error improved on two and got worse on two (reach
-            across +19 mm, random +11 mm), the 2-D error improved on three. 0.03 and 0.08 were
-            worse than 0.05 on the benchmark clip, 0.15 much worse.
+            versus neck split) are explored too. Default 0.05; ``benchmarks/tracking_suite.py``
+            (EE-25, five clips, 4 seeds, without the hand jumps): mean 3-D error 246 -> 221 mm, 2-D
+            23 -> 20 px against 0 (better on three clips, worse by ~10 mm on two). 0.03 and 0.08
+            were worse than 0.05 on the benchmark clip, 0.15 much worse.
         depth_weight: IK goal weight along the camera's optical axis (1 = isotropic; < 1 = the
             paper's depth weighting). Note: the IK stops once every goal is within its 1 mm
             tolerance in all three axes, so for reachable targets the weight shapes only the path of
@@ -86,10 +85,10 @@ class TrackerSettings:
             The motion model is then a mixture (smooth motion, or a jump to an image detection),
             so weights stay the likelihood alone. It lets the filter recover a fast hand that
             escaped the particles. 0 disables it; blobs near the particle's head or its other
-            hand are skipped. Measured (EE-25, 4 seeds, five 10-20 s clips): mean 2-D error 20.3
-            -> 9.0 px and 3-D error 221 -> 168 mm against 0 (0.1 was worse than 0.2); on the
-            benchmark clip's first 60 frames the 3-D error grew (104 -> 152 mm) while the 2-D
-            error fell (5.6 -> 4.4 px).
+            hand are skipped. ``benchmarks/tracking_suite.py`` (EE-25, five clips, 4 seeds): mean
+            2-D error 20.3 -> 9.0 px and 3-D error 221 -> 168 mm against 0 (0.1 was worse than
+            0.2); on the tracking benchmark's clip the 2-D error falls but the 3-D error grows
+            (first 60 frames, 2 seeds: 5.6 -> 4.6 px, 103 -> 126 mm).
         estimate: "mean" (weighted mean of the joint vectors) or "map" (maximum-weight particle).
         resampling: resampling scheme name; ess_threshold: resample when ESS < threshold * N.
         ik: IK options for the end-effector tracker.
