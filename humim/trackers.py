@@ -31,7 +31,7 @@ import numpy as np
 from .camera import Camera
 from .exceptions import InvalidParameter
 from .filter import FilterOptions, ParticleFilter, Particles
-from .ik import IKOptions, IKSolver, PositionGoal, PostureGoal
+from .ik import IKOptions, IKSolver, LineGoal, PositionGoal, PostureGoal
 from .motion import SecondOrderMotion
 from .skeleton import Skeleton
 
@@ -89,6 +89,14 @@ class TrackerSettings:
             2-D error 20.3 -> 9.0 px and 3-D error 221 -> 168 mm against 0 (0.1 was worse than
             0.2); on the tracking benchmark's clip the 2-D error falls but the 3-D error grows
             (first 60 frames, 2 seeds: 5.6 -> 4.6 px, 103 -> 126 mm).
+        jump_from_rest: end-effector tracker: fraction of those hand jumps that re-lift the arm from
+            the image instead of keeping the particle's depth and arm: the hand goes onto the blob's
+            camera ray at whatever depth the IK reaches with that arm's joints started from, and
+            pulled toward, the rest pose (:meth:`Skeleton.rest`; the other joints as before). A
+            particle that has drifted into a wrong arm configuration (a hand too near the camera, an
+            arm pointed at the lens) keeps it when only its hand is moved sideways; the re-lift
+            proposes the natural arm for the detected hand, and the likelihood judges it.
+            ``benchmarks/tracking_suite.py`` (EE-25, five clips, 8 seeds): RESULT_PLACEHOLDER
         estimate: "mean" (weighted mean of the joint vectors) or "map" (maximum-weight particle).
         resampling: resampling scheme name; ess_threshold: resample when ESS < threshold * N.
         ik: IK options for the end-effector tracker.
@@ -117,7 +125,8 @@ class TrackerSettings:
     partitioned: bool = True
     layer_decay: float = 0.5
     depth_weight: float = 1.0
-    detection_fraction: float = 0.2
+    detection_fraction: float = 0.3
+    jump_from_rest: float = 0.5
     estimate: str = "mean"
     resampling: str = "systematic"
     ess_threshold: float = 0.5
@@ -135,6 +144,8 @@ class TrackerSettings:
             raise InvalidParameter(f"layers must be an int >= 1, got {self.layers!r}")
         if not 0.0 <= self.detection_fraction <= 1.0:
             raise InvalidParameter(f"detection_fraction must be in [0, 1], got {self.detection_fraction!r}")
+        if not 0.0 <= self.jump_from_rest <= 1.0:
+            raise InvalidParameter(f"jump_from_rest must be in [0, 1], got {self.jump_from_rest!r}")
         if not 0 < self.layer_decay <= 1:
             raise InvalidParameter(f"layer_decay must be in (0, 1], got {self.layer_decay!r}")
         if self.estimate not in ("mean", "map"):
@@ -302,6 +313,13 @@ class EndEffectorTracker(_Tracker):
         self._hand_k = [k for k, role in enumerate(EE_ROLES) if role.endswith("hand")]
         hand_joints = {ee_joint[k] for k in self._hand_k}
         self._hand_limbs = [i for i, j in enumerate(limb_joint) if j in hand_joints]
+        # each hand's arm: the joints that move it but not the head (clavicle to wrist on the default model)
+        head_support = set(model.supports[ee_joint[0]])
+        self._arm_idx: dict[int, np.ndarray] = {}
+        for k in self._hand_k:
+            js = [j for j in model.supports[ee_joint[k]] if j > 0 and j not in head_support]
+            self._arm_idx[k] = np.array([skeleton.joint_index(model.names[j]) for j in js], dtype=int)
+        self._rest = skeleton.rest()
         head_r = [lb.radius for lb, j in zip(skeleton.limbs, limb_joint, strict=True) if j == ee_joint[0]]
         self._head_radius = max(head_r) if head_r else 0.1  # [m], to skip the face's blob
         self._detect = (settings.detection_fraction > 0 and bool(self._hand_limbs)
@@ -324,13 +342,28 @@ class EndEffectorTracker(_Tracker):
         """(3E,) camera-frame state -> (E, 3) world positions."""
         return (state.reshape(-1, 3) - self.camera.t) @ self.camera.R
 
-    def _solve(self, state: np.ndarray, q_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _solve(self, state: np.ndarray, q_prev: np.ndarray, lift: dict[int, np.ndarray] | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """IK of one particle: end-effectors to ``state`` (camera frame), warm start and posture ``q_prev``.
+
+        ``lift`` (hand index -> world ray direction from the camera centre): those hands go onto
+        their ray at whatever depth the IK reaches, their arm's joints starting from, and pulled
+        toward, the rest pose instead of ``q_prev`` (a re-lift of the arm from the image). Returns
+        the joint vector and the reached state.
+        """
         targets = self._to_world(state)
-        goals = [PositionGoal(f, targets[k], self._W) for k, f in enumerate(self.frames)]
-        goals.append(PostureGoal(q_prev, self.settings.posture_weight))
+        q_ref = q_prev
+        if lift:
+            q_ref = q_prev.copy()
+            for k in lift:
+                q_ref[self._arm_idx[k]] = self._rest[self._arm_idx[k]]
+        goals: list[object] = [
+            LineGoal(f, self.camera.center, lift[k]) if lift and k in lift else PositionGoal(f, targets[k], self._W)
+            for k, f in enumerate(self.frames)]
+        goals.append(PostureGoal(q_ref, self.settings.posture_weight))
         if self._rest_goal is not None:
             goals.append(self._rest_goal)
-        res = self.solver.solve(goals, q_prev)
+        res = self.solver.solve(goals, q_ref)
         self.ik_iterations += res.iterations
         self.ik_calls += 1
         reached = self.skeleton.frame_positions(res.q, self._fids)
@@ -390,9 +423,12 @@ class EndEffectorTracker(_Tracker):
                    prev: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """IK for every particle; for each hand in ``moved``, ``detection_fraction`` of them jump to a blob.
 
-        Returns joint vectors, reached states and the previous states for Eq. 7's velocity: ``prev``
-        except that a hand that jumped starts again at rest (its previous position := its new one),
-        so that the jump is not extrapolated as a velocity into the next frame.
+        A jump either keeps the particle's depth and arm (the hand's target is the nearest point of
+        the blob's ray) or, with probability ``jump_from_rest``, re-lifts the arm from its rest pose
+        onto the ray (:meth:`_solve` with ``lift``). Returns joint vectors, reached states and the
+        previous states for Eq. 7's velocity: ``prev`` except that a hand that jumped starts again at
+        rest (its previous position := its new one), so that the jump is not extrapolated as a
+        velocity into the next frame.
         """
         N = len(proposal)
         jumps: dict[int, dict[int, np.ndarray]] = {}
@@ -409,9 +445,13 @@ class EndEffectorTracker(_Tracker):
                             jumps.setdefault(int(i), {})[k] = dirs[c]
         Qn = np.empty_like(Qp)
         Sn = np.empty_like(proposal)
+        f_rest = self.settings.jump_from_rest
         for i in range(N):
-            target = self._onto_rays(proposal[i], jumps[i]) if i in jumps else proposal[i]
-            Qn[i], Sn[i] = self._solve(target, Qp[i])
+            if i in jumps and f_rest > 0 and rng.random() < f_rest:
+                Qn[i], Sn[i] = self._solve(proposal[i], Qp[i], lift=jumps[i])
+            else:
+                target = self._onto_rays(proposal[i], jumps[i]) if i in jumps else proposal[i]
+                Qn[i], Sn[i] = self._solve(target, Qp[i])
         self.detection_jumps += len(jumps)
         if jumps:
             prev = prev.copy()

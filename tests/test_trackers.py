@@ -219,6 +219,31 @@ def test_jumped_hands_reach_their_blob_and_restart_at_rest(clip: Path) -> None:
     assert trk.detection_jumps == len(S)
 
 
+def test_jump_from_rest_relifts_the_arm_onto_the_blob_ray(clip: Path) -> None:
+    """A re-lifted jump puts the hand on the blob's camera ray (at the depth IK reaches) with that
+    arm's joints solved from the rest pose; the head and the other arm keep their targets/joints."""
+    trk, frames, c = _tracker_on(clip, seed=0)
+    cam, sk = c.camera, trk.skeleton
+    assert sk.joint_names[int(trk._arm_idx[1][0])].startswith("left_")
+    assert {sk.joint_names[int(i)] for i in trk._arm_idx[1]} == {n for n in sk.joint_names if n.startswith("left_")}
+    state, q = trk.pf.state[0].copy(), trk.pf.aux["q"][0].copy()
+    q[trk._arm_idx[1]] += 0.4  # a wrong left arm, far from rest
+    state = trk._to_state(sk.frame_positions(q, trk.frames))
+    uv = cam.project_camera(state.reshape(-1, 3))[1] + np.array([10.0, 30.0])
+    o, d = cam.ray(uv)
+    qn, sn = trk._solve(state, q, lift={1: d})
+    hand = trk._to_world(sn)[1]
+    r = hand - o
+    assert np.linalg.norm(r - (r @ d) * d) < 2e-3  # on the ray (IK tolerance 1 mm per axis)
+    np.testing.assert_allclose(cam.project_camera(sn.reshape(-1, 3))[1], uv, atol=1.0)
+    np.testing.assert_allclose(sn[[0, 1, 2, 6, 7, 8]], state[[0, 1, 2, 6, 7, 8]], atol=2e-3)  # head, right hand
+    arm = trk._arm_idx[1]
+    rest = sk.rest()[arm]
+    assert np.linalg.norm(qn[arm] - rest) < 0.5 * np.linalg.norm(q[arm] - rest)  # solved from rest, not from q
+    with pytest.raises(InvalidParameter, match="jump_from_rest"):
+        TrackerSettings(jump_from_rest=-0.1)
+
+
 def test_blob_choice_skips_the_face_and_the_other_hand(clip: Path) -> None:
     """In the first frame the blobs are the face and both hands; a hand moved off its blob is only
     sent to its own hand's blob(s), never to the face or the other hand."""
