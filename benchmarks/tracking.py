@@ -11,8 +11,10 @@ frames too, so that the comparison (and the plot) is on the same frames; the tab
 
 It also runs 2-D *oracles* (``run_oracle``; ``--no-oracle`` skips them): IK on the true image
 positions of head and hands (and elbows), with the trackers' minimal-change prior for depth. They
-read the truth, so they are not trackers: they measure how much 3-D error monocular depth
-ambiguity leaves on this clip even when the 2-D tracking is perfect.
+read the truth, so they are not trackers: they measure how much 3-D error is left when only
+those image positions are known and depth comes from the prior. They are not a floor for a
+tracker: the silhouette also shows depth (foreshortened limbs), and the end-effector tracker with
+its arm re-lifts (``TrackerSettings.jump_from_rest``) is more accurate than all of them.
 """
 
 from __future__ import annotations
@@ -63,13 +65,13 @@ ORACLE_POSTURE_WEIGHT = 1e-2  # the end-effector tracker's default PostureGoal w
 
 def run_oracle(clip: Path, keypoints: tuple[str, ...], pixel_noise: float, seed: int, frames: int | None,
                work: Path) -> dict:
-    """A bound on what the 2-D evidence alone gives: IK on the *true* image positions of ``keypoints``.
+    """What the 2-D keypoints alone give: IK on the *true* image positions of ``keypoints``.
 
     Not a tracker (it reads truth.npz). Per frame, each keypoint's frame must lie on the camera ray
     through its true projection (plus ``pixel_noise`` px of Gaussian noise: a detector's error),
     a LineGoal; depth is left to the same minimal-change prior the end-effector tracker uses (a
     PostureGoal toward the previous frame's solution), starting from init.json. Its 3-D error is
-    what monocular depth ambiguity costs even with perfect (or detector-grade) 2-D tracking.
+    what depth ambiguity costs with perfect (or detector-grade) keypoints and no other image evidence.
     """
     from humim.export import PosesWriter
     from humim.ik import IKOptions, IKSolver, LineGoal, PostureGoal
@@ -126,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--depth-weight", type=float, default=None,
                    help="also run EE-25 with this depth weight (the paper's proposed improvement)")
     p.add_argument("--no-oracle", dest="oracle", action="store_false",
-                   help="skip the 2-D oracle rows (IK on the true image positions: the depth-ambiguity floor)")
+                   help="skip the 2-D oracle rows (IK on the true image positions, depth from the prior)")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "tracking.json")
     p.add_argument("--plot", type=Path, default=ROOT / "docs" / "tracking.png")
     p.add_argument("--from-json", type=Path, default=None,
@@ -162,7 +164,7 @@ def _run_all(a: argparse.Namespace) -> list[dict]:
                       f"{r['error_mm']:7.1f} mm {r['error_px']:6.1f} px {r['seconds_per_frame'] * 1e3:9.1f} ms/frame",
                       file=sys.stderr)
         if a.oracle:
-            # the floor set by monocular depth ambiguity: perfect / detector-grade 2-D, same prior as EE
+            # what perfect / detector-grade 2-D keypoints give with the same prior as EE (no image evidence of depth)
             for kps, px in ((("head", "left_hand", "right_hand"), 0.0), (("head", "left_hand", "right_hand"), 3.0),
                             (("head", "left_hand", "right_hand", "left_elbow", "right_elbow"), 0.0)):
                 for frames in (a.fp_frames, None):
@@ -229,7 +231,7 @@ def _summarise(a: argparse.Namespace, rows: list[dict]) -> int:
             verdict[f"{label}_cheapest_fp_as_accurate_as_ee25"] = f"> {slowest['particles']} (none tried)"
             verdict[f"{label}_speedup_at_matched_accuracy_at_least"] = (
                 slowest["seconds_per_frame"] / ee["seconds_per_frame"])
-    for t in table:  # the depth-ambiguity floors (2-D oracle rows)
+    for t in table:  # the 2-D oracle rows (keypoints only, no silhouette)
         if t["tracker"].startswith("oracle"):
             verdict[f"{t['tracker']}_{'first_part' if t['part_of_clip'] else 'whole_clip'}_error_mm"] = t["error_mm"]
     ee_full = find("end-effector", 25, False)
@@ -256,8 +258,10 @@ def _summarise(a: argparse.Namespace, rows: list[dict]) -> int:
         for t in table:
             if t["tracker"].startswith("oracle") and t["part_of_clip"] and "0 px" in t["tracker"]:
                 ax.axhline(t["error_mm"], ls="--", lw=0.8, color="grey")
-                ax.annotate(t["tracker"].replace("oracle", "2-D oracle"), (0.99, t["error_mm"]),
-                            xycoords=("axes fraction", "data"), fontsize=7, color="grey", va="top", ha="right")
+                label = t["tracker"].split("(")[1].split(",")[0].replace("left_hand+right_hand", "hands")
+                label = "2-D oracle: true " + label.replace("left_elbow+right_elbow", "elbows")
+                ax.annotate(label, (0.01, t["error_mm"]), xycoords=("axes fraction", "data"), fontsize=7,
+                            color="grey", va="bottom", ha="left")
         ax.set_xscale("log")
         ax.set_xlabel("seconds per frame (whole pipeline)")
         ax.set_ylabel("mean 3-D error, head+hands+elbows (mm)")

@@ -7,8 +7,10 @@ with EE-25 for several seeds under every variant given, and prints, per clip and
 median over seeds of the mean 3-D error over head, hands and elbows (mm), of the mean 2-D error
 (px) and of the time per frame, then the mean of those medians over the clips. A variant is a name
 and TrackerSettings overrides, e.g. ``--variant nojump:detection_fraction=0`` (the default
-variants: the current defaults, and the defaults without the data-driven hand jumps and without
-joint noise before IK). This is where the README's cross-clip figures come from.
+variants: the current defaults; hand jumps that keep the particle's depth and arm only; no hand
+jumps; neither jumps nor joint noise before IK). ``--jobs 2`` runs two tracks at once (the
+accuracy is the same, the times per frame are then those of a loaded machine). This is where the
+README's cross-clip figures come from.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import json
 import statistics
 import sys
 import tempfile
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,7 +41,7 @@ CLIPS: dict[str, SynthSettings] = {
     "routine, seed 7": SynthSettings(seconds=20.0, motion="routine", seed=7),
 }
 
-DEFAULT_VARIANTS = ("default:", "no jumps:detection_fraction=0",
+DEFAULT_VARIANTS = ("default:", "jumps keep depth and arm:jump_from_rest=0", "no jumps:detection_fraction=0",
                     "no jumps, no joint noise:detection_fraction=0,ee_joint_sigma=0")
 
 
@@ -54,6 +57,20 @@ def parse_variant(text: str) -> tuple[str, dict[str, float]]:
     return name or "default", overrides
 
 
+def _run(job: tuple[str, dict[str, float], str, Path, int, int, Path]) -> dict:
+    """Track one clip with one variant and seed; returns the row of the results."""
+    vname, overrides, cname, clip, seed, particles, out = job
+    ts = TrackerSettings(n_particles=particles, seed=seed, **overrides)
+    summary = track_clip(clip, out, settings=ts, progress=False)
+    m = evaluate(out, clip).to_dict()
+    r = {"variant": vname, "overrides": overrides, "clip": cname, "seed": seed,
+         "error_mm": m["mean_3d_error_mm_head_hands_elbows"], "error_px": m["mean_2d_error_px"],
+         "seconds_per_frame": summary.seconds_per_frame}
+    print(f"  {vname:28s} {cname:26s} seed={seed} {r['error_mm']:7.1f} mm {r['error_px']:6.1f} px "
+          f"{1e3 * r['seconds_per_frame']:6.1f} ms/frame", file=sys.stderr, flush=True)
+    return r
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the suite; returns an exit code."""
     p = argparse.ArgumentParser(prog="benchmarks/tracking_suite.py", description=__doc__.splitlines()[0])
@@ -61,8 +78,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--particles", type=int, default=25)
     p.add_argument("--variant", action="append", default=None,
                    help="name:key=value,... (TrackerSettings overrides); repeatable")
+    p.add_argument("--jobs", type=int, default=1, help="tracks run at once (default 1: clean timings)")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "tracking_suite.json")
     a = p.parse_args(argv)
+    if a.jobs < 1:
+        raise SystemExit(f"--jobs must be >= 1, got {a.jobs}")
     variants = [parse_variant(v) for v in (a.variant or DEFAULT_VARIANTS)]
     rows: list[dict] = []
     with tempfile.TemporaryDirectory(prefix="humim-suite-") as tmp:
@@ -70,20 +90,14 @@ def main(argv: list[str] | None = None) -> int:
         clips = {}
         for i, (name, settings) in enumerate(CLIPS.items()):
             clips[name] = make_clip(work / f"clip{i}", settings, progress=False)
-        for vname, overrides in variants:
-            for cname, clip in clips.items():
-                for seed in range(a.seeds):
-                    out = work / f"out-{len(rows)}"
-                    ts = TrackerSettings(n_particles=a.particles, seed=seed, **overrides)
-                    summary = track_clip(clip, out, settings=ts, progress=False)
-                    m = evaluate(out, clip).to_dict()
-                    rows.append({"variant": vname, "overrides": overrides, "clip": cname, "seed": seed,
-                                 "error_mm": m["mean_3d_error_mm_head_hands_elbows"],
-                                 "error_px": m["mean_2d_error_px"],
-                                 "seconds_per_frame": summary.seconds_per_frame})
-                    r = rows[-1]
-                    print(f"  {vname:28s} {cname:26s} seed={seed} {r['error_mm']:7.1f} mm {r['error_px']:6.1f} px "
-                          f"{1e3 * r['seconds_per_frame']:6.1f} ms/frame", file=sys.stderr)
+        jobs = [(vname, overrides, cname, clip, seed, a.particles, work / f"out-{i}-{j}-{seed}")
+                for i, (vname, overrides) in enumerate(variants)
+                for j, (cname, clip) in enumerate(clips.items()) for seed in range(a.seeds)]
+        if a.jobs == 1:
+            rows = [_run(job) for job in jobs]
+        else:
+            with ProcessPoolExecutor(a.jobs) as pool:
+                rows = list(pool.map(_run, jobs))
     table = []
     for vname, _ in variants:
         for cname in CLIPS:

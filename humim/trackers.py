@@ -85,10 +85,10 @@ class TrackerSettings:
             The motion model is then a mixture (smooth motion, or a jump to an image detection),
             so weights stay the likelihood alone. It lets the filter recover a fast hand that
             escaped the particles. 0 disables it; blobs near the particle's head or its other
-            hand are skipped. ``benchmarks/tracking_suite.py`` (EE-25, five clips, 4 seeds): mean
-            2-D error 20.3 -> 9.0 px and 3-D error 221 -> 168 mm against 0 (0.1 was worse than
-            0.2); on the tracking benchmark's clip the 2-D error falls but the 3-D error grows
-            (first 60 frames, 2 seeds: 5.6 -> 4.6 px, 103 -> 126 mm).
+            hand are skipped. ``benchmarks/tracking_suite.py`` (EE-25, five clips, mean of the
+            per-clip medians): at 0.2 without the re-lift (``jump_from_rest`` = 0), 2-D error 20.3
+            -> 9.0 px and 3-D error 221 -> 168 mm against 0 (4 seeds); with the re-lift, 0.3 against
+            0.2 gives 120 vs 123 mm and 6.9 vs 7.1 px (8 seeds; 0.5: 122 mm, 6.7 px on 4 seeds).
         jump_from_rest: end-effector tracker: fraction of those hand jumps that re-lift the arm from
             the image instead of keeping the particle's depth and arm: the hand goes onto the blob's
             camera ray at whatever depth the IK reaches with that arm's joints started from, and
@@ -96,7 +96,9 @@ class TrackerSettings:
             particle that has drifted into a wrong arm configuration (a hand too near the camera, an
             arm pointed at the lens) keeps it when only its hand is moved sideways; the re-lift
             proposes the natural arm for the detected hand, and the likelihood judges it.
-            ``benchmarks/tracking_suite.py`` (EE-25, five clips, 8 seeds): RESULT_PLACEHOLDER
+            ``benchmarks/tracking_suite.py`` (EE-25, five clips, 8 seeds, ``detection_fraction``
+            0.2): 3-D error 169 -> 123 mm and 2-D error 9.0 -> 7.1 px against 0; on the tracking
+            benchmark's clip 145 -> 84 mm. 1 gave the same 3-D error and 7.7 px.
         estimate: "mean" (weighted mean of the joint vectors) or "map" (maximum-weight particle).
         resampling: resampling scheme name; ess_threshold: resample when ESS < threshold * N.
         ik: IK options for the end-effector tracker.
