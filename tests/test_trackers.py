@@ -319,3 +319,17 @@ def test_two_d_oracle_of_the_tracking_benchmark(clip: Path, tmp_path: Path) -> N
     assert 1.5 < float(np.mean(hand_px)) < 6.0, hand_px
     assert exact["frames"] == noisy["frames"] == len(load_clip(clip).truth.q)
     assert np.isfinite(exact["error_mm"]) and exact["error_mm"] > 0
+
+
+def test_cli_tracking_options_reach_the_settings(clip: Path, tmp_path: Path, capsys) -> None:
+    """``humim track --jump-from-rest 0 --depth-weight 0.5`` ends up in summary.json's settings; a bad
+    value is refused with the setting's name."""
+    from humim.cli import main
+
+    out = tmp_path / "out"
+    assert main(["track", str(clip), "--out", str(out), "--particles", "4", "--max-frames", "3",
+                 "--jump-from-rest", "0", "--depth-weight", "0.5"]) == 0
+    s = json.loads((out / "summary.json").read_text())["settings"]
+    assert s["jump_from_rest"] == 0.0 and s["depth_weight"] == 0.5 and s["n_particles"] == 4
+    assert main(["track", str(clip), "--out", str(tmp_path / "bad"), "--jump-from-rest", "2"]) != 0
+    assert "jump_from_rest must be in [0, 1]" in capsys.readouterr().err

@@ -16,6 +16,8 @@ def settings_from_args(args: argparse.Namespace) -> TrackerSettings:
         s = replace(s, depth_weight=args.depth_weight)
     if args.estimate is not None:
         s = replace(s, estimate=args.estimate)
+    if args.jump_from_rest is not None:
+        s = replace(s, jump_from_rest=args.jump_from_rest)
     return s
 
 
@@ -28,6 +30,9 @@ def add_tracking_options(p: argparse.ArgumentParser, *, particles: int = 25) -> 
     p.add_argument("--depth-weight", type=float, default=None,
                    help="IK goal weight along the camera axis (end-effector tracker; default 1 = isotropic)")
     p.add_argument("--estimate", choices=("mean", "map"), default=None, help="pose estimate per frame")
+    p.add_argument("--jump-from-rest", type=float, default=None, metavar="F",
+                   help="end-effector tracker: fraction of hand jumps that re-lift the arm from the rest pose "
+                        f"(default {TrackerSettings().jump_from_rest}; 0 for motions that do not return to rest)")
     p.add_argument("--overlay", action="store_true", help="also write overlay.mp4 with the estimated skeleton")
     p.add_argument("--view", action="store_true", help="show tracking live in the browser viewer (meshcat)")
     p.add_argument("--max-frames", type=int, default=None, help="track only the first N frames")
