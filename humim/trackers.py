@@ -81,7 +81,8 @@ class TrackerSettings:
             that moves that hand, jumps to a colour blob of the frame that looks like the hands'
             model (:meth:`ObservationModel.colour_blobs`) instead of following Eq. 7: the hand goes
             to the point of the blob's camera ray nearest its proposed position (so it keeps its
-            depth) and starts again at rest (no velocity), IK follows, and the likelihood judges it.
+            depth), or re-lifts its arm onto that ray (``jump_from_rest``), and starts again with zero
+            velocity; IK follows, and the likelihood judges it.
             The motion model is then a mixture (smooth motion, or a jump to an image detection),
             so weights stay the likelihood alone. It lets the filter recover a fast hand that
             escaped the particles. 0 disables it; blobs near the particle's head or its other
@@ -300,7 +301,8 @@ class EndEffectorTracker(_Tracker):
         E = len(self.frames)
         sigma = np.tile([settings.ee_sigma, settings.ee_sigma, settings.ee_depth_sigma], E)
         self.motion = SecondOrderMotion(sigma, damping=settings.velocity_damping)
-        self._rest_goal = PostureGoal(skeleton.rest(), settings.rest_weight) if settings.rest_weight > 0 else None
+        self._rest = skeleton.rest()  # [rad]; the rest-pose prior and the arms' re-lift reference
+        self._rest_goal = PostureGoal(self._rest, settings.rest_weight) if settings.rest_weight > 0 else None
         N = settings.n_particles
         s0 = self._to_state(skeleton.frame_positions(self.q0, self.frames))
         S = np.repeat(s0[None], N, axis=0)
@@ -321,7 +323,6 @@ class EndEffectorTracker(_Tracker):
         for k in self._hand_k:
             js = [j for j in model.supports[ee_joint[k]] if j > 0 and j not in head_support]
             self._arm_idx[k] = np.array([skeleton.joint_index(model.names[j]) for j in js], dtype=int)
-        self._rest = skeleton.rest()
         head_r = [lb.radius for lb, j in zip(skeleton.limbs, limb_joint, strict=True) if j == ee_joint[0]]
         self._head_radius = max(head_r) if head_r else 0.1  # [m], to skip the face's blob
         self._detect = (settings.detection_fraction > 0 and bool(self._hand_limbs)
