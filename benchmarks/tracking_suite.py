@@ -84,7 +84,6 @@ def main(argv: list[str] | None = None) -> int:
     if a.jobs < 1:
         raise SystemExit(f"--jobs must be >= 1, got {a.jobs}")
     variants = [parse_variant(v) for v in (a.variant or DEFAULT_VARIANTS)]
-    rows: list[dict] = []
     with tempfile.TemporaryDirectory(prefix="humim-suite-") as tmp:
         work = Path(tmp)
         clips = {}
@@ -93,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         jobs = [(vname, overrides, cname, clip, seed, a.particles, work / f"out-{i}-{j}-{seed}")
                 for i, (vname, overrides) in enumerate(variants)
                 for j, (cname, clip) in enumerate(clips.items()) for seed in range(a.seeds)]
+        rows: list[dict]
         if a.jobs == 1:
             rows = [_run(job) for job in jobs]
         else:
