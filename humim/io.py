@@ -309,7 +309,8 @@ def save_truth(path: str | Path, truth: Truth) -> None:
     )
 
 
-def _read_json(path: Path) -> dict[str, Any]:
+def read_json(path: Path) -> dict[str, Any]:
+    """A JSON object from a file; ClipError naming the file (and line) when unreadable or not an object."""
     try:
         data = json.loads(path.read_text())
     except OSError as e:
@@ -436,7 +437,7 @@ def _build_skeleton(clip: Clip) -> Skeleton:
 def _parse_init(path: Path) -> dict[str, Any]:
     if not path.exists():
         return {}
-    data = _read_json(path)
+    data = read_json(path)
     unknown = sorted(set(data) - {"joints", "end_effectors"})
     if unknown:
         raise ClipError(f"{path}: unknown field(s) {unknown}; expected 'joints' and/or 'end_effectors'")
@@ -502,7 +503,7 @@ def load_clip(
     init_path = Path(init) if init is not None else folder / "init.json"
     if init is not None and not init_path.is_file():
         raise ClipError(f"init file not found: {init_path}")
-    scene = _read_json(scene_path)
+    scene = read_json(scene_path)
     if "camera" not in scene:
         raise ClipError(f"{scene_path}: missing field 'camera'")
     try:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -17,10 +18,10 @@ import cv2
 import numpy as np
 
 from .camera import Camera
-from .exceptions import ClipError, HumimError
+from .exceptions import ClipError, HumimError, InvalidParameter
 from .export import POSES_CSV, SUMMARY_JSON, PosesWriter, write_json
 from .ik import PositionGoal, PostureGoal, solve_ik
-from .io import Clip, VideoWriter, load_clip
+from .io import Clip, VideoWriter, load_clip, read_json
 from .observation import ObservationModel
 from .skeleton import Skeleton
 from .trackers import TrackerSettings, make_tracker
@@ -44,6 +45,7 @@ class TrackSummary:
     complete: bool = True
     error: str | None = None
     outputs: dict[str, str] = field(default_factory=dict)
+    keyframes: list[int] = field(default_factory=list)
 
 
 def initial_pose(skeleton: Skeleton, init: dict[str, Any], source: str = "init.json") -> np.ndarray:
@@ -76,6 +78,25 @@ def initial_pose(skeleton: Skeleton, init: dict[str, Any], source: str = "init.j
         res = solve_ik(skeleton, goals, skeleton.rest())
         q = res.q
     return skeleton.clamp(q)
+
+
+def read_keyframes(path: str | Path, skeleton: Skeleton) -> dict[int, np.ndarray]:
+    """Known poses from a keyframes file: ``{"frames": {"<frame index>": <as init.json>}}``.
+
+    Each entry, like init.json, gives ``joints`` (name -> rad; joints not named take the rest pose)
+    and/or ``end_effectors`` (role -> world xyz [m], solved by IK). Returns frame index -> q (nq,)
+    for :func:`track_clip`'s ``keyframes``. Errors name the file and the entry.
+    """
+    path = Path(path)
+    frames = read_json(path).get("frames")
+    if not isinstance(frames, dict) or not frames:
+        raise ClipError(f"{path}: needs 'frames': {{\"<frame index>\": {{\"joints\": {{...}}}}}}")
+    out: dict[int, np.ndarray] = {}
+    for key, entry in frames.items():
+        if not (isinstance(key, str) and key.isdigit()):
+            raise ClipError(f"{path}: frames key {key!r} is not a frame index (0, 1, 2, ...)")
+        out[int(key)] = initial_pose(skeleton, entry, f"{path}: frames[{key!r}]")
+    return out
 
 
 def draw_skeleton(image: np.ndarray, camera: Camera, skeleton: Skeleton, q: np.ndarray,
@@ -115,8 +136,14 @@ def track_clip(
     max_frames: int | None = None,
     progress: bool = True,
     observation_params: Any = None,
+    keyframes: Mapping[int, np.ndarray] | None = None,
 ) -> TrackSummary:
     """Track a clip and write the result folder ``out``. Returns the summary.
+
+    ``keyframes`` (frame index -> joint vector (nq,) [rad], in the skeleton's q order): known poses,
+    e.g. corrected by hand; before such a frame the tracker is re-initialised at its pose
+    (:meth:`~humim.trackers.EndEffectorTracker.reset`), with the velocity from the keyframe one frame
+    earlier if there is one, else at rest. Their frame numbers are listed in summary.json.
 
     Raises ClipError for bad input; a failure after the first frame still leaves poses.csv with
     the frames done and a summary.json with ``complete = false`` and the error, then re-raises.
@@ -127,8 +154,16 @@ def track_clip(
     out.mkdir(parents=True, exist_ok=True)
     skeleton = c.skeleton()
     q0 = initial_pose(skeleton, c.init, str(Path(c.folder) / "init.json"))
+    keys: dict[int, np.ndarray] = {}
+    for t, q in (keyframes or {}).items():
+        if isinstance(t, bool) or not isinstance(t, int | np.integer) or t < 0:
+            raise InvalidParameter(f"keyframe index must be a frame number >= 0, got {t!r}")
+        keys[int(t)] = skeleton.check_q(q, f"keyframe {t}")
     reader = c.frames()
     total = len(reader)
+    late = sorted(t for t in keys if t >= total)
+    if late:
+        raise InvalidParameter(f"keyframe {late[0]} is beyond the video's {total} frames ({c.video})")
     if max_frames is not None:
         total = min(total, int(max_frames))
     it = iter(reader)
@@ -162,6 +197,8 @@ def track_clip(
             if done >= total:
                 break
             t_dec = time.perf_counter()
+            if index in keys:
+                trk.reset(keys[index], keys.get(index - 1))
             st = trk.step(image)
             for k, v in st.seconds.items():
                 stage[k] = stage.get(k, 0.0) + v
@@ -197,6 +234,7 @@ def track_clip(
             settings={**asdict(settings), "ik": asdict(settings.ik)}, complete=error is None and done == total,
             error=error,
             outputs={"poses": POSES_CSV, **({"overlay": "overlay.mp4"} if overlay else {})},
+            keyframes=sorted(t for t in keys if t < done),
         )
         write_json(out / SUMMARY_JSON, asdict(summary))
     return summary

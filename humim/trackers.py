@@ -179,6 +179,7 @@ class _Tracker:
         self.rng = np.random.default_rng(settings.seed)
         self.q0 = skeleton.clamp(skeleton.check_q(q0, "initial pose"))
         self.t = 0
+        self._known = True  # the next frame's pose is known (q0, or a reset): weigh it without a motion step
         self._prepared: object | None = None  # the frame being tracked, as prepared by the observation
         self.layers = settings.layers
         self.pf = ParticleFilter(
@@ -191,7 +192,8 @@ class _Tracker:
     def step(self, image: np.ndarray) -> TrackStep:
         """Track one frame (BGR uint8 image); returns the estimate.
 
-        The first frame is the one ``q0`` describes: its particles are weighed without a motion step.
+        The first frame is the one ``q0`` describes (and a frame after :meth:`reset`, the one its pose
+        describes): its particles are weighed without a motion step.
         """
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
@@ -199,8 +201,9 @@ class _Tracker:
         self._prepared = prepared
         t1 = time.perf_counter()
         timings["prepare"] = t1 - t0
-        if self.t > 0:
+        if not self._known:
             self.pf.predict()  # calls self.sample
+        self._known = False
         t2 = time.perf_counter()
         timings["predict"] = t2 - t1
         Q = self._joint_vectors()
@@ -234,7 +237,24 @@ class _Tracker:
         self.t += 1
         return TrackStep(self.t - 1, q_est, float(ess), bool(resampled), float(np.max(logl)), timings)
 
+    def reset(self, q: np.ndarray, q_prev: np.ndarray | None = None) -> None:
+        """Re-initialise every particle at a known pose of the next frame given to :meth:`step`.
+
+        ``q`` (nq,) [rad] is that frame's pose (e.g. a corrected keyframe); ``q_prev`` (nq,) [rad],
+        the pose one frame earlier, gives the velocity of the motion model (default: ``q``, at rest).
+        Both are clamped into the joint limits. The next :meth:`step` weighs the particles at ``q``
+        without a motion step, as for the first frame; the frame counter goes on.
+        """
+        q = self.skeleton.clamp(self.skeleton.check_q(q, "reset pose"))
+        qp = q if q_prev is None else self.skeleton.clamp(self.skeleton.check_q(q_prev, "reset previous pose"))
+        self._initialize(q, qp)
+        self._known = True
+
     # subclass hooks
+    def _initialize(self, q: np.ndarray, q_prev: np.ndarray) -> None:  # pragma: no cover - abstract
+        """Every particle at pose q (nq,), with the velocity of q_prev -> q; uniform weights."""
+        raise NotImplementedError
+
     def sample(self, rng: np.random.Generator, particles: Particles) -> Particles:  # pragma: no cover
         """The proposal of the filter: move every particle one frame."""
         raise NotImplementedError
@@ -264,9 +284,11 @@ class FullPoseTracker(_Tracker):
             sigma[skeleton.joint_index(name)] *= f
         self.motion = SecondOrderMotion(sigma, lower=skeleton.lower, upper=skeleton.upper,
                                         damping=settings.velocity_damping)
-        N = settings.n_particles
-        Q = np.repeat(self.q0[None], N, axis=0)
-        self.pf.initialize(Q, aux={"prev": Q.copy()})
+        self._initialize(self.q0, self.q0)
+
+    def _initialize(self, q: np.ndarray, q_prev: np.ndarray) -> None:
+        N = self.settings.n_particles
+        self.pf.initialize(np.repeat(q[None], N, axis=0), aux={"prev": np.repeat(q_prev[None], N, axis=0)})
 
     def sample(self, rng: np.random.Generator, particles: Particles) -> Particles:
         """Eq. 7 in joint space, clamped to the limits."""
@@ -303,11 +325,7 @@ class EndEffectorTracker(_Tracker):
         self.motion = SecondOrderMotion(sigma, damping=settings.velocity_damping)
         self._rest = skeleton.rest()  # [rad]; the rest-pose prior and the arms' re-lift reference
         self._rest_goal = PostureGoal(self._rest, settings.rest_weight) if settings.rest_weight > 0 else None
-        N = settings.n_particles
-        s0 = self._to_state(skeleton.frame_positions(self.q0, self.frames))
-        S = np.repeat(s0[None], N, axis=0)
-        Q = np.repeat(self.q0[None], N, axis=0)
-        self.pf.initialize(S, aux={"prev": S.copy(), "q": Q})
+        self._initialize(self.q0, self.q0)
         self.ik_iterations = 0
         self.ik_calls = 0
         # data-driven hand proposals: the limbs moving with each hand frame give the colour model
@@ -329,6 +347,12 @@ class EndEffectorTracker(_Tracker):
                         and hasattr(observation, "colour_blobs"))
         self._blob_cache: tuple[int, tuple[np.ndarray, np.ndarray] | None] = (-1, None)
         self.detection_jumps = 0
+
+    def _initialize(self, q: np.ndarray, q_prev: np.ndarray) -> None:
+        N = self.settings.n_particles
+        s, sp = (self._to_state(self.skeleton.frame_positions(x, self._fids)) for x in (q, q_prev))
+        self.pf.initialize(np.repeat(s[None], N, axis=0),
+                           aux={"prev": np.repeat(sp[None], N, axis=0), "q": np.repeat(q[None], N, axis=0)})
 
     def _jitter_joints(self, rng: np.random.Generator, Q: np.ndarray, scale: float) -> np.ndarray:
         """Previous joint vectors (N, nq) plus ``ee_joint_sigma * scale`` noise, within limits."""

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from humim.exceptions import ClipError, InvalidParameter
+from humim.exceptions import ClipError, InvalidParameter, ShapeError
 from humim.export import read_poses
 from humim.io import load_clip
 from humim.metrics import evaluate
@@ -333,3 +333,97 @@ def test_cli_tracking_options_reach_the_settings(clip: Path, tmp_path: Path, cap
     assert s["jump_from_rest"] == 0.0 and s["depth_weight"] == 0.5 and s["n_particles"] == 4
     assert main(["track", str(clip), "--out", str(tmp_path / "bad"), "--jump-from-rest", "2"]) != 0
     assert "jump_from_rest must be in [0, 1]" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kind", ["end-effector", "full-pose"])
+def test_reset_restarts_every_particle_at_the_known_pose(clip: Path, kind: str) -> None:
+    """reset(q, q_prev) puts every particle at q with the velocity of q_prev -> q and uniform
+    weights; the next step weighs them without a motion step (as the first frame: the full-pose
+    estimate is q exactly, the end-effector tracker's partitioned rounds move it a little), and
+    the frame counter goes on."""
+    from humim.trackers import make_tracker
+
+    trk0, frames, c = _tracker_on(clip, seed=0)
+    sk, truth = trk0.skeleton, c.truth.q
+    trk = make_tracker(kind, sk, c.camera, trk0.observation, truth[0], TrackerSettings(n_particles=30, seed=2))
+    for t in range(4):
+        trk.step(frames[t])
+    trk.reset(truth[8], truth[7])
+    Q = trk.pf.aux["q"] if kind == "end-effector" else trk.pf.state
+    np.testing.assert_allclose(Q, np.repeat(sk.clamp(truth[8])[None], 30, axis=0), atol=1e-12)
+    if kind == "end-effector":
+        want = trk._to_state(sk.frame_positions(truth[7], trk._fids))
+    else:
+        want = sk.clamp(truth[7])
+    np.testing.assert_allclose(trk.pf.aux["prev"], np.repeat(want[None], 30, axis=0), atol=1e-12)
+    np.testing.assert_allclose(trk.pf.weights, 1 / 30)
+    st = trk.step(frames[8])
+    assert st.t == 4
+    names = ("head", "left_hand", "right_hand")
+    err = np.linalg.norm(sk.frame_positions(st.q, names) - sk.frame_positions(truth[8], names), axis=1)
+    if kind == "full-pose":
+        np.testing.assert_allclose(st.q, sk.clamp(truth[8]), atol=1e-12)
+    else:  # one partitioned round per hand moves it by ~ee_sigma (2 cm) from the known pose
+        assert err.max() < 0.06, err
+    with pytest.raises(ShapeError, match="reset pose"):
+        trk.reset(truth[8][:-1])
+
+
+def test_keyframes_reinitialise_the_tracker_and_are_recorded(clip: Path, tmp_path: Path) -> None:
+    """track_clip(keyframes=...) restarts the tracker at the keyframe poses (the full-pose tracker
+    then reports them exactly), lists them in summary.json, and the end-effector tracker follows
+    the clip better between them than without (the truth every 5 frames)."""
+    truth = load_clip(clip).truth.q
+    keys = {t: truth[t] for t in range(0, len(truth), 5)}
+    kw = dict(settings=TrackerSettings(n_particles=10, seed=1), progress=False)
+    track_clip(clip, tmp_path / "k", keyframes=keys, **kw)
+    track_clip(clip, tmp_path / "n", **kw)
+    track_clip(clip, tmp_path / "f", tracker="full-pose", keyframes=keys, max_frames=12,
+               settings=TrackerSettings(n_particles=50, seed=1), progress=False)
+    poses = read_poses(tmp_path / "f")
+    sk = load_clip(clip).skeleton()
+    idx = [sk.joint_index(n) for n in poses.joint_names]
+    for t in (0, 5, 10):
+        np.testing.assert_allclose(poses.q[t], sk.clamp(keys[t])[idx], atol=1e-9)
+    assert json.loads((tmp_path / "f" / "summary.json").read_text())["keyframes"] == [0, 5, 10]
+    assert json.loads((tmp_path / "k" / "summary.json").read_text())["keyframes"] == sorted(keys)
+    assert json.loads((tmp_path / "n" / "summary.json").read_text())["keyframes"] == []
+    e_k, e_n = (evaluate(tmp_path / x, clip).errors_3d_mm for x in "kn")
+    other = [t for t in range(len(truth)) if t not in keys]
+    assert e_k[other].mean() < e_n[other].mean()
+    with pytest.raises(ShapeError, match="keyframe 3"):
+        track_clip(clip, tmp_path / "bad", keyframes={3: truth[3][:5]}, **kw)
+    with pytest.raises(InvalidParameter, match="keyframe 999 is beyond"):
+        track_clip(clip, tmp_path / "bad", keyframes={999: truth[0]}, **kw)
+
+
+def test_cli_keyframes_file(clip: Path, tmp_path: Path, capsys) -> None:
+    """``humim track --keyframes k.json`` restarts at the file's poses (joints by name, others at
+    rest; or end-effector positions) and lists them in summary.json; a bad entry is named."""
+    from humim.cli import main
+
+    c = load_clip(clip)
+    sk = c.skeleton()
+    q4 = c.truth.q[4]
+    hand = sk.frame_positions(c.truth.q[8], [sk.end_effectors["left_hand"]])[0]
+    k = tmp_path / "k.json"
+    k.write_text(json.dumps({"frames": {
+        "4": {"joints": {n: float(v) for n, v in zip(c.truth.joint_names, q4, strict=True)}},
+        "8": {"end_effectors": {"left_hand": hand.tolist()}}}}))
+    out = tmp_path / "out"
+    assert main(["track", str(clip), "--out", str(out), "--tracker", "full-pose", "--particles", "20",
+                 "--max-frames", "10", "--keyframes", str(k)]) == 0
+    assert json.loads((out / "summary.json").read_text())["keyframes"] == [4, 8]
+    poses = read_poses(out)
+    idx = [sk.joint_index(n) for n in poses.joint_names]
+    np.testing.assert_allclose(poses.q[4], sk.clamp(q4)[idx], atol=1e-9)
+    q8 = np.zeros(sk.nq)
+    q8[idx] = poses.q[8]
+    assert np.linalg.norm(sk.frame_positions(q8, [sk.end_effectors["left_hand"]])[0] - hand) < 2e-3
+    k.write_text(json.dumps({"frames": {"x": {"joints": {}}}}))
+    assert main(["track", str(clip), "--out", str(tmp_path / "bad"), "--keyframes", str(k)]) != 0
+    assert "frames key 'x' is not a frame index" in capsys.readouterr().err
+    k.write_text(json.dumps({"frames": {"2": {"joints": {"no_such_joint": 0.1}}}}))
+    assert main(["track", str(clip), "--out", str(tmp_path / "bad"), "--keyframes", str(k)]) != 0
+    err = capsys.readouterr().err
+    assert "frames['2']" in err and "no_such_joint" in err

@@ -1,11 +1,11 @@
-"""``humim track CLIP --tracker end-effector|full-pose --particles N --out DIR [--overlay] [--view]``."""
+"""``humim track CLIP --tracker T --particles N --out DIR [--overlay] [--view] [--keyframes JSON]``."""
 
 from __future__ import annotations
 
 import argparse
 from dataclasses import replace
 
-from ..pipeline import track_clip
+from ..pipeline import read_keyframes, track_clip
 from ..trackers import TRACKERS, TrackerSettings
 
 
@@ -42,8 +42,9 @@ def _run(args: argparse.Namespace) -> int:
     from ..io import load_clip
 
     clip = load_clip(args.clip, scene=args.camera, init=args.init)
+    keys = read_keyframes(args.keyframes, clip.skeleton()) if args.keyframes else None
     summary = track_clip(clip, args.out, tracker=args.tracker, settings=settings_from_args(args),
-                         overlay=args.overlay, view=args.view, max_frames=args.max_frames)
+                         overlay=args.overlay, view=args.view, max_frames=args.max_frames, keyframes=keys)
     print(f"tracked {summary.frames_done}/{summary.frames_total} frames with {summary.tracker} "
           f"({args.particles} particles) at {summary.frames_per_second:.1f} frames/s -> {args.out}")
     return 0
@@ -56,5 +57,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="result folder (poses.csv, summary.json, overlay.mp4)")
     p.add_argument("--camera", default=None, help="scene.json for a plain video file")
     p.add_argument("--init", default=None, help="init.json for a plain video file")
+    p.add_argument("--keyframes", default=None, metavar="JSON",
+                   help='known poses, {"frames": {"<frame>": {"joints": {...}}}} (entries as init.json): '
+                        "the tracker restarts from each")
     add_tracking_options(p)
     p.set_defaults(func=_run)
