@@ -427,3 +427,17 @@ def test_cli_keyframes_file(clip: Path, tmp_path: Path, capsys) -> None:
     assert main(["track", str(clip), "--out", str(tmp_path / "bad"), "--keyframes", str(k)]) != 0
     err = capsys.readouterr().err
     assert "frames['2']" in err and "no_such_joint" in err
+
+
+def test_tracking_suite_truth_keyframes(clip: Path) -> None:
+    """The suite's --reset-every keyframes are the clip's true poses, in the skeleton's q order."""
+    from helpers import load_benchmark
+
+    suite = load_benchmark("tracking_suite")
+    keys = suite.truth_keyframes(clip, 20)
+    c = load_clip(clip)
+    sk = c.skeleton()
+    assert sorted(keys) == [0, 20, 40]
+    for t, q in keys.items():
+        for name in ("left_elbow_flexion", "right_shoulder_abduction", "neck_rotation"):
+            assert q[sk.joint_index(name)] == c.truth.q[t, c.truth.joint_names.index(name)]
