@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -22,9 +22,9 @@ from .exceptions import ClipError, HumimError, InvalidParameter
 from .export import POSES_CSV, SUMMARY_JSON, PosesWriter, write_json
 from .ik import PositionGoal, PostureGoal, solve_ik
 from .io import Clip, VideoWriter, load_clip, read_json
-from .observation import ObservationModel
+from .observation import LikelihoodParams, ObservationModel
 from .skeleton import Skeleton
-from .trackers import TrackerSettings, make_tracker
+from .trackers import TrackerSettings, make_tracker, refine_initial_pose
 
 
 @dataclass
@@ -46,6 +46,7 @@ class TrackSummary:
     error: str | None = None
     outputs: dict[str, str] = field(default_factory=dict)
     keyframes: list[int] = field(default_factory=list)
+    init_refinement: dict[str, Any] | None = None
 
 
 def initial_pose(skeleton: Skeleton, init: dict[str, Any], source: str = "init.json") -> np.ndarray:
@@ -172,8 +173,19 @@ def track_clip(
     except StopIteration:
         raise ClipError(f"{c.video}: the video has no frames") from None
     background = c.background if c.background is not None else c.estimate_background()
-    kwargs = {} if observation_params is None else {"params": observation_params}
-    obs = ObservationModel(skeleton, c.camera, first, q0, background=background, **kwargs)
+    params = observation_params if observation_params is not None else LikelihoodParams()
+    refinement = None
+    if settings.init_refinement.iterations > 0:
+        # init.json's pose refined on the first frame's silhouette before any appearance model is learned
+        silhouette = ObservationModel(skeleton, c.camera, first, q0, background=background,
+                                      params=replace(params, alpha_colour=0.0, alpha_texture=0.0))
+        refinement = refine_initial_pose(skeleton, silhouette, first, q0, settings.init_refinement,
+                                         np.random.default_rng([settings.seed, 0x1A17]))
+        q0 = refinement.q
+        if progress and refinement.applied:
+            print(f"  initial pose refined on frame 0: {refinement.gain:.1f} nats better, joints moved "
+                  f"{refinement.joint_change_deg:.1f} deg rms", file=sys.stderr, flush=True)
+    obs = ObservationModel(skeleton, c.camera, first, q0, background=background, params=params)
     trk = make_tracker(tracker, skeleton, c.camera, obs, q0, settings)
     kp_names = list(skeleton.keypoints)
     stage: dict[str, float] = {}
@@ -235,6 +247,7 @@ def track_clip(
             error=error,
             outputs={"poses": POSES_CSV, **({"overlay": "overlay.mp4"} if overlay else {})},
             keyframes=sorted(t for t in keys if t < done),
+            init_refinement=None if refinement is None else refinement.to_dict(),
         )
         write_json(out / SUMMARY_JSON, asdict(summary))
     return summary

@@ -22,7 +22,7 @@ End-effector tracker
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -48,6 +48,131 @@ class Observation(Protocol):
     def prepare(self, image: np.ndarray) -> object: ...
 
     def log_likelihood(self, image: object, Q: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class InitRefinement:
+    """Refinement of the initial pose on the first frame, before the appearance model is learned.
+
+    init.json is rarely exact for a real person, and the tracker both starts and learns every limb's
+    colour and texture model at that pose. So the pose is first searched that best explains the
+    first frame's foreground silhouette (the observation's background terms, which need no
+    appearance model), under a Gaussian prior around init.json:
+
+        E(q) = -log p_silhouette(I_0 | q) + 1/2 sum_j ((q_j - q_init,j) / prior_sigma)^2   [nats]
+
+    by a partitioned random search: per iteration and joint group (the head's chain, each hand's
+    arm, the other joints; all joints at once for a skeleton without those end-effectors),
+    ``candidates`` perturbations of the group's joints with a step decreasing geometrically from
+    ``step`` to ``final_step`` [rad], keeping the best. The result replaces init.json's pose only
+    when it lowers E by more than ``min_gain`` nats: on an exact init the search finds ~1 nat (the
+    silhouette model is not the rendered body), on the benchmark clip with 0.1-0.2 rad of noise on
+    every joint of init.json 30-95 nats (its head, hands and elbows then start 25-100 mm instead of
+    80-230 mm from the truth).
+
+    Attributes:
+        iterations: search iterations (0 disables the refinement).
+        candidates: perturbations per iteration and joint group.
+        step, final_step: first and last perturbation size [rad].
+        prior_sigma: how far init.json may be off, per joint [rad].
+        min_gain: least improvement of E [nats] for the refined pose to be used.
+    """
+
+    iterations: int = 20
+    candidates: int = 32
+    step: float = 0.25
+    final_step: float = 0.02
+    prior_sigma: float = 0.2
+    min_gain: float = 3.0
+
+    def __post_init__(self) -> None:
+        for name in ("iterations", "candidates"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < (0 if name == "iterations" else 1):
+                raise InvalidParameter(f"InitRefinement.{name} must be an int >= {0 if name == 'iterations' else 1}, "
+                                       f"got {v!r}")
+        for name in ("step", "final_step", "prior_sigma"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise InvalidParameter(f"InitRefinement.{name} must be finite and > 0 [rad], got {v!r}")
+        if not (np.isfinite(self.min_gain) and self.min_gain >= 0):
+            raise InvalidParameter(f"InitRefinement.min_gain must be finite and >= 0 [nats], got {self.min_gain!r}")
+
+
+@dataclass(frozen=True)
+class InitRefinementResult:
+    """What :func:`refine_initial_pose` did: the pose to start from (nq,) [rad], whether it differs
+    from init.json's, the energy decrease found [nats] and the joints' rms change [deg]."""
+
+    q: np.ndarray
+    applied: bool
+    gain: float
+    joint_change_deg: float
+
+    def to_dict(self) -> dict[str, float | bool]:
+        """JSON-friendly summary (for summary.json)."""
+        return {"applied": self.applied, "gain_nats": self.gain, "joint_change_rms_deg": self.joint_change_deg}
+
+
+def body_chains(skeleton: Skeleton, head_frame: int, hand_frames: Sequence[int]) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Joint indices (in q order) of the head's chain (root to head frame) and of each hand's arm
+    (the joints that move that hand frame but not the head: clavicle to wrist on the default model),
+    each from the root outward. Frames are Pinocchio frame ids."""
+    model = skeleton.model
+
+    def idx(js: Iterable[int]) -> np.ndarray:
+        return np.array([skeleton.joint_index(model.names[j]) for j in js], dtype=int)
+
+    head_joint = model.frames[head_frame].parentJoint
+    head_support = [j for j in model.supports[head_joint] if j > 0]
+    arms = [idx(j for j in model.supports[model.frames[f].parentJoint] if j > 0 and j not in head_support)
+            for f in hand_frames]
+    return idx(head_support), arms
+
+
+def refine_initial_pose(skeleton: Skeleton, silhouette: Observation, image: np.ndarray, q_init: np.ndarray,
+                        settings: InitRefinement, rng: np.random.Generator) -> InitRefinementResult:
+    """Search the pose near ``q_init`` (nq,) [rad] that best explains ``image``'s silhouette.
+
+    ``silhouette`` is an observation model whose log-likelihood has no appearance terms (the pipeline
+    passes an :class:`~humim.observation.ObservationModel` with α_C = α_T = 0), so that the search
+    does not depend on histograms learned at the pose being corrected. See :class:`InitRefinement`.
+    """
+    q0 = skeleton.clamp(skeleton.check_q(q_init, "initial pose"))
+    if settings.iterations == 0:
+        return InitRefinementResult(q0, False, 0.0, 0.0)
+    prepared = silhouette.prepare(image)
+    try:
+        fids = skeleton.frame_ids(skeleton.require_end_effectors(EE_ROLES))
+        head, arms = body_chains(skeleton, fids[0], fids[1:])
+        groups = [g for g in (head, *arms) if g.size]
+        used = np.concatenate(groups) if groups else np.zeros(0, dtype=int)
+        others = np.setdiff1d(np.arange(skeleton.nq), used)
+        if others.size:
+            groups.append(others)
+    except InvalidParameter:  # no head/hand roles: one group of every joint
+        groups = [np.arange(skeleton.nq)]
+
+    def energy(Q: np.ndarray) -> np.ndarray:
+        return -silhouette.log_likelihood(prepared, Q) + 0.5 * np.sum(((Q - q0) / settings.prior_sigma) ** 2, axis=1)
+
+    q = q0.copy()
+    e0 = e = float(energy(q[None])[0])
+    n_it, M = settings.iterations, settings.candidates
+    for it in range(n_it):
+        step = settings.step * (settings.final_step / settings.step) ** (it / max(n_it - 1, 1))
+        for g in groups:
+            C = np.repeat(q[None], M, axis=0)
+            C[:, g] += step * rng.standard_normal((M, g.size))
+            C = skeleton.clamp(C)
+            E = energy(C)
+            j = int(np.argmin(E))
+            if E[j] < e:
+                q, e = C[j], float(E[j])
+    gain = e0 - e
+    if not gain > settings.min_gain:
+        return InitRefinementResult(q0, False, gain, 0.0)
+    return InitRefinementResult(q, True, gain, float(np.degrees(np.sqrt(np.mean((q - q0) ** 2)))))
 
 
 @dataclass(frozen=True)
@@ -100,6 +225,8 @@ class TrackerSettings:
             ``benchmarks/tracking_suite.py`` (EE-25, five clips, 8 seeds, ``detection_fraction``
             0.2): 3-D error 169 -> 123 mm and 2-D error 9.0 -> 7.1 px against 0; on the tracking
             benchmark's clip 145 -> 84 mm. 1 gave the same 3-D error and 7.7 px.
+        init_refinement: :class:`InitRefinement` of init.json's pose on the first frame (by
+            :func:`humim.pipeline.track_clip`; ``InitRefinement(iterations=0)`` turns it off).
         estimate: "mean" (weighted mean of the joint vectors) or "map" (maximum-weight particle).
         resampling: resampling scheme name; ess_threshold: resample when ESS < threshold * N.
         ik: IK options for the end-effector tracker.
@@ -134,6 +261,7 @@ class TrackerSettings:
     resampling: str = "systematic"
     ess_threshold: float = 0.5
     ik: IKOptions = field(default_factory=lambda: IKOptions(max_iterations=30, restarts=0))
+    init_refinement: InitRefinement = field(default_factory=InitRefinement)
 
     def __post_init__(self) -> None:
         if int(self.n_particles) < 1:
@@ -336,11 +464,8 @@ class EndEffectorTracker(_Tracker):
         hand_joints = {ee_joint[k] for k in self._hand_k}
         self._hand_limbs = [i for i, j in enumerate(limb_joint) if j in hand_joints]
         # each hand's arm: the joints that move it but not the head (clavicle to wrist on the default model)
-        head_support = set(model.supports[ee_joint[0]])
-        self._arm_idx: dict[int, np.ndarray] = {}
-        for k in self._hand_k:
-            js = [j for j in model.supports[ee_joint[k]] if j > 0 and j not in head_support]
-            self._arm_idx[k] = np.array([skeleton.joint_index(model.names[j]) for j in js], dtype=int)
+        _, arms = body_chains(skeleton, self._fids[0], [self._fids[k] for k in self._hand_k])
+        self._arm_idx: dict[int, np.ndarray] = dict(zip(self._hand_k, arms, strict=True))
         head_r = [lb.radius for lb, j in zip(skeleton.limbs, limb_joint, strict=True) if j == ee_joint[0]]
         self._head_radius = max(head_r) if head_r else 0.1  # [m], to skip the face's blob
         self._detect = (settings.detection_fraction > 0 and bool(self._hand_limbs)

@@ -441,3 +441,95 @@ def test_tracking_suite_truth_keyframes(clip: Path) -> None:
     for t, q in keys.items():
         for name in ("left_elbow_flexion", "right_shoulder_abduction", "neck_rotation"):
             assert q[sk.joint_index(name)] == c.truth.q[t, c.truth.joint_names.index(name)]
+
+
+def _silhouette_model(clip: Path, q: np.ndarray):  # noqa: ANN202 - test helper
+    from dataclasses import replace
+
+    from humim.observation import LikelihoodParams, ObservationModel
+
+    c = load_clip(clip)
+    first = next(iter(c.frames()))[1]
+    params = replace(LikelihoodParams(), alpha_colour=0.0, alpha_texture=0.0)
+    return ObservationModel(c.skeleton(), c.camera, first, q, background=c.background, params=params), first
+
+
+def _noisy_init(clip: Path, sigma: float, seed: int) -> np.ndarray:
+    c = load_clip(clip)
+    sk = c.skeleton()
+    return sk.clamp(initial_pose(sk, c.init) + sigma * np.random.default_rng(seed).standard_normal(sk.nq))
+
+
+def test_refine_initial_pose_corrects_a_noisy_init(clip: Path) -> None:
+    """From init.json + 0.15 rad of noise per joint (6 draws), the silhouette search lowers the
+    energy by more than min_gain, never worsens the reprojection of head, hands and elbows and on
+    average cuts it to under a third (what the silhouette sees), and brings them on average at least
+    40 % closer in 3-D (depth is seen less well); within the limits; the same seed, the same pose.
+    Measured: 15.1 -> 2.6 px and 134 -> 51 mm."""
+    from humim.trackers import InitRefinement, refine_initial_pose
+
+    c = load_clip(clip)
+    sk, cam = c.skeleton(), c.camera
+    names = [sk.keypoints[k] for k in EVAL_KEYPOINTS]
+    truth = sk.frame_positions(c.truth.q[0], names)
+
+    def errors(q: np.ndarray) -> tuple[float, float]:
+        p = sk.frame_positions(q, names)
+        return (float(np.linalg.norm(p - truth, axis=1).mean()),
+                float(np.linalg.norm(cam.project(p) - cam.project(truth), axis=1).mean()))
+
+    before, after = [], []
+    for seed in range(1, 7):
+        q_init = _noisy_init(clip, 0.15, seed)
+        sil, first = _silhouette_model(clip, q_init)
+        r = refine_initial_pose(sk, sil, first, q_init, InitRefinement(), np.random.default_rng(0))
+        assert r.applied and r.gain > InitRefinement().min_gain and r.joint_change_deg > 0
+        assert sk.within_limits(r.q)
+        before.append(errors(q_init))
+        after.append(errors(r.q))
+        assert after[-1][1] < before[-1][1]
+    b, a = np.mean(before, axis=0), np.mean(after, axis=0)
+    assert a[1] < b[1] / 3 and a[0] < 0.6 * b[0], (b, a)
+    r2 = refine_initial_pose(sk, sil, first, q_init, InitRefinement(), np.random.default_rng(0))
+    np.testing.assert_array_equal(r.q, r2.q)
+
+
+def test_refine_initial_pose_keeps_an_exact_init(clip: Path) -> None:
+    """On the exact first-frame pose the search finds less than min_gain (the silhouette model's
+    mismatch with the rendered body), so the pose is kept; iterations=0 does nothing."""
+    from humim.trackers import InitRefinement, refine_initial_pose
+
+    c = load_clip(clip)
+    sk = c.skeleton()
+    q0 = initial_pose(sk, c.init)
+    sil, first = _silhouette_model(clip, q0)
+    r = refine_initial_pose(sk, sil, first, q0, InitRefinement(), np.random.default_rng(0))
+    assert not r.applied and r.gain < InitRefinement().min_gain
+    np.testing.assert_array_equal(r.q, sk.clamp(q0))
+    off = refine_initial_pose(sk, sil, first, q0, InitRefinement(iterations=0), np.random.default_rng(0))
+    assert not off.applied and off.gain == 0.0
+    for bad in (dict(iterations=-1), dict(candidates=0), dict(step=0.0), dict(prior_sigma=float("nan")),
+                dict(min_gain=-1.0)):
+        with pytest.raises(InvalidParameter, match="InitRefinement"):
+            InitRefinement(**bad)
+
+
+def test_track_clip_refines_a_noisy_init(clip: Path, tmp_path: Path, capsys) -> None:
+    """A clip whose init.json is 0.15 rad off per joint: track_clip refines it (summary.json says so)
+    and tracks better in the image than when starting exactly at init.json
+    (``humim track --no-refine-init``)."""
+    from humim.cli import main
+
+    noisy = _copy_clip(clip, tmp_path / "noisy")
+    sk = load_clip(clip).skeleton()
+    q = _noisy_init(clip, 0.15, 1)
+    (noisy / "init.json").write_text(json.dumps({"joints": dict(zip(sk.joint_names, q.tolist(), strict=True))}))
+    kw = ["--particles", "25", "--seed", "0"]
+    assert main(["track", str(noisy), "--out", str(tmp_path / "r"), *kw]) == 0
+    assert "initial pose refined on frame 0" in capsys.readouterr().err
+    assert main(["track", str(noisy), "--out", str(tmp_path / "n"), "--no-refine-init", *kw]) == 0
+    s_r, s_n = (json.loads((tmp_path / x / "summary.json").read_text()) for x in "rn")
+    assert s_r["init_refinement"]["applied"] and s_r["init_refinement"]["gain_nats"] > 3
+    assert s_n["init_refinement"] is None and s_n["settings"]["init_refinement"]["iterations"] == 0
+    e_r, e_n = (_mean_2d(evaluate(tmp_path / x, noisy).to_dict()) for x in "rn")
+    assert e_r < e_n, (e_r, e_n)

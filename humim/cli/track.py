@@ -6,7 +6,7 @@ import argparse
 from dataclasses import replace
 
 from ..pipeline import read_keyframes, track_clip
-from ..trackers import TRACKERS, TrackerSettings
+from ..trackers import TRACKERS, InitRefinement, TrackerSettings
 
 
 def settings_from_args(args: argparse.Namespace) -> TrackerSettings:
@@ -18,6 +18,8 @@ def settings_from_args(args: argparse.Namespace) -> TrackerSettings:
         s = replace(s, estimate=args.estimate)
     if args.jump_from_rest is not None:
         s = replace(s, jump_from_rest=args.jump_from_rest)
+    if args.no_refine_init:
+        s = replace(s, init_refinement=InitRefinement(iterations=0))
     return s
 
 
@@ -33,6 +35,8 @@ def add_tracking_options(p: argparse.ArgumentParser, *, particles: int = 25) -> 
     p.add_argument("--jump-from-rest", type=float, default=None, metavar="F",
                    help="end-effector tracker: fraction of hand jumps that re-lift the arm from the rest pose "
                         f"(default {TrackerSettings().jump_from_rest}; 0 for motions that do not return to rest)")
+    p.add_argument("--no-refine-init", action="store_true",
+                   help="start exactly at init.json's pose (default: refined on the first frame's silhouette)")
     p.add_argument("--overlay", action="store_true", help="also write overlay.mp4 with the estimated skeleton")
     p.add_argument("--view", action="store_true", help="show tracking live in the browser viewer (meshcat)")
     p.add_argument("--max-frames", type=int, default=None, help="track only the first N frames")
