@@ -47,6 +47,7 @@ class TrackSummary:
     outputs: dict[str, str] = field(default_factory=dict)
     keyframes: list[int] = field(default_factory=list)
     init_refinement: dict[str, Any] | None = None
+    keyframes_refined: list[int] = field(default_factory=list)
 
 
 def initial_pose(skeleton: Skeleton, init: dict[str, Any], source: str = "init.json") -> np.ndarray:
@@ -144,7 +145,9 @@ def track_clip(
     ``keyframes`` (frame index -> joint vector (nq,) [rad], in the skeleton's q order): known poses,
     e.g. corrected by hand; before such a frame the tracker is re-initialised at its pose
     (:meth:`~humim.trackers.EndEffectorTracker.reset`), with the velocity from the keyframe one frame
-    earlier if there is one, else at rest. Their frame numbers are listed in summary.json.
+    earlier if there is one, else at rest. Like init.json's pose, a keyframe is first refined on its
+    frame's silhouette (``settings.init_refinement``). summary.json lists the keyframes and those
+    the refinement changed.
 
     Raises ClipError for bad input; a failure after the first frame still leaves poses.csv with
     the frames done and a summary.json with ``complete = false`` and the error, then re-raises.
@@ -174,7 +177,7 @@ def track_clip(
         raise ClipError(f"{c.video}: the video has no frames") from None
     background = c.background if c.background is not None else c.estimate_background()
     params = observation_params if observation_params is not None else LikelihoodParams()
-    refinement = None
+    refinement = silhouette = None
     if settings.init_refinement.iterations > 0:
         # init.json's pose refined on the first frame's silhouette before any appearance model is learned
         silhouette = ObservationModel(skeleton, c.camera, first, q0, background=background,
@@ -189,6 +192,7 @@ def track_clip(
     trk = make_tracker(tracker, skeleton, c.camera, obs, q0, settings)
     kp_names = list(skeleton.keypoints)
     stage: dict[str, float] = {}
+    refined_keys: list[int] = []
     done = 0
     error: str | None = None
     writer = PosesWriter(out / POSES_CSV, skeleton.joint_names, kp_names)
@@ -210,7 +214,14 @@ def track_clip(
                 break
             t_dec = time.perf_counter()
             if index in keys:
-                trk.reset(keys[index], keys.get(index - 1))
+                qk = keys[index]
+                if silhouette is not None:  # a keyframe is refined on its frame like init.json
+                    rk = refine_initial_pose(skeleton, silhouette, image, qk, settings.init_refinement,
+                                             np.random.default_rng([settings.seed, 0x1A17, index]))
+                    qk = rk.q
+                    if rk.applied:
+                        refined_keys.append(index)
+                trk.reset(qk, keys.get(index - 1))
             st = trk.step(image)
             for k, v in st.seconds.items():
                 stage[k] = stage.get(k, 0.0) + v
@@ -248,6 +259,7 @@ def track_clip(
             outputs={"poses": POSES_CSV, **({"overlay": "overlay.mp4"} if overlay else {})},
             keyframes=sorted(t for t in keys if t < done),
             init_refinement=None if refinement is None else refinement.to_dict(),
+            keyframes_refined=refined_keys,
         )
         write_json(out / SUMMARY_JSON, asdict(summary))
     return summary

@@ -388,6 +388,7 @@ def test_keyframes_reinitialise_the_tracker_and_are_recorded(clip: Path, tmp_pat
     assert json.loads((tmp_path / "f" / "summary.json").read_text())["keyframes"] == [0, 5, 10]
     assert json.loads((tmp_path / "k" / "summary.json").read_text())["keyframes"] == sorted(keys)
     assert json.loads((tmp_path / "n" / "summary.json").read_text())["keyframes"] == []
+    assert json.loads((tmp_path / "k" / "summary.json").read_text())["keyframes_refined"] == []  # exact poses
     e_k, e_n = (evaluate(tmp_path / x, clip).errors_3d_mm for x in "kn")
     other = [t for t in range(len(truth)) if t not in keys]
     assert e_k[other].mean() < e_n[other].mean()
@@ -398,8 +399,9 @@ def test_keyframes_reinitialise_the_tracker_and_are_recorded(clip: Path, tmp_pat
 
 
 def test_cli_keyframes_file(clip: Path, tmp_path: Path, capsys) -> None:
-    """``humim track --keyframes k.json`` restarts at the file's poses (joints by name, others at
-    rest; or end-effector positions) and lists them in summary.json; a bad entry is named."""
+    """``humim track --keyframes k.json --no-refine-init`` restarts at the file's poses as given
+    (joints by name, others at rest; or end-effector positions) and lists them in summary.json; a
+    bad entry is named."""
     from humim.cli import main
 
     c = load_clip(clip)
@@ -412,7 +414,7 @@ def test_cli_keyframes_file(clip: Path, tmp_path: Path, capsys) -> None:
         "8": {"end_effectors": {"left_hand": hand.tolist()}}}}))
     out = tmp_path / "out"
     assert main(["track", str(clip), "--out", str(out), "--tracker", "full-pose", "--particles", "20",
-                 "--max-frames", "10", "--keyframes", str(k)]) == 0
+                 "--max-frames", "10", "--keyframes", str(k), "--no-refine-init"]) == 0  # the poses as given
     assert json.loads((out / "summary.json").read_text())["keyframes"] == [4, 8]
     poses = read_poses(out)
     idx = [sk.joint_index(n) for n in poses.joint_names]
@@ -533,3 +535,26 @@ def test_track_clip_refines_a_noisy_init(clip: Path, tmp_path: Path, capsys) -> 
     assert s_n["init_refinement"] is None and s_n["settings"]["init_refinement"]["iterations"] == 0
     e_r, e_n = (_mean_2d(evaluate(tmp_path / x, noisy).to_dict()) for x in "rn")
     assert e_r < e_n, (e_r, e_n)
+
+
+def test_inexact_keyframes_are_refined_on_their_frame(clip: Path, tmp_path: Path) -> None:
+    """Keyframes 0.15 rad off per joint are refined on their own frame's silhouette like init.json:
+    summary.json lists them, and the full-pose tracker's pose there (the refined keyframe) reprojects
+    head, hands and elbows closer to the truth than the keyframe given."""
+    c = load_clip(clip)
+    sk, cam = c.skeleton(), c.camera
+    rng = np.random.default_rng(7)
+    keys = {t: sk.clamp(c.truth.q[t] + 0.15 * rng.standard_normal(sk.nq)) for t in (10, 20)}
+    track_clip(clip, tmp_path / "f", tracker="full-pose", keyframes=keys, max_frames=25,
+               settings=TrackerSettings(n_particles=50, seed=1), progress=False)
+    s = json.loads((tmp_path / "f" / "summary.json").read_text())
+    assert s["keyframes"] == [10, 20] and s["keyframes_refined"] == [10, 20]
+    poses = read_poses(tmp_path / "f")
+    idx = [sk.joint_index(n) for n in poses.joint_names]
+    names = [sk.keypoints[k] for k in EVAL_KEYPOINTS]
+    for t, qk in keys.items():
+        q = np.zeros(sk.nq)
+        q[idx] = poses.q[t]
+        truth_uv = cam.project(sk.frame_positions(c.truth.q[t], names))
+        err = [np.linalg.norm(cam.project(sk.frame_positions(x, names)) - truth_uv, axis=1).mean() for x in (qk, q)]
+        assert err[1] < 0.5 * err[0], (t, err)
