@@ -22,7 +22,7 @@ from .exceptions import ClipError, HumimError, InvalidParameter
 from .export import POSES_CSV, SUMMARY_JSON, PosesWriter, write_json
 from .ik import PositionGoal, PostureGoal, solve_ik
 from .io import Clip, VideoWriter, load_clip, read_json
-from .observation import LikelihoodParams, ObservationModel
+from .observation import LikelihoodParams, ObservationModel, complete_background
 from .skeleton import Skeleton
 from .trackers import TrackerSettings, make_tracker, refine_initial_pose
 
@@ -48,6 +48,7 @@ class TrackSummary:
     keyframes: list[int] = field(default_factory=list)
     init_refinement: dict[str, Any] | None = None
     keyframes_refined: list[int] = field(default_factory=list)
+    background: str = ""
 
 
 def initial_pose(skeleton: Skeleton, init: dict[str, Any], source: str = "init.json") -> np.ndarray:
@@ -80,6 +81,34 @@ def initial_pose(skeleton: Skeleton, init: dict[str, Any], source: str = "init.j
         res = solve_ik(skeleton, goals, skeleton.rest())
         q = res.q
     return skeleton.clamp(q)
+
+
+_PERSON_MARGIN = 0.01  # dilation of the initial silhouette for the background completion [image widths]
+_STILL_FACTOR = 2.5  # median within this many foreground thresholds of frame 0: the person stayed there
+
+
+def _background(c: Clip, skeleton: Skeleton, first: np.ndarray, q0: np.ndarray,
+                params: LikelihoodParams) -> tuple[np.ndarray, str]:
+    """The clip's background image (BGR, camera size) and a note on where it came from.
+
+    Without background.png: the median of the video, with the pixels where it still shows the
+    person filled in from the scene around them (:func:`~humim.observation.complete_background`):
+    inside the initial pose's silhouette dilated by 1 % of the image width, where the median is within
+    2.5 foreground thresholds of the first frame (a median of a person who sways a little is a
+    blurred copy of the person, not within one threshold). ``benchmarks/no_background.py``: on four
+    synthetic clips without their background.png this halves the 2-D error of the plain median.
+    """
+    if c.background is not None:
+        return c.background, "background.png"
+    median = c.estimate_background()
+    probe = ObservationModel(skeleton, c.camera, first, q0, params=params)  # no background needed here
+    h, w = median.shape[:2]
+    person = cv2.resize(probe.silhouette(q0).astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST)
+    r = max(1, round(_PERSON_MARGIN * w))
+    person = cv2.dilate(person, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))) > 0
+    background, filled = complete_background(median, first, person, _STILL_FACTOR * params.fg_threshold)
+    return background, (f"median of the video; {100 * filled:.1f} % of the image (where the person never moved) "
+                        f"filled in from the scene around it")
 
 
 def read_keyframes(path: str | Path, skeleton: Skeleton) -> dict[int, np.ndarray]:
@@ -175,8 +204,8 @@ def track_clip(
         _, first = next(it)
     except StopIteration:
         raise ClipError(f"{c.video}: the video has no frames") from None
-    background = c.background if c.background is not None else c.estimate_background()
     params = observation_params if observation_params is not None else LikelihoodParams()
+    background, background_note = _background(c, skeleton, first, q0, params)
     refinement = silhouette = None
     if settings.init_refinement.iterations > 0:
         # init.json's pose refined on the first frame's silhouette before any appearance model is learned
@@ -260,6 +289,7 @@ def track_clip(
             keyframes=sorted(t for t in keys if t < done),
             init_refinement=None if refinement is None else refinement.to_dict(),
             keyframes_refined=refined_keys,
+            background=background_note,
         )
         write_json(out / SUMMARY_JSON, asdict(summary))
     return summary

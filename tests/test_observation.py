@@ -490,3 +490,36 @@ def test_scale_multiplies_log_likelihood(scene: dict, skeleton: Skeleton) -> Non
     Q = np.vstack([scene["q0"], scene["q1"]])
     np.testing.assert_allclose(m2.log_likelihood(scene["img1"], Q),
                                0.5 * scene["model"].log_likelihood(scene["img1"], Q), rtol=1e-12)
+
+
+def test_complete_background_fills_in_a_person_who_never_moved() -> None:
+    """A 'person' (a textured block) that stays put in every frame is in the median; inside the
+    person mask those pixels are inpainted from the scene around them (a smooth gradient, so
+    within a few levels of it), while the pixels a moving part uncovered keep the median, and
+    nothing outside the mask changes."""
+    from humim.observation import complete_background
+
+    h, w = 120, 160
+    yy, xx = np.mgrid[0:h, 0:w]
+    scene = np.dstack([40 + xx, 60 + yy, 200 - xx // 2]).astype(np.uint8)
+    rng = np.random.default_rng(0)
+    texture = rng.integers(0, 255, (40, 30, 3), dtype=np.uint8)
+    frames = []
+    for t in range(9):
+        f = scene.copy()
+        f[40:80, 60:90] = texture  # the still trunk
+        f[20:35, 100 + 5 * t:115 + 5 * t] = 255  # a moving hand
+        frames.append(f)
+    median = median_background(frames)
+    person = np.zeros((h, w), bool)
+    person[35:85, 55:95] = True  # the trunk, dilated
+    person[15:40, 95:120] = True  # where the hand was in the first frame
+    filled, frac = complete_background(median, frames[0], person)
+    trunk = (slice(40, 80), slice(60, 90))
+    assert np.abs(median[trunk].astype(int) - scene[trunk]).mean() > 50  # the median shows the person
+    assert np.abs(filled[trunk].astype(int) - scene[trunk]).mean() < 8  # filled in from the scene
+    np.testing.assert_array_equal(filled[~person], median[~person])
+    np.testing.assert_array_equal(filled[20:35, 100:105], median[20:35, 100:105])  # the hand moved away there
+    assert 40 * 30 / (h * w) <= frac <= person.mean()
+    with pytest.raises(ShapeError, match="person mask"):
+        complete_background(median, frames[0], person[:-1])

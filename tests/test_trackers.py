@@ -558,3 +558,38 @@ def test_inexact_keyframes_are_refined_on_their_frame(clip: Path, tmp_path: Path
         truth_uv = cam.project(sk.frame_positions(c.truth.q[t], names))
         err = [np.linalg.norm(cam.project(sk.frame_positions(x, names)) - truth_uv, axis=1).mean() for x in (qk, q)]
         assert err[1] < 0.5 * err[0], (t, err)
+
+
+def test_clip_without_background_png_gets_a_completed_median(clip: Path, tmp_path: Path) -> None:
+    """Without background.png the median of the video is used, with the still person filled in
+    (summary.json says how much); the first frame's foreground mask against it matches the one
+    against the clip's true empty scene far better than against the plain median (which misses the
+    still trunk and head), and tracking runs."""
+    from humim.io import load_clip as load
+    from humim.observation import LikelihoodParams, foreground_mask
+    from humim.pipeline import _background
+
+    bare = _copy_clip(clip, tmp_path / "bare")
+    true_bg = cv2.imread(str(bare / "background.png"))
+    (bare / "background.png").unlink()
+    s = track_clip(bare, tmp_path / "out", settings=TrackerSettings(n_particles=5, seed=0), max_frames=3,
+                   progress=False)
+    assert s.complete and s.background.startswith("median of the video")
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["background"] == s.background
+    c = load(bare)
+    sk = c.skeleton()
+    first = next(iter(c.frames()))[1]
+    q0 = initial_pose(sk, c.init)
+    completed, _ = _background(c, sk, first, q0, LikelihoodParams())
+    median = c.estimate_background()
+    assert np.any(completed != median, axis=2).mean() > 0.01
+    want = foreground_mask(first, true_bg)
+
+    def iou(b: np.ndarray) -> float:
+        got = foreground_mask(first, b)
+        return float((got & want).sum() / (got | want).sum())
+
+    plain, done = iou(median), iou(completed)
+    assert done > plain + 0.2 and done > 0.6, (plain, done)
+    assert track_clip(clip, tmp_path / "with", settings=TrackerSettings(n_particles=5), max_frames=2,
+                      progress=False).background == "background.png"

@@ -7,7 +7,9 @@ background is first scaled per channel by the median ratio frame / background ov
 (most pixels are background, so this is the global illumination or exposure change; clipped to
 [0.5, 2]), so slow light drift and webcam auto-exposure do not turn the whole frame into
 foreground. When a clip has no ``background.png``, the background is the per-pixel median of
-(a subsample of) the video's frames.
+(a subsample of) the video's frames; where the person does not move during the video (a seated
+patient's trunk and head) that median shows the person, not the scene, and
+:func:`complete_background` fills those pixels in from the scene around them.
 """
 
 from __future__ import annotations
@@ -64,3 +66,29 @@ def median_background(frames: Iterable[np.ndarray], max_frames: int = 60) -> np.
     if len(shapes) != 1:
         raise ShapeError(f"median_background: frames differ in shape: {sorted(shapes)}")
     return np.median(np.stack(stack), axis=0).round().astype(np.uint8)
+
+
+def complete_background(median: np.ndarray, first: np.ndarray, person: np.ndarray, threshold: float = 25.0,
+                        *, radius: int = 5) -> tuple[np.ndarray, float]:
+    """Fill in the part of a median background that shows a person who never moved off it.
+
+    ``person`` (H, W) bool: where the person may be in the first frame (e.g. the initial pose's
+    silhouette, dilated to allow for an inexact pose). There, a median pixel that matches the first
+    frame (max-over-channels difference <= ``threshold``, 0-255) shows the person; those pixels are
+    inpainted (``cv2.inpaint``, Telea, ``radius`` px) from the scene around them. Elsewhere in the
+    person's region the person moved away at some point, and the median there is the scene.
+
+    Returns the completed background (H, W, 3) uint8 BGR and the fraction of the image filled in.
+    """
+    m = np.asarray(median)
+    f = np.asarray(first)
+    pm = np.asarray(person, dtype=bool)
+    if m.shape != f.shape or m.ndim != 3 or m.shape[2] != 3 or pm.shape != m.shape[:2]:
+        raise ShapeError(f"median {m.shape}, first frame {f.shape} must be equal (H, W, 3) arrays and the person "
+                         f"mask {pm.shape} (H, W)")
+    unknown = pm & (cv2.absdiff(m, f).max(axis=2) <= threshold)
+    if not unknown.any():
+        return m.copy(), 0.0
+    filled = cv2.inpaint(np.ascontiguousarray(m, dtype=np.uint8), unknown.astype(np.uint8), int(radius),
+                         cv2.INPAINT_TELEA)
+    return filled, float(unknown.mean())

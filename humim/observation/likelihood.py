@@ -530,6 +530,12 @@ class ObservationModel:
         t = self.terms(image, Q)
         return t["colour"] + t["texture"] + t["background"]
 
+    def silhouette(self, q: np.ndarray) -> np.ndarray:
+        """(h, w) bool mask, at the working resolution, of the pixels some limb covers at pose q (nq,)."""
+        q = self.skeleton.check_q(q, "q")
+        uv, depth, valid, _, _ = self._outlines(q[None])
+        return self.projector.paint(uv, depth, valid)[0] > 0
+
     # ------------------------------------------------------------------ detection (data-driven proposals)
     def colour_blobs(self, image: np.ndarray | PreparedFrame, limbs: list[int] | np.ndarray, *,
                      max_blobs: int = 4, min_ratio: float = 2.0,
