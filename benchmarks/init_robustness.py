@@ -19,7 +19,6 @@ import json
 import statistics
 import sys
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,17 +27,17 @@ if str(ROOT) not in sys.path:
 
 import numpy as np  # noqa: E402
 
+from benchmarks._common import linked_copy, run_jobs  # noqa: E402
+from benchmarks.tracking_suite import CLIPS as SUITE_CLIPS  # noqa: E402
 from humim.metrics import evaluate  # noqa: E402
 from humim.pipeline import track_clip  # noqa: E402
 from humim.synth import SynthSettings, make_clip  # noqa: E402
 from humim.trackers import InitRefinement, TrackerSettings  # noqa: E402
 
-#: name -> settings of the clips
+#: name -> settings of the clips: four of the tracking suite's and two unseen set-ups
 CLIPS: dict[str, SynthSettings] = {
-    "routine (tracking benchmark clip)": SynthSettings(seconds=20.0),
-    "shoulder flexion": SynthSettings(seconds=10.0, motion="shoulder_flexion", seed=1),
-    "reach across": SynthSettings(seconds=10.0, motion="reach_across", seed=2),
-    "routine, seed 7": SynthSettings(seconds=20.0, motion="routine", seed=7),
+    **{name: SUITE_CLIPS[name] for name in ("routine (benchmark clip)", "shoulder flexion", "reach across",
+                                            "routine, seed 7")},
     "full-body URDF, distortion": SynthSettings(seconds=10.0, motion="routine", seed=3,
                                                 urdf=str(ROOT / "tests" / "urdfs" / "full_body.urdf"),
                                                 dist=(-0.2, 0.05, 0.0, 0.0, 0.0)),
@@ -49,10 +48,7 @@ CLIPS: dict[str, SynthSettings] = {
 
 def perturbed_copy(clip: Path, out: Path, sigma: float, draw: int) -> Path:
     """A copy of the clip folder whose init.json joints are off by N(0, sigma^2) [rad] each (seeded by draw)."""
-    out.mkdir(parents=True)
-    for f in clip.iterdir():
-        if f.name != "init.json":
-            (out / f.name).symlink_to(f.resolve())
+    linked_copy(clip, out, "init.json")
     init = json.loads((clip / "init.json").read_text())
     rng = np.random.default_rng(1000 + draw)
     init["joints"] = {n: float(v) + sigma * float(rng.standard_normal()) for n, v in init["joints"].items()}
@@ -101,11 +97,7 @@ def main(argv: list[str] | None = None) -> int:
                     jobs += [(cname, sigma, draw, seed, refine, noisy, a.frames,
                               work / f"out-{i}-{sigma}-{draw}-{seed}-{int(refine)}")
                              for seed in range(a.seeds) for refine in (False, True)]
-        if a.jobs == 1:
-            rows = [_run(job) for job in jobs]
-        else:
-            with ProcessPoolExecutor(a.jobs) as pool:
-                rows = list(pool.map(_run, jobs))
+        rows = run_jobs(_run, jobs, a.jobs)
     print(f"\nEE-25, first {a.frames} frames, medians over {a.draws} draws x {a.seeds} seeds\n")
     print("| clip | init.json noise (rad) | as given: 3-D (mm) | 2-D (px) | refined: 3-D (mm) | 2-D (px) |")
     print("| --- | ---: | ---: | ---: | ---: | ---: |")

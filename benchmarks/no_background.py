@@ -19,7 +19,6 @@ import json
 import statistics
 import sys
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,18 +27,16 @@ if str(ROOT) not in sys.path:
 
 import cv2  # noqa: E402
 
+from benchmarks._common import linked_copy, run_jobs  # noqa: E402
+from benchmarks.tracking_suite import CLIPS as SUITE_CLIPS  # noqa: E402
 from humim.io import load_clip  # noqa: E402
 from humim.metrics import evaluate  # noqa: E402
 from humim.pipeline import track_clip  # noqa: E402
 from humim.synth import SynthSettings, make_clip  # noqa: E402
 from humim.trackers import TrackerSettings  # noqa: E402
 
-CLIPS: dict[str, SynthSettings] = {
-    "routine (tracking benchmark clip)": SynthSettings(seconds=20.0),
-    "shoulder flexion": SynthSettings(seconds=10.0, motion="shoulder_flexion", seed=1),
-    "reach across": SynthSettings(seconds=10.0, motion="reach_across", seed=2),
-    "routine, seed 7": SynthSettings(seconds=20.0, motion="routine", seed=7),
-}
+CLIPS: dict[str, SynthSettings] = {name: SUITE_CLIPS[name] for name in (
+    "routine (benchmark clip)", "shoulder flexion", "reach across", "routine, seed 7")}
 MODES = ("background.png", "plain median", "completed median")
 
 
@@ -47,10 +44,7 @@ def variant(clip: Path, out: Path, mode: str) -> Path:
     """A copy of the clip folder (symlinks) whose background is the rendered one, the plain median, or none."""
     if mode == "background.png":
         return clip
-    out.mkdir(parents=True)
-    for f in clip.iterdir():
-        if f.name != "background.png":
-            (out / f.name).symlink_to(f.resolve())
+    linked_copy(clip, out, "background.png")
     if mode == "plain median":
         cv2.imwrite(str(out / "background.png"), load_clip(out).estimate_background())
     return out
@@ -85,11 +79,7 @@ def main(argv: list[str] | None = None) -> int:
             for j, mode in enumerate(MODES):
                 c = variant(clip, work / f"clip{i}-{j}", mode)
                 jobs += [(cname, mode, seed, c, a.frames, work / f"out-{i}-{j}-{seed}") for seed in range(a.seeds)]
-        if a.jobs == 1:
-            rows = [_run(job) for job in jobs]
-        else:
-            with ProcessPoolExecutor(a.jobs) as pool:
-                rows = list(pool.map(_run, jobs))
+        rows = run_jobs(_run, jobs, a.jobs)
     print(f"\nEE-25, first {a.frames} frames, medians over {a.seeds} seeds (3-D mm / 2-D px)\n")
     print("| clip | " + " | ".join(MODES) + " |")
     print("| --- |" + " ---: |" * len(MODES))

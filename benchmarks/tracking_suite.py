@@ -24,7 +24,6 @@ import json
 import statistics
 import sys
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,6 +32,7 @@ if str(ROOT) not in sys.path:
 
 import numpy as np  # noqa: E402
 
+from benchmarks._common import run_jobs  # noqa: E402
 from humim.io import load_clip  # noqa: E402
 from humim.metrics import HEAD_HANDS_ELBOWS, evaluate  # noqa: E402
 from humim.pipeline import track_clip  # noqa: E402
@@ -119,12 +119,7 @@ def main(argv: list[str] | None = None) -> int:
         jobs = [(vname, overrides, cname, clip, seed, a.particles, work / f"out-{i}-{j}-{seed}", a.reset_every)
                 for i, (vname, overrides) in enumerate(variants)
                 for j, (cname, clip) in enumerate(clips.items()) for seed in range(a.seeds)]
-        rows: list[dict]
-        if a.jobs == 1:
-            rows = [_run(job) for job in jobs]
-        else:
-            with ProcessPoolExecutor(a.jobs) as pool:
-                rows = list(pool.map(_run, jobs))
+        rows = run_jobs(_run, jobs, a.jobs)
     table = []
     for vname, _ in variants:
         for cname in CLIPS:
