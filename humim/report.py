@@ -354,7 +354,33 @@ table{border-collapse:collapse;font-size:12px;margin:8px 0} th,td{border:1px sol
 th{background:#f0f3f7} td{text-align:right} td:first-child{text-align:left}
 .snaps{display:flex;flex-wrap:wrap;gap:10px} figure{margin:0} figcaption{font-size:11px;max-width:360px}
 .note{font-size:12px;color:#555} img.plot{max-width:100%}
+.warn{font-size:13px;background:#fff6e0;border:1px solid #e0b84d;padding:6px 12px;margin:10px 0}
 """
+
+
+def input_notes(summary: dict[str, Any]) -> list[str]:
+    """What the tracking run's summary.json says about input that limits trust in the result
+    (plain-text sentences for the report; empty when there is nothing to say)."""
+    notes = []
+    if summary.get("complete") is False:
+        done, total = summary.get("frames_done"), summary.get("frames_total")
+        why = summary.get("error") or "no error recorded"
+        notes.append(f"The tracking run stopped after {done} of {total} frames ({why}); this report covers "
+                     "the frames done.")
+    bg = str(summary.get("background") or "")
+    if bg.startswith("median"):
+        notes.append("The clip had no background.png: the empty scene was estimated from the video "
+                     f"({bg}). Expect about twice the 2-D error of a run with a recorded empty scene.")
+    ref = summary.get("init_refinement") or {}
+    if ref.get("applied"):
+        notes.append(f"init.json's pose was corrected on the first frame (joints moved "
+                     f"{float(ref.get('joint_change_rms_deg', 0.0)):.1f} deg rms): check that init.json "
+                     "describes the first frame.")
+    keys = summary.get("keyframes") or []
+    if keys:
+        notes.append(f"The tracker was restarted at {len(keys)} keyframe(s) "
+                     f"({len(summary.get('keyframes_refined') or [])} corrected on their frame).")
+    return notes
 
 
 def _filter_text(f: dict[str, Any] | None) -> str:
@@ -372,6 +398,10 @@ def render_html(an: Analysis, snaps: Sequence[tuple[str, str]] = ()) -> str:
     parts.append(f"<p class='note'>{len(an.track)} frames at {an.fps:.3g} frames/s "
                  f"({an.session.duration:.1f} s); angles from {html.escape(an.raw.method)}; "
                  f"filter: {html.escape(_filter_text(an.settings.get('filter')))}.</p>")
+    notes = input_notes(an.summary)
+    if notes:
+        parts.append("<div class='warn'><b>About the input</b><ul>"
+                     + "".join(f"<li>{html.escape(n)}</li>" for n in notes) + "</ul></div>")
     # session table
     rows = []
     for name, s in an.session.angles.items():
