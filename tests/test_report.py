@@ -162,3 +162,30 @@ def test_report_renders_in_chromium(result_and_clip, tmp_path):
 
     assert count(LEFT_RGB) > 500 and count(RIGHT_RGB) > 500  # left / right angle curves
     assert count((223, 244, 223), 12) > 5000  # the shaded normal-range band (alpha-blended #b8e6b8)
+
+
+def test_input_notes_in_the_report(result_and_clip, tmp_path):
+    """summary.json facts that limit trust (no background.png, a corrected init.json, keyframes, a
+    run that stopped early) are stated at the top of the report; a clean run states none."""
+    from humim.report import input_notes
+
+    res, _ = result_and_clip
+    assert input_notes(json.loads((res / "summary.json").read_text())) == []
+    summary = {"tracker": "end-effector", "fps_video": FPS, "complete": False, "frames_done": 40,
+               "frames_total": 61, "error": "ClipError: frame 40 unreadable",
+               "background": "median of the video; 8.2 % of the image filled in",
+               "init_refinement": {"applied": True, "gain_nats": 9.9, "joint_change_rms_deg": 6.04},
+               "keyframes": [10, 20], "keyframes_refined": [20]}
+    notes = input_notes(summary)
+    assert len(notes) == 4
+    assert "40 of 61 frames" in notes[0] and "frame 40 unreadable" in notes[0]
+    assert "no background.png" in notes[1] and "8.2 %" in notes[1]
+    assert "6.0 deg rms" in notes[2]
+    assert "2 keyframe(s) (1 corrected" in notes[3]
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "poses.csv").write_bytes((res / "poses.csv").read_bytes())
+    write_json(out / "summary.json", summary)
+    write_report(out)
+    page = (out / "report.html").read_text()
+    assert "About the input" in page and "no background.png" in page and "6.0 deg rms" in page
