@@ -429,7 +429,10 @@ class Skeleton:
         for name, v in values.items():
             if name in self.locked_joints:
                 continue
-            v = float(v)
+            try:
+                v = float(v)
+            except (TypeError, ValueError):
+                raise InvalidParameter(f"joint {name!r} must be a number [rad], got {v!r}") from None
             if not math.isfinite(v):
                 raise InvalidParameter(f"joint {name!r} has a non-finite value {v}")
             q[self.joint_index(name)] = v

@@ -160,3 +160,14 @@ def test_random_within_limits(upper_body, rng):
     assert all(upper_body.within_limits(q) for q in Q)
     # and it spans the box (not a degenerate sampler)
     assert np.all(Q.min(0) < upper_body.lower + 0.2 * (upper_body.upper - upper_body.lower))
+
+
+def test_q_from_dict_names_a_bad_value(upper_body: Skeleton) -> None:
+    """A joint value that is not a number, or not finite, is refused naming the joint."""
+    from humim.exceptions import InvalidParameter
+
+    for bad in ("abc", None, [1.0, 2.0], float("nan")):
+        with pytest.raises(InvalidParameter, match="left_elbow_flexion"):
+            upper_body.q_from_dict({"left_elbow_flexion": bad})
+    with pytest.raises(InvalidJoint):
+        upper_body.q_from_dict({"no_such_joint": 0.1})
