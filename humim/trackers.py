@@ -65,10 +65,10 @@ class InitRefinement:
     arm, the other joints; all joints at once for a skeleton without those end-effectors),
     ``candidates`` perturbations of the group's joints with a step decreasing geometrically from
     ``step`` to ``final_step`` [rad], keeping the best. The result replaces init.json's pose only
-    when it lowers E by more than ``min_gain`` nats: on an exact init the search finds ~1 nat (the
-    silhouette model is not the rendered body), on the benchmark clip with 0.1-0.2 rad of noise on
-    every joint of init.json 30-95 nats (its head, hands and elbows then start 25-100 mm instead of
-    80-230 mm from the truth).
+    when it lowers E by more than ``min_gain`` nats: on an exact init the search finds 0.1-2.4 nats
+    on the synthetic clips checked (the silhouette model is not the rendered body); on the benchmark
+    clip with 0.1-0.2 rad of noise on every joint of init.json 34-92 nats (its head, hands and elbows
+    then start 50-100 mm instead of 80-230 mm from the truth; 4 draws).
 
     Attributes:
         iterations: search iterations (0 disables the refinement).
