@@ -221,3 +221,19 @@ def test_format_table_lists_everything(tmp_path, rng):
     text = format_table(evaluate(tmp_path / "res", tmp_path / "clip"))
     for k in [*KP, "all keypoints", "head+hands+elbows", "frames tracked", "0.0 %", *JOINTS]:
         assert k in text
+
+
+def test_cli_closed_stdout_is_not_a_traceback() -> None:
+    """`humim eval ... | head` closes stdout early: exit 141 (128 + SIGPIPE) and no traceback."""
+    import subprocess
+    import sys
+
+    code = ("import humim.cli.eval as e\n"
+            "def boom(args):\n"
+            "    raise BrokenPipeError(32, 'Broken pipe')\n"
+            "e._run = boom\n"
+            "from humim.cli import main\n"
+            "raise SystemExit(main(['eval', 'result', 'clip']))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 141, r.stderr
+    assert "Traceback" not in r.stderr
