@@ -229,13 +229,16 @@ class Truth:
     """Ground truth of a synthetic clip (``truth.npz``).
 
     Attributes:
-        joint_names: names of the columns of ``q``.
+        joint_names: names of the columns of ``q`` (empty for a truth of keypoints only).
         q: (T, nq) joint values [rad or m].
         keypoint_names: names of the rows of ``keypoints``.
         keypoints: (T, k, 3) world positions [m].
         silhouettes: optional (T, H, ceil(W / 8)) uint8, the body masks bit-packed along the rows
             (``np.packbits(mask, axis=1)``); :meth:`silhouette` unpacks one. Extra array of humim's
             synthetic clips, not required by the contract.
+        width: W of the silhouettes [px] (0 without them).
+        frame: (T,) video frame index of each row (``arange(T)`` unless the file has ``frame``).
+        path: the file read, if any.
     """
 
     joint_names: list[str]
@@ -244,9 +247,15 @@ class Truth:
     keypoints: np.ndarray
     silhouettes: np.ndarray | None = None
     width: int = 0
+    frame: np.ndarray | None = None
+    path: Path | None = None
+
+    def __post_init__(self) -> None:
+        if self.frame is None:
+            self.frame = np.arange(len(self.keypoints), dtype=np.int64)
 
     def silhouette(self, i: int) -> np.ndarray:
-        """Body mask (H, W) bool of frame i (pixel centre inside the rendered body)."""
+        """Body mask (H, W) bool of row i (pixel centre inside the rendered body)."""
         if self.silhouettes is None:
             raise ClipError("this truth.npz has no 'silhouettes'")
         return np.unpackbits(self.silhouettes[i], axis=1, count=self.width).astype(bool)
@@ -267,30 +276,56 @@ class Truth:
 
 
 def load_truth(path: str | Path) -> Truth:
-    """Read a ``truth.npz`` (arrays ``joint_names``, ``q``, ``keypoint_names``, ``keypoints``)."""
+    """Read a ``truth.npz``: ``keypoint_names``, ``keypoints`` (T, k, 3) [m, world]; ``joint_names``
+    and ``q`` (T, nq) together or not at all; optional ``frame`` (T,) frame indices and humim's
+    ``silhouettes``. ClipError naming the file and the array at fault."""
     path = Path(path)
+    if not path.is_file():
+        raise ClipError(f"no ground truth: {path} does not exist (only synthetic clips have truth.npz)")
     try:
         with np.load(path, allow_pickle=False) as z:
-            missing = [k for k in ("joint_names", "q", "keypoint_names", "keypoints") if k not in z.files]
-            if missing:
-                raise ClipError(f"{path}: missing array(s) {missing}")
-            jn = [str(s) for s in z["joint_names"]]
-            q = np.asarray(z["q"], dtype=float)
-            kn = [str(s) for s in z["keypoint_names"]]
-            kp = np.asarray(z["keypoints"], dtype=float)
-            sil = np.asarray(z["silhouettes"], dtype=np.uint8) if "silhouettes" in z.files else None
-            sil_w = int(z["silhouette_width"]) if "silhouette_width" in z.files else 0
-    except ClipError:
-        raise
+            arrays = {k: z[k] for k in z.files}
     except Exception as e:  # noqa: BLE001 - zipfile/pickle/OS errors all mean "unreadable"
         raise ClipError(f"{path}: cannot read ({e})") from e
-    if q.ndim != 2 or q.shape[1] != len(jn):
-        raise ClipError(f"{path}: 'q' must have shape (frames, {len(jn)}) to match 'joint_names', got {q.shape}")
-    if kp.ndim != 3 or kp.shape[1:] != (len(kn), 3) or kp.shape[0] != q.shape[0]:
-        raise ClipError(f"{path}: 'keypoints' must have shape ({q.shape[0]}, {len(kn)}, 3), got {kp.shape}")
-    if sil is not None and (sil.ndim != 3 or sil.shape[0] != q.shape[0] or sil_w <= 0):
-        raise ClipError(f"{path}: 'silhouettes' must have shape ({q.shape[0]}, H, W/8) with 'silhouette_width'")
-    return Truth(jn, q, kn, kp, sil, sil_w)
+    missing = [k for k in ("keypoint_names", "keypoints") if k not in arrays]
+    if missing:
+        raise ClipError(f"{path}: missing array(s) {missing}; has {sorted(arrays)}")
+
+    def numeric(name: str) -> np.ndarray:
+        try:
+            return np.asarray(arrays[name], dtype=float)
+        except (TypeError, ValueError) as e:
+            raise ClipError(f"{path}: '{name}' is not numeric ({e})") from None
+
+    kp = numeric("keypoints")
+    kn = [str(n) for n in np.atleast_1d(arrays["keypoint_names"])]
+    if kp.ndim != 3 or kp.shape[1:] != (len(kn), 3):
+        raise ClipError(f"{path}: 'keypoints' must have shape (frames, {len(kn)}, 3) to match 'keypoint_names', "
+                        f"got {kp.shape}")
+    T = kp.shape[0]
+    if "q" in arrays or "joint_names" in arrays:
+        if "q" not in arrays or "joint_names" not in arrays:
+            raise ClipError(f"{path}: 'q' and 'joint_names' must come together; has {sorted(arrays)}")
+        q = numeric("q")
+        jn = [str(n) for n in np.atleast_1d(arrays["joint_names"])]
+        if q.ndim != 2 or q.shape != (T, len(jn)):
+            raise ClipError(f"{path}: 'q' must have shape ({T}, {len(jn)}) to match 'keypoints' and 'joint_names', "
+                            f"got {q.shape}")
+    else:
+        q, jn = np.zeros((T, 0)), []
+    frame = None
+    if "frame" in arrays:
+        frame = np.asarray(arrays["frame"]).ravel()
+        if frame.shape != (T,) or not np.issubdtype(frame.dtype, np.integer):
+            raise ClipError(f"{path}: 'frame' must be ({T},) integer frame indices, got {frame.dtype} {frame.shape}")
+        frame = frame.astype(np.int64)
+    sil = arrays.get("silhouettes")
+    sil_w = int(arrays["silhouette_width"]) if "silhouette_width" in arrays else 0
+    if sil is not None:
+        sil = np.asarray(sil, dtype=np.uint8)
+        if sil.ndim != 3 or sil.shape[0] != T or sil_w <= 0:
+            raise ClipError(f"{path}: 'silhouettes' must have shape ({T}, H, W/8) with 'silhouette_width'")
+    return Truth(jn, q, kn, kp, sil, sil_w, frame, path)
 
 
 def save_truth(path: str | Path, truth: Truth) -> None:
@@ -301,6 +336,7 @@ def save_truth(path: str | Path, truth: Truth) -> None:
         q=truth.q,
         keypoint_names=np.array(truth.keypoint_names),
         keypoints=truth.keypoints,
+        **({} if np.array_equal(truth.frame, np.arange(len(truth.keypoints))) else {"frame": truth.frame}),
         **(
             {"silhouettes": truth.silhouettes, "silhouette_width": np.array(truth.width)}
             if truth.silhouettes is not None

@@ -35,6 +35,8 @@ import numpy as np
 from .camera import Camera
 from .exceptions import ClipError, InvalidParameter
 from .export import POSES_CSV, SUMMARY_JSON, PoseTrack, read_poses
+from .io import Truth
+from .io import load_truth as _io_load_truth
 
 __all__ = [
     "HEAD_HANDS",
@@ -62,68 +64,16 @@ HEAD_HANDS_ELBOWS: tuple[str, ...] = (*HEAD_HANDS, "left_elbow", "right_elbow")
 TRACKED_THRESHOLD_MM = 100.0
 
 
-@dataclass
-class Truth:
-    """Ground truth of a synthetic clip (``truth.npz``).
-
-    Attributes:
-        joint_names: (nq,) joint names.
-        q: (T, nq) joint values [rad].
-        keypoint_names: (k,) keypoint names.
-        keypoints: (T, k, 3) world positions [m].
-        frame: (T,) frame indices (``arange(T)`` unless the file has a ``frame`` array).
-        path: the file read.
-    """
-
-    joint_names: list[str]
-    q: np.ndarray
-    keypoint_names: list[str]
-    keypoints: np.ndarray
-    frame: np.ndarray
-    path: Path | None = None
-
-
 def load_truth(clip_dir: str | Path) -> Truth:
-    """Read ``truth.npz`` of a clip folder (or the file itself); ClipError naming the file and array."""
+    """Read ``truth.npz`` of a clip folder (or the file itself) with :func:`humim.io.load_truth`;
+    ClipError naming the file and array."""
     path = Path(clip_dir)
     if path.suffix != ".npz":
         if not path.is_dir():
             raise ClipError(f"no ground truth: clip folder {path} does not exist (looked for "
                             f"{path / TRUTH_NPZ})")
         path = path / TRUTH_NPZ
-    if not path.is_file():
-        raise ClipError(f"no ground truth: {path} does not exist (only synthetic clips have truth.npz)")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as e:
-        raise ClipError(f"cannot read {path}: {e}") from e
-    missing = [k for k in ("keypoint_names", "keypoints") if k not in arrays]
-    if missing:
-        raise ClipError(f"{path}: missing array(s) {missing}; has {sorted(arrays)}")
-    kp = np.asarray(arrays["keypoints"], dtype=float)
-    names = [str(n) for n in np.atleast_1d(arrays["keypoint_names"])]
-    if kp.ndim != 3 or kp.shape[2] != 3 or kp.shape[1] != len(names):
-        raise ClipError(f"{path}: 'keypoints' must have shape (T, {len(names)}, 3) to match "
-                        f"'keypoint_names', got {kp.shape}")
-    T = kp.shape[0]
-    if "q" in arrays or "joint_names" in arrays:
-        if "q" not in arrays or "joint_names" not in arrays:
-            raise ClipError(f"{path}: 'q' and 'joint_names' must come together; has {sorted(arrays)}")
-        q = np.asarray(arrays["q"], dtype=float)
-        jn = [str(n) for n in np.atleast_1d(arrays["joint_names"])]
-        if q.ndim != 2 or q.shape != (T, len(jn)):
-            raise ClipError(f"{path}: 'q' must have shape ({T}, {len(jn)}) to match 'keypoints' and "
-                            f"'joint_names', got {q.shape}")
-    else:
-        q, jn = np.zeros((T, 0)), []
-    if "frame" in arrays:
-        frame = np.asarray(arrays["frame"]).astype(np.int64).ravel()
-        if frame.shape != (T,):
-            raise ClipError(f"{path}: 'frame' must have shape ({T},), got {frame.shape}")
-    else:
-        frame = np.arange(T, dtype=np.int64)
-    return Truth(jn, q, names, kp, frame, path)
+    return _io_load_truth(path)
 
 
 def _load_camera(clip_dir: Path) -> Camera:

@@ -290,7 +290,7 @@ def test_load_clip_errors_name_file_and_field(tmp_path: Path) -> None:
         load_clip(d)
     d = fresh("truth")
     np.savez(d / "truth.npz", q=np.zeros((3, 2)))
-    with pytest.raises(ClipError, match=r"truth\.npz: missing array\(s\) \['joint_names', 'keypoint_names'"):
+    with pytest.raises(ClipError, match=r"truth\.npz: missing array\(s\) \['keypoint_names', 'keypoints'\]"):
         load_clip(d)
     d = fresh("truth_shape")
     np.savez(
@@ -300,7 +300,7 @@ def test_load_clip_errors_name_file_and_field(tmp_path: Path) -> None:
         keypoint_names=np.array(["head"]),
         keypoints=np.zeros((3, 1, 3)),
     )
-    with pytest.raises(ClipError, match=r"'q' must have shape \(frames, 2\)"):
+    with pytest.raises(ClipError, match=r"'q' must have shape \(3, 2\)"):
         load_truth(d / "truth.npz")
     d = fresh("background")
     cv2.imwrite(str(d / "background.png"), np.zeros((10, 10, 3), np.uint8))
@@ -335,3 +335,21 @@ def test_plain_video_with_external_scene_and_init(tmp_path: Path) -> None:
     for i, f in enumerate(_frames(3)):
         cv2.imwrite(str(frames / f"{i}.png"), f)
     assert load_clip(frames, scene=ext / "cam.json").n_frames == 3
+
+
+def test_truth_of_keypoints_only_and_frame_indices_round_trip(tmp_path: Path) -> None:
+    """One truth.npz reader for clips and for `humim eval`: q is optional, `frame` survives a round trip."""
+    kp = np.random.default_rng(0).normal(size=(4, 2, 3))
+    save_truth(tmp_path / "a.npz", Truth([], np.zeros((4, 0)), ["head", "left_hand"], kp, frame=np.arange(10, 14)))
+    t = load_truth(tmp_path / "a.npz")
+    assert t.joint_names == [] and t.q.shape == (4, 0)
+    np.testing.assert_array_equal(t.frame, np.arange(10, 14))
+    np.testing.assert_array_equal(t.keypoints, kp)
+    assert t.path == tmp_path / "a.npz"
+    save_truth(tmp_path / "b.npz", Truth(["j"], np.zeros((4, 1)), ["head", "left_hand"], kp))
+    with np.load(tmp_path / "b.npz") as z:
+        assert "frame" not in z.files  # default row = frame
+    np.savez(tmp_path / "c.npz", keypoint_names=np.array(["head"]), keypoints=np.zeros((2, 1, 3)),
+             frame=np.array([0.5, 1.5]))
+    with pytest.raises(ClipError, match=r"c\.npz: 'frame' must be \(2,\) integer frame indices"):
+        load_truth(tmp_path / "c.npz")
