@@ -36,7 +36,7 @@ if str(ROOT) not in sys.path:
 from humim.metrics import evaluate  # noqa: E402
 from humim.pipeline import track_clip  # noqa: E402
 from humim.synth import SynthSettings, make_clip  # noqa: E402
-from humim.trackers import TrackerSettings  # noqa: E402
+from humim.trackers import EE_ROLES, TrackerSettings  # noqa: E402
 
 
 def _parse_counts(text: str) -> list[int]:
@@ -182,6 +182,29 @@ def _run_all(a: argparse.Namespace) -> list[dict]:
     return rows
 
 
+def _speedup_ceilings(rows: list[dict], fp_big: dict) -> dict[str, float]:
+    """Upper bounds on EE-25's speed-up over the biggest FP configuration, from this run's stage timings.
+
+    EE-25 (first part, median over seeds) without its IK and video decoding: its observation
+    ``prepare``, ``likelihood``, ``filter`` and ``output`` seconds per frame. ``..._one_round``: the
+    same with the likelihood of one weighing round of 25 configurations instead of the partitioned
+    rounds (one per end-effector). FP's time is its whole seconds per frame.
+    """
+    ee = [r for r in rows if r["tracker"] == "end-effector" and r["particles"] == 25 and r["part"]
+          and r["depth_weight"] == 1.0]
+    if not ee or not all("stages" in r for r in ee):
+        return {}
+    st = {k: statistics.median(r["stages"][k] for r in ee) for k in ("prepare", "likelihood", "filter", "output")}
+    rounds = max(TrackerSettings().layers, len(EE_ROLES)) if TrackerSettings().partitioned else TrackerSettings().layers
+    fixed = st["prepare"] + st["filter"] + st["output"]
+    fp = fp_big["seconds_per_frame"]
+    return {
+        "ee25_rounds_per_frame": rounds,
+        "ceiling_speedup_ee25_without_ik_and_decode": fp / (fixed + st["likelihood"]),
+        "ceiling_speedup_ee25_one_round_without_ik_and_decode": fp / (fixed + st["likelihood"] / rounds),
+    }
+
+
 def _summarise(a: argparse.Namespace, rows: list[dict]) -> int:
     """Print the table and verdict, write the JSON and the plot."""
     groups: dict[tuple, list[dict]] = {}
@@ -215,6 +238,7 @@ def _summarise(a: argparse.Namespace, rows: list[dict]) -> int:
         verdict["speedup_ee25_over_fp_max"] = fp_big["seconds_per_frame"] / ee_part["seconds_per_frame"]
         verdict["ee25_error_mm_first_part"] = ee_part["error_mm"]
         verdict[f"fp{max(a.fp)}_error_mm_first_part"] = fp_big["error_mm"]
+        verdict.update(_speedup_ceilings(rows, fp_big))
     # matched accuracy: the cheapest FP configuration at least as accurate as EE-25 on the same frames
     for label, ee, part in (("first_part", ee_part, True), ("whole_clip", ee_whole, False)):
         if ee is None:
