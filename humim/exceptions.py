@@ -25,6 +25,11 @@ class ClipError(HumimError, ValueError):
     """A clip folder, video, scene.json or init.json is missing or malformed."""
 
 
+class HumimWarning(UserWarning):
+    """Input humim accepted but doubts (clamped values, unknown keys, unreachable targets); the
+    message names the file, field or joint. The ``humim`` command prints these as one line each."""
+
+
 def _listing(valid: Iterable[str], limit: int = 60) -> str:
     names = sorted(valid)
     shown = ", ".join(names[:limit])

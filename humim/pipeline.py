@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import sys
 import time
+import warnings
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -18,7 +19,7 @@ import cv2
 import numpy as np
 
 from .camera import Camera
-from .exceptions import ClipError, HumimError, InvalidParameter
+from .exceptions import ClipError, HumimError, HumimWarning, InvalidParameter
 from .export import POSES_CSV, SUMMARY_JSON, PosesWriter, write_json
 from .ik import PositionGoal, PostureGoal, solve_ik
 from .io import Clip, VideoWriter, load_clip, read_json
@@ -51,11 +52,18 @@ class TrackSummary:
     background: str = ""
 
 
+#: an init.json end-effector this far from where the IK could put it is reported [m]
+_UNREACHED_WARN = 0.02
+
+
 def initial_pose(skeleton: Skeleton, init: dict[str, Any], source: str = "init.json") -> np.ndarray:
     """q at the first frame from init.json: ``joints`` (name -> rad) and/or ``end_effectors`` (role -> xyz).
 
-    With end-effector positions only, IK from the rest pose finds a pose reaching them; with both, the
-    joints are used as the IK start.
+    Joints not named take the rest pose. With end-effector positions, IK finds the pose nearest the
+    joints (given ones, else rest) that reaches them. Values outside the joint limits are clamped and
+    an end-effector the IK cannot reach within 2 cm is kept as near as it gets; both are reported
+    as :class:`~humim.exceptions.HumimWarning` naming the joint or role (degrees given for radians
+    show up this way).
     """
     if not isinstance(init, dict) or not (init.get("joints") or init.get("end_effectors")):
         raise ClipError(f"{source}: needs 'joints' {{name: angle}} and/or 'end_effectors' {{name: [x, y, z]}}")
@@ -66,20 +74,40 @@ def initial_pose(skeleton: Skeleton, init: dict[str, Any], source: str = "init.j
         q = skeleton.q_from_dict(joints)
     except HumimError as e:
         raise ClipError(f"{source}: {e}") from e
+    outside = [(n, q[i], skeleton.lower[i], skeleton.upper[i]) for i, n in enumerate(skeleton.joint_names)
+               if not skeleton.lower[i] - 1e-9 <= q[i] <= skeleton.upper[i] + 1e-9]
+    if outside:
+        listed = ", ".join(f"{n} = {v:g} not in [{lo:.3g}, {hi:.3g}]" for n, v, lo, hi in outside[:6])
+        more = f" and {len(outside) - 6} more" if len(outside) > 6 else ""
+        hint = " (the values look like degrees; angles are radians)" if any(
+            abs(v) > 2 * np.pi for _, v, _, _ in outside) else ""
+        warnings.warn(f"{source}: joint value(s) outside the URDF limits, clamped: {listed}{more}{hint}",
+                      HumimWarning, stacklevel=2)
+    q = skeleton.clamp(q)
     ee = init.get("end_effectors") or {}
-    if ee and not joints:
-        goals = []
+    if ee:
+        if not isinstance(ee, dict):
+            raise ClipError(f"{source}: 'end_effectors' must be an object role -> [x, y, z]")
+        goals, roles = [], []
         for role, xyz in ee.items():
             frame = skeleton.end_effectors.get(role, role)
             try:
                 skeleton.frame_id(frame)
                 target = np.asarray(xyz, dtype=float).reshape(3)
-            except (HumimError, ValueError) as e:
+            except (HumimError, ValueError, TypeError) as e:
                 raise ClipError(f"{source}: end_effectors[{role!r}]: {e}") from e
+            if not np.all(np.isfinite(target)):
+                raise ClipError(f"{source}: end_effectors[{role!r}] is not finite: {xyz!r}")
             goals.append(PositionGoal(frame, target, 1.0))
-        goals.append(PostureGoal(skeleton.rest(), 1e-4))
-        res = solve_ik(skeleton, goals, skeleton.rest())
+            roles.append(role)
+        goals.append(PostureGoal(q, 1e-4))  # the nearest such pose to the given joints (or rest)
+        res = solve_ik(skeleton, goals, q)
         q = res.q
+        far = [(r, e) for r, e in zip(roles, res.errors, strict=False) if e > _UNREACHED_WARN]
+        if far:
+            warnings.warn(f"{source}: end-effector(s) out of the skeleton's reach, started as near as it gets: "
+                          + ", ".join(f"{r} {100 * e:.0f} cm off" for r, e in far)
+                          + " (positions are world metres; check the camera and units)", HumimWarning, stacklevel=2)
     return skeleton.clamp(q)
 
 
@@ -156,6 +184,22 @@ def _progress(done: int, total: int, t0: float, final: bool = False) -> None:
     print(f"  frame {done}/{total}  {fps:5.1f} frames/s", end=end, file=sys.stderr, flush=True)
 
 
+#: files that other commands derive from a result folder's poses.csv (eval, report, export, --overlay)
+_DERIVED = ("metrics.json", "report.html", "clinical.json", "angles.csv", "markers.trc", "motion.bvh", "overlay.mp4")
+
+
+def _remove_stale_outputs(out: Path) -> None:
+    """Tracking again into a result folder: remove what described the earlier poses.csv (warned)."""
+    if not ((out / POSES_CSV).is_file() or (out / SUMMARY_JSON).is_file()):
+        return  # not a result folder: touch nothing
+    stale = [n for n in _DERIVED if (out / n).is_file()]
+    for n in stale:
+        (out / n).unlink()
+    if stale:
+        warnings.warn(f"{out}: removed {', '.join(stale)} of an earlier run (they described its poses.csv)",
+                      HumimWarning, stacklevel=3)
+
+
 def track_clip(
     clip: str | Path | Clip,
     out: str | Path,
@@ -182,9 +226,13 @@ def track_clip(
     the frames done and a summary.json with ``complete = false`` and the error, then re-raises.
     """
     settings = settings if settings is not None else TrackerSettings()
+    if max_frames is not None and (isinstance(max_frames, bool) or not isinstance(max_frames, int | np.integer)
+                                   or max_frames < 1):
+        raise InvalidParameter(f"max_frames must be a number of frames >= 1, got {max_frames!r}")
     c = clip if isinstance(clip, Clip) else load_clip(clip)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    _remove_stale_outputs(out)
     skeleton = c.skeleton()
     q0 = initial_pose(skeleton, c.init, str(Path(c.folder) / "init.json"))
     keys: dict[int, np.ndarray] = {}
@@ -279,7 +327,7 @@ def track_clip(
         if progress:
             _progress(done, total, t0, final=True)
         summary = TrackSummary(
-            tracker=tracker, clip=str(c.folder), out=str(out), frames_done=done, frames_total=total,
+            tracker=tracker, clip=str(Path(c.folder).resolve()), out=str(out), frames_done=done, frames_total=total,
             fps_video=float(c.fps), frames_per_second=done / elapsed if elapsed > 0 else 0.0,
             seconds_per_frame=elapsed / done if done else float("nan"), seconds_total=elapsed,
             stage_seconds_per_frame={k: v / max(done, 1) for k, v in stage.items()},

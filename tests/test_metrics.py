@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -237,3 +238,35 @@ def test_cli_closed_stdout_is_not_a_traceback() -> None:
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 141, r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_cli_sigterm_unwinds_like_ctrl_c(tmp_path: Path) -> None:
+    """SIGTERM (kill, a scheduler) runs the command's clean-up (the tracker's summary.json) and exits 130."""
+    import subprocess
+    import sys
+
+    flag = tmp_path / "cleaned_up"
+    code = ("import os, signal, time\n"
+            "import humim.cli.eval as e\n"
+            "def run(args):\n"
+            "    try:\n"
+            "        os.kill(os.getpid(), signal.SIGTERM)\n"
+            "        time.sleep(30)\n"
+            "    finally:\n"
+            f"        open({str(flag)!r}, 'w').close()\n"
+            "e._run = run\n"
+            "from humim.cli import main\n"
+            "raise SystemExit(main(['eval', 'result', 'clip']))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 130, r.stderr
+    assert flag.exists() and "interrupted" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_cli_takes_negative_number_lists() -> None:
+    """`--dist -0.35,0.12,0,0,-0.02` (a barrel lens) is a value, not an unknown option."""
+    from humim.cli import _join_negative_lists, build_parser
+
+    argv = ["synth", "out", "--dist", "-0.35,0.12,0,0,-0.02", "--seed", "-1"]
+    assert _join_negative_lists(argv) == ["synth", "out", "--dist=-0.35,0.12,0,0,-0.02", "--seed", "-1"]
+    args = build_parser().parse_args(_join_negative_lists(argv))
+    assert args.seed == -1 and "-0.35" in str(args.dist)

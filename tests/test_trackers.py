@@ -119,6 +119,51 @@ def test_init_from_end_effectors_only(clip: Path) -> None:
     np.testing.assert_allclose(reached, np.array(list(ee.values())), atol=2e-3)  # IK tolerance 1 mm + posture
 
 
+def test_init_with_joints_and_end_effectors_reaches_the_end_effectors(clip: Path) -> None:
+    """Both given: IK from the given joints to the given end-effectors (they used to be ignored)."""
+    c = load_clip(clip)
+    sk = c.skeleton()
+    joints = sk.q_to_dict(c.truth.q[0])
+    ee = {role: sk.frame_positions(c.truth.q[0], [f])[0] for role, f in sk.end_effectors.items()}
+    np.testing.assert_array_equal(initial_pose(sk, {"joints": joints, "end_effectors": ee}), c.truth.q[0])
+    moved = dict(ee, left_hand=ee["left_hand"] + np.array([0.05, 0.0, 0.05]))
+    q = initial_pose(sk, {"joints": joints, "end_effectors": {r: v.tolist() for r, v in moved.items()}})
+    np.testing.assert_allclose(sk.frame_positions(q, [sk.end_effectors["left_hand"]])[0], moved["left_hand"],
+                               atol=2e-3)
+    right = [sk.joint_index(n) for n in sk.joint_names if n.startswith("right_")]
+    np.testing.assert_allclose(q[right], c.truth.q[0][right], atol=0.03)  # the other arm stays (1 mm tol)
+
+
+def test_init_values_outside_limits_and_unreachable_targets_are_warned(clip: Path) -> None:
+    from humim.exceptions import HumimWarning
+
+    sk = load_clip(clip).skeleton()
+    with pytest.warns(HumimWarning, match=r"init\.json: joint value.*clamped: left_elbow_flexion = 4 not in"):
+        q = initial_pose(sk, {"joints": {"left_elbow_flexion": 4.0}})
+    assert q[sk.joint_index("left_elbow_flexion")] == sk.upper[sk.joint_index("left_elbow_flexion")]
+    with pytest.warns(HumimWarning, match="look like degrees"):
+        initial_pose(sk, {"joints": {"left_elbow_flexion": 45.0, "left_shoulder_abduction": 30.0}})
+    with pytest.warns(HumimWarning, match=r"out of the skeleton's reach.*left_hand \d+ cm off"):
+        initial_pose(sk, {"end_effectors": {"left_hand": [5.0, 5.0, 5.0]}})
+
+
+def test_track_clip_rejects_bad_max_frames_and_clears_stale_outputs(clip: Path, tmp_path: Path) -> None:
+    from humim.exceptions import HumimWarning
+
+    for bad in (0, -3, 2.5, True):
+        with pytest.raises(InvalidParameter, match="max_frames"):
+            track_clip(clip, tmp_path / "x", max_frames=bad, progress=False)
+    out = tmp_path / "res"
+    track_clip(clip, out, max_frames=2, progress=False)
+    summary = json.loads((out / "summary.json").read_text())
+    assert Path(summary["clip"]).is_absolute()  # the report finds the clip from any working directory
+    (out / "metrics.json").write_text("{}")
+    (out / "notes.txt").write_text("mine")
+    with pytest.warns(HumimWarning, match="removed metrics.json of an earlier run"):
+        track_clip(clip, out, max_frames=2, progress=False)
+    assert not (out / "metrics.json").exists() and (out / "notes.txt").exists()
+
+
 def _copy_clip(src: Path, dst: Path) -> Path:
     shutil.copytree(src, dst)
     return dst

@@ -5,10 +5,14 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
+import signal
 import sys
+import threading
+import warnings
 from collections.abc import Sequence
 
-from ..exceptions import HumimError
+from ..exceptions import HumimError, HumimWarning
 
 #: Subcommand modules, in the order ``humim --help`` lists them.
 COMMANDS = ("demo", "synth", "track", "eval", "view", "pose", "report", "export", "bench", "ik")
@@ -34,15 +38,48 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_NUMBER_LIST = re.compile(r"-[0-9.][0-9.eE+-]*(,[-+]?[0-9.][0-9.eE+-]*)+")
+
+
+def _join_negative_lists(argv: list[str]) -> list[str]:
+    """``--dist -0.35,0.12,0,0,0`` -> ``--dist=-0.35,...``: argparse takes a value starting with '-'
+    for an option unless it looks like one negative number, so comma lists of numbers (a barrel
+    lens's k1 < 0) would be refused."""
+    out: list[str] = []
+    for a in argv:
+        if out and out[-1].startswith("--") and "=" not in out[-1] and _NUMBER_LIST.fullmatch(a):
+            out[-1] = f"{out[-1]}={a}"
+        else:
+            out.append(a)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script and of ``python -m humim``."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_join_negative_lists(list(sys.argv[1:] if argv is None else argv)))
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    default_show = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):  # noqa: ANN001, ANN202
+        if not issubclass(category, HumimWarning | RuntimeWarning):
+            return default_show(message, category, filename, lineno, file, line)
+        # one line per warning, like the errors, not Python's "file:line: Category:" format
+        print(f"humim {args.command}: warning: {message}", file=sys.stderr, flush=True)
+
+    def terminated(signum, frame):  # noqa: ANN001, ANN202
+        # SIGTERM (kill, a job scheduler) unwinds like Ctrl-C, so a run keeps its summary.json
+        raise KeyboardInterrupt(f"terminated by signal {signum}")
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, terminated)
     try:
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = show
+            warnings.simplefilter("always", HumimWarning)
+            return int(args.func(args) or 0)
     except HumimError as e:
         print(f"humim {args.command}: error: {e}", file=sys.stderr)
         return 1
