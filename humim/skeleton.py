@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import InvalidFrame, InvalidJoint, InvalidParameter, ShapeError, URDFError
+from .exceptions import HumimWarning, InvalidFrame, InvalidJoint, InvalidParameter, ShapeError, URDFError
 
 DEFAULT_URDF = Path(__file__).resolve().parent / "models" / "upper_body.urdf"
 
@@ -140,9 +140,62 @@ def _mesh_extents(path: Path, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray
         return None
 
 
-def _parse_geometry(urdf_path: Path, tag: str) -> dict[str, list[tuple[str, tuple[float, ...], np.ndarray]]]:
-    """Per link: list of (shape, size, T_link_shape) from the URDF's <collision> or <visual>."""
-    root = ET.parse(urdf_path).getroot()
+def _urdf_xml(urdf_path: Path) -> ET.Element:
+    """The URDF's XML root; URDFError naming the file for XML that does not parse (e.g. unexpanded xacro)."""
+    try:
+        return ET.parse(urdf_path).getroot()
+    except ET.ParseError as e:
+        text = urdf_path.read_text(errors="replace")
+        hint = " (it still has xacro macros: expand it first, `xacro robot.urdf.xacro > robot.urdf`)" \
+            if "xacro:" in text else ""
+        raise URDFError(f"{urdf_path}: not valid XML ({e}){hint}") from None
+
+
+def _check_urdf_xml(urdf_path: Path) -> None:
+    """Warn about what Pinocchio accepts but humim treats differently than the URDF means.
+
+    <mimic> joints are tracked as independent joints; a revolute or prismatic joint without a usable
+    <limit> range (lower >= upper) gets [-pi, pi] (see :class:`Skeleton`).
+    """
+    root = _urdf_xml(urdf_path)
+    mimic = [j.get("name", "?") for j in root.iter("joint") if j.find("mimic") is not None]
+    if mimic:
+        warnings.warn(f"{urdf_path}: <mimic> joint(s) {mimic} are tracked as independent joints (humim does not "
+                      "couple them; lock them with locked_joints if they must follow)", HumimWarning, stacklevel=3)
+    no_range = []
+    for j in root.iter("joint"):
+        lim = j.find("limit")
+        if j.get("type") in ("revolute", "prismatic") and lim is not None:
+            try:
+                lo, hi = float(lim.get("lower", 0.0)), float(lim.get("upper", 0.0))
+            except ValueError:
+                raise URDFError(f"{urdf_path}: joint {j.get('name')!r}: <limit> lower/upper are not numbers") from None
+            if not hi > lo:
+                no_range.append(j.get("name", "?"))
+    if no_range:
+        warnings.warn(f"{urdf_path}: joint(s) {no_range} have no <limit> range (lower >= upper); humim lets them "
+                      "move in [-pi, pi] (lock them with locked_joints if they are meant to be fixed)",
+                      HumimWarning, stacklevel=3)
+
+
+def _urdf_hint(urdf_path: Path) -> str:
+    """What urdfdom's terse messages leave out: the revolute/prismatic joints that lack a <limit>."""
+    try:
+        root = ET.parse(urdf_path).getroot()
+    except ET.ParseError:
+        return ""
+    bare = [j.get("name", "?") for j in root.iter("joint")
+            if j.get("type") in ("revolute", "prismatic") and j.find("limit") is None]
+    return f"; joint(s) {bare} have no <limit> (URDF requires one for revolute and prismatic joints)" if bare else ""
+
+
+def _parse_geometry(urdf_path: Path, tag: str, missing: list[str] | None = None
+                    ) -> dict[str, list[tuple[str, tuple[float, ...], np.ndarray]]]:
+    """Per link: list of (shape, size, T_link_shape) from the URDF's <collision> or <visual>.
+
+    A mesh that cannot be found or read is left out (its link and file appended to ``missing``).
+    """
+    root = _urdf_xml(urdf_path)
     out: dict[str, list[tuple[str, tuple[float, ...], np.ndarray]]] = {}
     for link in root.iter("link"):
         items = []
@@ -163,6 +216,9 @@ def _parse_geometry(urdf_path: Path, tag: str) -> dict[str, list[tuple[str, tupl
                 path = _resolve_mesh(s.get("filename", ""), urdf_path.parent)
                 bb = _mesh_extents(path, scale) if path is not None else None
                 if bb is None:
+                    if missing is not None:
+                        missing.append(f"{link.get('name')!r} ({s.get('filename')!r}, "
+                                       f"{'not found' if path is None else 'unreadable'})")
                     continue
                 centre, ext = bb
                 Tm = T.copy()
@@ -275,12 +331,13 @@ class Skeleton:
         path = Path(path)
         if not path.is_file():
             raise URDFError(f"URDF file not found: {path}")
+        _check_urdf_xml(path)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 full = pin.buildModelFromUrdf(str(path))
         except Exception as e:  # noqa: BLE001 - Pinocchio raises plain ValueError/RuntimeError
-            raise URDFError(f"{path}: not a valid URDF ({e})") from e
+            raise URDFError(f"{path}: not a valid URDF ({e}){_urdf_hint(path)}") from e
         locked = dict(locked_joints) if isinstance(locked_joints, Mapping) else {n: None for n in locked_joints}
         q_ref = pin.neutral(full)
         lock_ids = []
@@ -327,10 +384,17 @@ class Skeleton:
     @staticmethod
     def _limbs_from_urdf(path: Path, model: pin.Model) -> list[Limb]:
         frame_names = {f.name for f in model.frames}
-        geoms = _parse_geometry(path, "collision")
-        visual = _parse_geometry(path, "visual")
+        missing: list[str] = []
+        geoms = _parse_geometry(path, "collision", missing)
+        visual = _parse_geometry(path, "visual", missing)
         for link, items in visual.items():  # links with visuals only (e.g. meshes) still get limbs
             geoms.setdefault(link, items)
+        lost = sorted({m for m in missing if m.split(" (")[0].strip("'") not in geoms})
+        if lost:
+            warnings.warn(f"{path}: no limb for link(s) whose meshes cannot be read: {', '.join(lost[:6])}"
+                          + (f" and {len(lost) - 6} more" if len(lost) > 6 else "")
+                          + " (the observation model does not see them; without any limb it falls back to capsules "
+                          "along the kinematic tree)", HumimWarning, stacklevel=3)
         limbs: list[Limb] = []
         for link, items in geoms.items():
             if link not in frame_names:

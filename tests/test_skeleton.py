@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
 from helpers import FD_TOL, assert_close, fd_jacobian, urdf
 
-from humim.exceptions import InvalidFrame, InvalidJoint, ShapeError
+from humim.exceptions import InvalidFrame, InvalidJoint, ShapeError, URDFError
 from humim.skeleton import DEFAULT_URDF, Skeleton
 
 FK_TOL = 1e-12  # m: the same float64 kinematics computed two ways
@@ -171,3 +173,44 @@ def test_q_from_dict_names_a_bad_value(upper_body: Skeleton) -> None:
             upper_body.q_from_dict({"left_elbow_flexion": bad})
     with pytest.raises(InvalidJoint):
         upper_body.q_from_dict({"no_such_joint": 0.1})
+
+
+def _edited_planar(tmp_path: Path, name: str, edit: Callable[[str], str]) -> Path:
+    text = urdf("planar_2link.urdf").read_text()
+    out = tmp_path / f"{name}.urdf"
+    out.write_text(edit(text))
+    assert out.read_text() != text
+    return out
+
+
+def test_urdf_details_pinocchio_accepts_are_reported(tmp_path: Path) -> None:
+    """What the URDF means but humim does differently is warned, naming the file and the joints or links."""
+    from humim.exceptions import HumimWarning
+
+    mimic = _edited_planar(tmp_path, "mimic", lambda t: t.replace(
+        '<axis xyz="0 0 1"/><limit lower="0.0"', '<axis xyz="0 0 1"/><mimic joint="shoulder"/><limit lower="0.0"'))
+    with pytest.warns(HumimWarning, match=r"mimic\.urdf: <mimic> joint\(s\) \['elbow'\] are tracked as independent"):
+        Skeleton.from_urdf(mimic)
+    fixed = _edited_planar(tmp_path, "zero", lambda t: t.replace('lower="0.0" upper="3.0"', 'lower="0" upper="0"'))
+    with pytest.warns(HumimWarning, match=r"zero\.urdf: joint\(s\) \['elbow'\] have no <limit> range"):
+        sk = Skeleton.from_urdf(fixed)
+    assert sk.upper[sk.joint_index("elbow")] == pytest.approx(np.pi)
+    mesh = _edited_planar(tmp_path, "mesh", lambda t: t.replace(
+        '<collision><origin xyz="0.15 0 0" rpy="0 1.5707963267948966 0"/><geometry><cylinder radius="0.03" '
+        'length="0.3"/></geometry></collision><visual><origin xyz="0.15 0 0" rpy="0 1.5707963267948966 0"/>'
+        '<geometry><cylinder radius="0.03" length="0.3"/></geometry></visual>',
+        '<visual><geometry><mesh filename="package://gone/fore.stl"/></geometry></visual>'))
+    with pytest.warns(HumimWarning, match=r"mesh\.urdf: no limb for link\(s\).*'fore'.*gone/fore\.stl.*not found"):
+        sk = Skeleton.from_urdf(mesh)
+    assert [lb.frame for lb in sk.limbs] == ["upper"]
+
+
+def test_urdf_that_is_not_plain_xml_or_lacks_limits_is_named(tmp_path: Path) -> None:
+    xacro = _edited_planar(tmp_path, "xacro", lambda t: t.replace(
+        '<robot name="planar_2link">', '<robot name="planar_2link">\n  <xacro:property name="r" value="0.03"/>'))
+    with pytest.raises(URDFError, match=r"xacro\.urdf: not valid XML .*expand it first"):
+        Skeleton.from_urdf(xacro)
+    bare = _edited_planar(tmp_path, "bare", lambda t: t.replace(
+        '<limit lower="0.0" upper="3.0" effort="100" velocity="6"/>', ""))
+    with pytest.raises(URDFError, match=r"bare\.urdf: not a valid URDF .*joint\(s\) \['elbow'\] have no <limit>"):
+        Skeleton.from_urdf(bare)
