@@ -446,3 +446,29 @@ def test_remaking_into_the_same_folder_leaves_no_stale_video(tmp_path: Path) -> 
     make_clip(out, SynthSettings(seconds=0.5, fps=10.0, width=64, height=48, video="avi"), progress=False)
     assert not (out / "frames").exists()
     assert load_clip(out).n_frames == 5
+
+
+def test_settings_that_would_write_a_clip_humim_cannot_read_are_refused() -> None:
+    """An odd size in mp4/avi (the codec drops a row or column, so the video no longer matches scene.json)."""
+    with pytest.raises(InvalidParameter, match=r"641x479: mp4 needs an even width and height"):
+        SynthSettings(width=641, height=479)
+    with pytest.raises(InvalidParameter, match="avi needs an even"):
+        SynthSettings(width=320, height=241, video="avi")
+    SynthSettings(width=641, height=479, video="png")  # lossless frames keep any size
+    for bad in (0.0, -10.0, 180.0):
+        with pytest.raises(InvalidParameter, match="hfov_deg"):
+            SynthSettings(hfov_deg=bad)
+
+
+def test_clip_of_a_urdf_without_standard_frames_says_what_scene_json_lacks(tmp_path: Path) -> None:
+    from humim.exceptions import HumimWarning
+
+    urdf = tmp_path / "renamed.urdf"
+    urdf.write_text(TINY_URDF.replace('"head"', '"Head"').replace('"left_hand"', '"L_Hand"'))
+    assert urdf.read_text() != TINY_URDF
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        make_clip(tmp_path / "clip", SynthSettings(seconds=0.5, fps=10.0, width=64, height=48, urdf=str(urdf),
+                                                   motion="waving", video="png"), progress=False)
+    msgs = [str(w.message) for w in caught if issubclass(w.category, HumimWarning)]
+    assert any("['head', 'left_hand']" in m and "add 'end_effectors'" in m for m in msgs), msgs

@@ -6,13 +6,14 @@ import json
 import math
 import sys
 import time
+import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..camera import Camera
-from ..exceptions import InvalidParameter
+from ..exceptions import HumimWarning, InvalidParameter
 from ..io import Truth, VideoWriter, save_truth, write_scene
 from ..skeleton import DEFAULT_URDF, Skeleton
 from .background import load_background_image, procedural_background
@@ -71,6 +72,12 @@ class SynthSettings:
             raise InvalidParameter(f"image size {self.width}x{self.height} is too small (min 16x16)")
         if self.video not in ("mp4", "avi", "png"):
             raise InvalidParameter(f"video must be 'mp4', 'avi' or 'png', got {self.video!r}")
+        if self.video != "png" and (self.width % 2 or self.height % 2):
+            raise InvalidParameter(f"image size {self.width}x{self.height}: {self.video} needs an even width and "
+                                   "height (its codec drops the odd row or column, and the video would not match "
+                                   "scene.json); use an even size or video='png'")
+        if not 1.0 <= self.hfov_deg <= 170.0:
+            raise InvalidParameter(f"hfov_deg must be in [1, 170] degrees, got {self.hfov_deg!r}")
         if not math.isfinite(self.camera_azimuth_deg):
             raise InvalidParameter(f"camera_azimuth_deg must be finite, got {self.camera_azimuth_deg}")
         if self.noise_sigma < 0 or self.illumination_drift < 0:
@@ -249,6 +256,12 @@ def make_clip(out_dir: str | Path, settings: SynthSettings = SynthSettings(), *,
     bg_file = bg if settings.video == "png" else _through_codec(bg, out / f"_background.{settings.video}", settings.fps)
     cv2.imwrite(str(out / "background.png"), bg_file)
     default = sk.urdf_path is not None and sk.urdf_path.resolve() == DEFAULT_URDF.resolve()
+    lacking = [r for r in ("head", "left_hand", "right_hand") if r not in sk.end_effectors]
+    if lacking or not sk.keypoints:
+        warnings.warn(f"{sk.urdf_path}: no frame of the standard name for {lacking or 'any keypoint'}: "
+                      f"{out / 'scene.json'} gets no mapping for them and truth.npz has "
+                      f"{len(sk.keypoints)} keypoint(s); add 'end_effectors' (and 'keypoints') to scene.json "
+                      "to track it with the end-effector tracker and score it", HumimWarning, stacklevel=2)
     write_scene(
         out,
         cam,
