@@ -226,7 +226,10 @@ def evaluate_tracks(
     notes: list[str] = []
     names = [k for k in est.keypoint_names if k in truth.keypoint_names]
     if not names:
-        raise ClipError(f"no keypoint of {src} ({est.keypoint_names}) is in {tsrc} ({truth.keypoint_names})")
+        if not set(est.joint_names) & set(truth.joint_names):
+            raise ClipError(f"no keypoint of {src} ({est.keypoint_names}) is in {tsrc} ({truth.keypoint_names}), "
+                            "and no joint either")
+        notes.append(f"no keypoint of {src} is in {tsrc}: joint-angle errors only")
     unmatched = [k for k in truth.keypoint_names if k not in est.keypoint_names]
 
     row_of = {int(f): i for i, f in enumerate(truth.frame)}
@@ -250,11 +253,14 @@ def evaluate_tracks(
     n_nonfinite = int((~finite).sum())
     if n_nonfinite:
         notes.append(f"{n_nonfinite} non-finite keypoint estimate(s) left out of the means")
-    uv_est = camera.project(np.where(finite[..., None], p_est, 0.0))
-    uv_true = camera.project(p_true)
-    err2 = np.linalg.norm(uv_est - uv_true, axis=-1)
+    if names:
+        uv_est = camera.project(np.where(finite[..., None], p_est, 0.0))
+        uv_true = camera.project(p_true)
+        err2 = np.linalg.norm(uv_est - uv_true, axis=-1)
+    else:
+        err2 = np.zeros_like(err3)
     err2[~finite] = np.nan
-    behind = int((camera.depth(p_true) <= 0).sum())
+    behind = int((camera.depth(p_true.reshape(-1, 3)) <= 0).sum())
     if behind:
         notes.append(f"{behind} true keypoint position(s) are behind the camera (2-D error unreliable)")
 

@@ -183,8 +183,8 @@ def test_errors_name_the_file(tmp_path, rng):
     np.savez(bad / "truth.npz", keypoint_names=np.array(KP), keypoints=kp)
     with pytest.raises(ClipError, match=r"bad/scene\.json does not exist"):
         evaluate(tmp_path / "res", bad)
-    # no common keypoint
-    write_result(tmp_path / "res2", kp[:, :2], q, kp_names=["nose", "tail"])
+    # no common keypoint (nor joint)
+    write_result(tmp_path / "res2", kp[:, :2], q, kp_names=["nose", "tail"], joint_names=["x", "y", "z"])
     with pytest.raises(ClipError, match=r"no keypoint of .*res2.*\['nose', 'tail'\].*truth\.npz"):
         evaluate(tmp_path / "res2", tmp_path / "clip")
     # no common frame
@@ -270,3 +270,17 @@ def test_cli_takes_negative_number_lists() -> None:
     assert _join_negative_lists(argv) == ["synth", "out", "--dist=-0.35,0.12,0,0,-0.02", "--seed", "-1"]
     args = build_parser().parse_args(_join_negative_lists(argv))
     assert args.seed == -1 and "-0.35" in str(args.dist)
+
+
+def test_joint_angles_alone_are_scored_when_no_keypoint_matches(tmp_path, rng, capsys):
+    """A skeleton without the standard frames has no keypoints to compare; its joint angles still are."""
+    kp, q, _ = make_clip(tmp_path / "clip", rng)
+    write_result(tmp_path / "res", np.zeros((T, 0, 3)), q + np.radians(2.0), kp_names=[])
+    m = evaluate(tmp_path / "res", tmp_path / "clip")
+    assert m.mean_joint_error_deg == pytest.approx(2.0, abs=1e-5) and not m.keypoints
+    assert math.isnan(m.mean_3d_error_mm) and any("joint-angle errors only" in n for n in m.notes)
+    assert main(["eval", str(tmp_path / "res"), str(tmp_path / "clip")]) == 0
+    assert "joint angles: mean abs error 2.00" in capsys.readouterr().out
+    write_result(tmp_path / "res2", np.zeros((T, 0, 3)), q, kp_names=[], joint_names=["x", "y", "z"])
+    with pytest.raises(ClipError, match="and no joint either"):
+        evaluate(tmp_path / "res2", tmp_path / "clip")
