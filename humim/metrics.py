@@ -334,8 +334,15 @@ def evaluate(
         raise ClipError(f"{result_dir / POSES_CSV} has no rows")
     truth = load_truth(clip_dir)
     camera = _load_camera(clip_dir)
-    return evaluate_tracks(est, truth, camera, tracked_threshold_mm=tracked_threshold_mm,
-                           result_dir=str(result_dir), clip_dir=str(clip_dir))
+    m = evaluate_tracks(est, truth, camera, tracked_threshold_mm=tracked_threshold_mm,
+                        result_dir=str(result_dir), clip_dir=str(clip_dir))
+    tracked_on = _read_summary(result_dir).get("clip")
+    folder = clip_dir if clip_dir.is_dir() else clip_dir.parent
+    if isinstance(tracked_on, str) and Path(tracked_on).is_absolute() and Path(tracked_on).is_dir() \
+            and Path(tracked_on).resolve() != folder.resolve():
+        m.notes.insert(0, f"{result_dir / SUMMARY_JSON} says this result was tracked on {tracked_on}, "
+                          f"not on {folder}")
+    return m
 
 
 def _f(v: float | None, fmt: str = "8.1f") -> str:

@@ -284,3 +284,13 @@ def test_joint_angles_alone_are_scored_when_no_keypoint_matches(tmp_path, rng, c
     write_result(tmp_path / "res2", np.zeros((T, 0, 3)), q, kp_names=[], joint_names=["x", "y", "z"])
     with pytest.raises(ClipError, match="and no joint either"):
         evaluate(tmp_path / "res2", tmp_path / "clip")
+
+
+def test_evaluating_against_another_clip_than_the_tracked_one_is_noted(tmp_path, rng):
+    kp, q, _ = make_clip(tmp_path / "clip", rng)
+    make_clip(tmp_path / "other", rng)
+    write_result(tmp_path / "res", kp, q, summary={"clip": str((tmp_path / "other").resolve())})
+    m = evaluate(tmp_path / "res", tmp_path / "clip")
+    assert "was tracked on" in m.notes[0] and str(tmp_path / "other") in m.notes[0]
+    write_result(tmp_path / "res2", kp, q, summary={"clip": str((tmp_path / "clip").resolve())})
+    assert not any("tracked on" in n for n in evaluate(tmp_path / "res2", tmp_path / "clip").notes)
