@@ -21,16 +21,84 @@ from .exceptions import ClipError, InvalidParameter, ShapeError
 MIN_DEPTH = 1e-3
 
 
-def _arr(value: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
+#: Fields of the ``camera`` object of scene.json (DESIGN.md, "Files a clip is made of").
+CAMERA_FIELDS = ("K", "dist", "R", "t", "width", "height")
+#: Largest deviation from a rotation (max |RᵀR - I|, |det R - 1|) accepted in ``R`` and re-orthonormalised.
+#: A rotation printed with 3 decimals deviates by up to 2.0e-3 (median 8e-4), with 2 decimals by 5e-3 to 2e-2.
+R_TOLERANCE = 2.5e-3
+#: Relative tolerance of the fixed entries of ``K`` (bottom row [0, 0, 1], K[1][0] = 0).
+K_TOLERANCE = 1e-9
+
+
+def _bad_leaf(value: Any, where: str = "") -> str | None:
+    """Description of the first element of a nested list that is not a number (None when all are)."""
+    if isinstance(value, list | tuple):
+        for i, v in enumerate(value):
+            bad = _bad_leaf(v, f"{where}[{i}]")
+            if bad:
+                return bad
+        return None
+    if isinstance(value, np.ndarray):
+        return None if value.dtype.kind in "iuf" else f"{where or 'the array'} has dtype {value.dtype}"
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | float | np.integer | np.floating):
+        return f"element {where} is {value!r} ({type(value).__name__})" if where else f"got {value!r}"
+    return None
+
+
+def _arr(value: Any, shape: tuple[int, ...] | None, name: str) -> np.ndarray:
+    """``value`` as a float array of ``shape`` (None: any); InvalidParameter / ShapeError naming the camera field."""
+    bad = _bad_leaf(value)
+    if bad:
+        raise InvalidParameter(f"camera field {name!r} must hold numbers, {bad}")
     try:
         a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as e:
-        raise InvalidParameter(f"camera field {name!r} is not numeric: {value!r}") from e
-    if a.shape != shape:
+    except (TypeError, ValueError) as e:  # ragged nested lists
+        raise ShapeError(f"camera field {name!r} must have shape {shape}, got ragged lists {value!r}") from e
+    if shape is not None and a.shape != shape:
         raise ShapeError(f"camera field {name!r} must have shape {shape}, got {a.shape}")
     if not np.all(np.isfinite(a)):
         raise InvalidParameter(f"camera field {name!r} is not finite: {a.tolist()}")
     return a
+
+
+def _size(value: Any, name: str) -> int:
+    """Image width or height [px]: a positive integer (not a bool)."""
+    ok = isinstance(value, int | np.integer) or (isinstance(value, float) and value.is_integer())
+    if isinstance(value, bool | np.bool_) or not ok or value <= 0:
+        raise InvalidParameter(f"camera field {name!r} must be a positive integer [px], got {value!r}")
+    return int(value)
+
+
+def _check_K(K: np.ndarray) -> None:
+    """Bottom row [0, 0, 1], K[1][0] = 0, positive focal lengths (skew K[0][1] allowed)."""
+    tol = K_TOLERANCE * max(1.0, float(np.abs(K).max()))
+    if np.abs(K[2] - [0.0, 0.0, 1.0]).max() > tol:
+        hint = ""
+        if np.abs(K[:, 2] - [0.0, 0.0, 1.0]).max() <= tol and np.any(np.abs(K[2, :2]) > tol):
+            hint = ("; it looks transposed (MATLAB IntrinsicMatrix layout, cx, cy in the bottom row): "
+                    "use its transpose, K = [[fx, s, cx], [0, fy, cy], [0, 0, 1]]")
+        raise InvalidParameter(f"camera field 'K' must have bottom row [0, 0, 1], got {K[2].tolist()}{hint}")
+    if abs(K[1, 0]) > tol:
+        raise InvalidParameter(f"camera field 'K' must have K[1][0] = 0 (K = [[fx, s, cx], [0, fy, cy], [0, 0, 1]]), "
+                               f"got {float(K[1, 0])}")
+    if K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise InvalidParameter(f"camera field 'K' must have positive focal lengths, got {K.tolist()}")
+
+
+def _rotation(R: np.ndarray) -> np.ndarray:
+    """``R`` re-orthonormalised (nearest rotation) when within R_TOLERANCE of one; InvalidParameter otherwise."""
+    det = float(np.linalg.det(R))
+    if det < 0:
+        raise InvalidParameter(f"camera field 'R' is mirrored (det R = {det:.6g}), not a rotation matrix: "
+                               "a left-handed axis convention?")
+    dev = max(float(np.abs(R.T @ R - np.eye(3)).max()), abs(det - 1.0))
+    if dev > R_TOLERANCE:
+        raise InvalidParameter(f"camera field 'R' is not a rotation matrix: deviates from RᵀR = I, det R = 1 by "
+                               f"{dev:.3g} (at most {R_TOLERANCE:g} is accepted and re-orthonormalised)")
+    if dev > 1e-12:
+        U, _, Vt = np.linalg.svd(R)
+        R = U @ Vt  # nearest rotation (Frobenius norm); det = +1 as det R > 0
+    return R
 
 
 @dataclass(frozen=True)
@@ -39,7 +107,7 @@ class Camera:
 
     Attributes:
         K: 3x3 intrinsics [px].
-        R: 3x3 rotation world -> camera.
+        R: 3x3 rotation world -> camera (re-orthonormalised when given within R_TOLERANCE of one).
         t: (3,) translation world -> camera [m].
         width, height: image size [px].
         dist: OpenCV distortion ``(k1, k2, p1, p2, k3)`` or None for an ideal pinhole.
@@ -54,22 +122,17 @@ class Camera:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "K", _arr(self.K, (3, 3), "K"))
-        object.__setattr__(self, "R", _arr(self.R, (3, 3), "R"))
+        object.__setattr__(self, "R", _rotation(_arr(self.R, (3, 3), "R")))
         object.__setattr__(self, "t", _arr(self.t, (3,), "t"))
         if self.dist is not None:
-            d = np.asarray(self.dist, dtype=float).ravel()
-            if d.size not in (4, 5) or not np.all(np.isfinite(d)):
+            d = _arr(self.dist, None, "dist").ravel()
+            if d.size not in (4, 5):
                 raise ShapeError(f"camera field 'dist' must be [k1, k2, p1, p2(, k3)], got {self.dist!r}")
             d = np.concatenate([d, np.zeros(5 - d.size)])
             object.__setattr__(self, "dist", None if not np.any(d) else d)
-        if abs(np.linalg.det(self.R) - 1) > 1e-6 or np.abs(self.R @ self.R.T - np.eye(3)).max() > 1e-6:
-            raise InvalidParameter("camera field 'R' is not a rotation matrix (R Rᵀ = I, det R = 1)")
-        if self.K[0, 0] <= 0 or self.K[1, 1] <= 0:
-            raise InvalidParameter(f"camera field 'K' must have positive focal lengths, got {self.K.tolist()}")
-        if int(self.width) <= 0 or int(self.height) <= 0:
-            raise InvalidParameter(f"camera 'width'/'height' must be positive, got {self.width}x{self.height}")
-        object.__setattr__(self, "width", int(self.width))
-        object.__setattr__(self, "height", int(self.height))
+        _check_K(self.K)
+        object.__setattr__(self, "width", _size(self.width, "width"))
+        object.__setattr__(self, "height", _size(self.height, "height"))
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -104,23 +167,24 @@ class Camera:
     @classmethod
     def from_json(cls, data: dict[str, Any] | str | Path) -> Camera:
         """From the ``camera`` object of a scene.json (or a path to a scene.json / camera json)."""
-        src = "camera"
+        src = ""  # a dict: the caller names the file
         if isinstance(data, str | Path):
-            src = str(data)
+            src = f"{data}: "
             try:
                 data = json.loads(Path(data).read_text())
             except (OSError, json.JSONDecodeError) as e:
                 raise ClipError(f"cannot read camera from {data}: {e}") from e
-            data = data.get("camera", data)
+            if isinstance(data, dict):
+                data = data.get("camera", data)
         if not isinstance(data, dict):
-            raise ClipError(f"{src}: 'camera' must be an object")
-        missing = [k for k in ("K", "R", "t", "width", "height") if k not in data]
+            raise ClipError(f"{src}'camera' must be an object, got {type(data).__name__}")
+        missing = [k for k in CAMERA_FIELDS if k != "dist" and k not in data]
         if missing:
-            raise ClipError(f"{src}: camera is missing field(s) {missing}")
+            raise ClipError(f"{src}camera is missing field(s) {missing}")
         try:
             return cls(data["K"], data["R"], data["t"], data["width"], data["height"], data.get("dist"))
         except InvalidParameter as e:
-            raise ClipError(f"{src}: {e}") from e
+            raise ClipError(f"{src}{e}") from e
 
     def to_json(self) -> dict[str, Any]:
         """The ``camera`` object of scene.json."""

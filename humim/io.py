@@ -1,7 +1,8 @@
 """Video in and out, and the clip folder contract (DESIGN.md, "Files a clip is made of").
 
 * :func:`open_video` reads a video file (``.mp4``/``.avi``/... through ``cv2.VideoCapture``) or a
-  folder of PNG/JPEG frames (sorted by name) as BGR ``uint8`` images.
+  folder of PNG/JPEG frames (in natural name order: frame_2 before frame_10) as BGR ``uint8`` images;
+  16-bit PNGs are scaled to 8 bits over the full range (x 255/65535).
 * :class:`VideoWriter` writes BGR ``uint8`` frames (mp4v for ``.mp4``, MJPG for ``.avi``).
 * :func:`load_clip` reads and validates a clip folder into a :class:`Clip`.
 
@@ -11,8 +12,12 @@ frame at fault.
 
 from __future__ import annotations
 
+import difflib
 import json
 import math
+import re
+import warnings
+import zipfile
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,8 +26,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from .camera import Camera
-from .exceptions import ClipError, HumimError, InvalidFrame, InvalidParameter
+from .camera import CAMERA_FIELDS, Camera
+from .exceptions import ClipError, HumimError, HumimWarning, InvalidFrame, InvalidParameter
 from .skeleton import DEFAULT_END_EFFECTORS, DEFAULT_REST, DEFAULT_URDF, Skeleton
 
 #: File suffixes read from a folder of frames.
@@ -31,6 +36,61 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 VIDEO_NAMES = ("video.mp4", "video.avi", "video.mov", "video.mkv", "frames")
 #: Codec per video suffix for :class:`VideoWriter`.
 FOURCC = {".mp4": "mp4v", ".avi": "MJPG", ".mov": "mp4v", ".mkv": "MJPG"}
+#: Top-level fields of scene.json (DESIGN.md, "Files a clip is made of"); others are warned about.
+SCENE_FIELDS = ("camera", "fps", "urdf", "end_effectors", "locked_joints", "keypoints")
+#: A first frame whose brightest value is below this [grey level, 0-255] is warned about (too dark to track).
+DARK_MAX = 32
+
+
+def natural_key(name: str) -> tuple[tuple[tuple[str, int], ...], str]:
+    """Sort key comparing runs of digits as numbers: ``frame_2`` before ``frame_10`` (ties: by name)."""
+    parts = re.split(r"(\d+)", name)  # text, digits, text, ..., text
+    numbers = [int(n) for n in parts[1::2]] + [-1]
+    return tuple(zip(parts[0::2], numbers, strict=True)), name
+
+
+def read_image(path: Path) -> tuple[np.ndarray, int] | None:
+    """A PNG/JPEG/BMP as BGR uint8 (H, W, 3) and its stored bit depth (8 or 16); None when undecodable.
+
+    Grey images become 3 channels, alpha is dropped; 16-bit images are scaled by 255/65535 (the same
+    for every image, so frames and background stay comparable).
+    """
+    img = cv2.imread(str(path), cv2.IMREAD_ANYDEPTH | cv2.IMREAD_ANYCOLOR)
+    if img is None:
+        return None
+    bits = 8 * img.dtype.itemsize
+    if img.dtype == np.uint16:
+        img = cv2.convertScaleAbs(img, alpha=255.0 / 65535.0)
+    elif img.dtype != np.uint8:
+        raise ClipError(f"{path}: unsupported pixel type {img.dtype} (use 8- or 16-bit PNG/JPEG)")
+    if img.ndim == 2 or img.shape[2] == 1:
+        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    elif img.shape[2] == 4:
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+    return img, bits
+
+
+_warned: set[str] = set()
+
+
+def _warn_once(message: str, stacklevel: int) -> None:
+    """HumimWarning with ``message``, once per process (a clip's video is opened several times per run)."""
+    if message not in _warned:
+        _warned.add(message)
+        warnings.warn(message, HumimWarning, stacklevel=stacklevel + 1)
+
+
+def warn_unknown_fields(data: Mapping[str, Any], known: tuple[str, ...], where: str) -> None:
+    """HumimWarning for each key of ``data`` not in ``known`` (ignored, not refused), suggesting the closest one."""
+    lower = {k.lower(): k for k in known}
+    for key in data:
+        if key in known:
+            continue
+        k = str(key).lower()
+        close = [lower[c] for c in difflib.get_close_matches(k, lower, n=1)]
+        close = close or [v for c, v in lower.items() if len(c) > 2 and (k.startswith(c) or c.startswith(k))]
+        hint = f"; did you mean {close[0]!r}?" if close else f"; known fields: {', '.join(known)}"
+        _warn_once(f"{where}: unknown field {key!r} is ignored{hint}", stacklevel=3)
 
 
 # ---------------------------------------------------------------------------------------------- reading
@@ -46,13 +106,17 @@ class VideoReader:
         self.path = Path(path)
         self._cap: cv2.VideoCapture | None = None
         self._files: list[Path] | None = None
+        self._bits = 8
+        self._dark_checked = False
         if self.path.is_dir():
-            files = sorted(p for p in self.path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+            files = sorted((p for p in self.path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES),
+                           key=lambda p: natural_key(p.name))
             if not files:
                 raise ClipError(f"{self.path}: folder holds no frames ({'/'.join(IMAGE_SUFFIXES)})")
             self._files = files
             first = self._read_file(0)
             self._size = (first.shape[1], first.shape[0])
+            self._warn_if_dark(first, files[0], self._bits)
             self._count = len(files)
             self._fps = float(fps) if fps else 0.0
         elif self.path.is_file():
@@ -104,12 +168,21 @@ class VideoReader:
     def _read_file(self, i: int) -> np.ndarray:
         assert self._files is not None
         p = self._files[i]
-        img = cv2.imread(str(p), cv2.IMREAD_COLOR)
-        if img is None:
+        got = read_image(p)
+        if got is None:
             raise ClipError(f"{p}: frame {i} cannot be decoded (corrupt or not an image)")
-        if img.dtype != np.uint8:
-            img = cv2.convertScaleAbs(img, alpha=255.0 / max(1.0, float(img.max())))
+        img, self._bits = got
         return img
+
+    def _warn_if_dark(self, img: np.ndarray, where: Path, bits: int) -> None:
+        """Warn once when the first frame is nearly black (max below DARK_MAX of 255)."""
+        self._dark_checked = True
+        top = int(img.max())
+        if top < DARK_MAX:
+            hint = "12-bit data in a 16-bit PNG? scale it to the full 16-bit range" if bits == 16 else \
+                "underexposed video?"
+            _warn_once(f"{where}: frame 0 is nearly black (max value {top} of 255 after conversion to 8 bits): "
+                       f"{hint}", stacklevel=3)
 
     def _check(self, img: np.ndarray, i: int, where: Path) -> np.ndarray:
         if img.ndim == 2:
@@ -138,6 +211,8 @@ class VideoReader:
                         f"{self._count} frames: truncated or corrupt video)"
                     )
                 break
+            if i == 0 and not self._dark_checked:
+                self._warn_if_dark(img, self.path, 8)
             yield i, self._check(img, i, self.path)
             i += 1
         if i == 0:
@@ -282,11 +357,14 @@ def load_truth(path: str | Path) -> Truth:
     path = Path(path)
     if not path.is_file():
         raise ClipError(f"no ground truth: {path} does not exist (only synthetic clips have truth.npz)")
+    if not zipfile.is_zipfile(path):  # np.load would take it for a pickle and say so
+        raise ClipError(f"{path}: cannot be read as a .npz (not a NumPy zip archive: corrupt, truncated or "
+                        "another format)")
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
     except Exception as e:  # noqa: BLE001 - zipfile/pickle/OS errors all mean "unreadable"
-        raise ClipError(f"{path}: cannot read ({e})") from e
+        raise ClipError(f"{path}: cannot be read as a .npz ({e})") from e
     missing = [k for k in ("keypoint_names", "keypoints") if k not in arrays]
     if missing:
         raise ClipError(f"{path}: missing array(s) {missing}; has {sorted(arrays)}")
@@ -422,6 +500,14 @@ class Clip:
         """A reader over the clip's video frames."""
         return open_video(self.video, fps=self.fps)
 
+    def require_init(self) -> dict[str, Any]:
+        """:attr:`init`, or ClipError when init.json does not exist (tracking needs the first-frame pose)."""
+        path = self.init_path or self.folder / "init.json"
+        if not path.is_file():
+            raise ClipError(f"{path} does not exist: tracking needs the pose at the first frame, "
+                            "{\"joints\": {name: angle}} and/or {\"end_effectors\": {name: [x, y, z]}}")
+        return self.init
+
     def init_q(self) -> np.ndarray:
         """Joint vector of init.json ``joints`` (other joints at the rest pose)."""
         sk = self.skeleton()
@@ -540,8 +626,11 @@ def load_clip(
     if init is not None and not init_path.is_file():
         raise ClipError(f"init file not found: {init_path}")
     scene = read_json(scene_path)
+    warn_unknown_fields(scene, SCENE_FIELDS, str(scene_path))
     if "camera" not in scene:
         raise ClipError(f"{scene_path}: missing field 'camera'")
+    if isinstance(scene["camera"], dict):
+        warn_unknown_fields(scene["camera"], CAMERA_FIELDS, f"{scene_path}: 'camera'")
     try:
         camera = Camera.from_json(scene["camera"])
     except (ClipError, InvalidParameter) as e:
@@ -557,7 +646,9 @@ def load_clip(
         n_frames, video_fps = len(reader), reader.fps
     finally:
         reader.close()
-    fps = scene.get("fps", video_fps or None)
+    if "fps" not in scene and not video_fps:
+        raise ClipError(f"{scene_path}: 'fps' is missing and {video} does not store a frame rate; add \"fps\": F")
+    fps = scene.get("fps", video_fps)
     if isinstance(fps, bool) or not isinstance(fps, int | float) or not (math.isfinite(fps) and fps > 0):
         raise ClipError(f"{scene_path}: 'fps' must be a positive number, got {scene.get('fps')!r}")
     if "urdf" in scene and scene["urdf"] is not None:
@@ -586,9 +677,10 @@ def load_clip(
     background = None
     bg_path = folder / "background.png"
     if plain_video is None and bg_path.exists():
-        background = cv2.imread(str(bg_path), cv2.IMREAD_COLOR)
-        if background is None:
+        got = read_image(bg_path)
+        if got is None:
             raise ClipError(f"{bg_path}: cannot be decoded as an image")
+        background = got[0]
         if (background.shape[1], background.shape[0]) != (camera.width, camera.height):
             raise ClipError(
                 f"{bg_path}: image is {background.shape[1]}x{background.shape[0]} but {scene_path} "

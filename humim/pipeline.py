@@ -234,7 +234,7 @@ def track_clip(
     out.mkdir(parents=True, exist_ok=True)
     _remove_stale_outputs(out)
     skeleton = c.skeleton()
-    q0 = initial_pose(skeleton, c.init, str(Path(c.folder) / "init.json"))
+    q0 = initial_pose(skeleton, c.require_init(), str(c.init_path or Path(c.folder) / "init.json"))
     keys: dict[int, np.ndarray] = {}
     for t, q in (keyframes or {}).items():
         if isinstance(t, bool) or not isinstance(t, int | np.integer) or t < 0:

@@ -104,3 +104,77 @@ def test_look_at_puts_target_at_principal_point() -> None:
     cam = Camera.look_at([1.7, -0.4, 0.9], [0.1, 0.2, 0.3], width=320, height=240, hfov_deg=55)
     np.testing.assert_allclose(cam.project([0.1, 0.2, 0.3]), [159.5, 119.5], atol=1e-9)
     assert cam.K[0, 0] == pytest.approx(160 / math.tan(math.radians(27.5)), rel=1e-12)
+
+
+def _edited(**changes: object) -> dict:
+    data = _camera().to_json()
+    data.update(changes)
+    return data
+
+
+def test_R_printed_with_few_decimals_is_reorthonormalised_and_far_or_mirrored_R_refused() -> None:
+    R = _camera().R
+    for decimals in (3, 4, 5):  # calibration output printed with a few decimals
+        cam = Camera.from_json(_edited(R=np.round(R, decimals).tolist()))
+        np.testing.assert_allclose(cam.R.T @ cam.R, np.eye(3), atol=1e-12)
+        assert np.linalg.det(cam.R) == pytest.approx(1.0, abs=1e-12)
+        assert np.abs(cam.R - R).max() < 10 ** -decimals
+    with pytest.raises(ClipError, match=r"'R' is not a rotation matrix: deviates .* by 0\.0\d+ \(at most 0\.0025"):
+        Camera.from_json(_edited(R=np.round(R, 2).tolist()))
+    with pytest.raises(ClipError, match=r"'R' is mirrored \(det R = -1\)"):
+        Camera.from_json(_edited(R=(np.diag([1.0, 1.0, -1.0]) @ R).tolist()))
+    with pytest.raises(ClipError, match=r"'R' is mirrored"):  # near-mirror within the tolerance: still refused
+        Camera.from_json(_edited(R=np.round(np.diag([-1.0, 1.0, 1.0]) @ R, 4).tolist()))
+
+
+def test_K_layout_is_checked() -> None:
+    K = _camera().K
+    with pytest.raises(ClipError, match=r"'K' must have bottom row \[0, 0, 1\], got \[319\.5, 239\.5, 1\.0\]; "
+                                        r"it looks transposed \(MATLAB IntrinsicMatrix"):
+        Camera.from_json(_edited(K=K.T.tolist()))
+    bottom = K.copy()
+    bottom[2] = [0.0, 0.0, 2.0]
+    with pytest.raises(ClipError, match=r"'K' must have bottom row \[0, 0, 1\], got \[0\.0, 0\.0, 2\.0\]$"):
+        Camera.from_json(_edited(K=bottom.tolist()))
+    lower = K.copy()
+    lower[1, 0] = 3.0
+    with pytest.raises(ClipError, match=r"'K' must have K\[1\]\[0\] = 0 .*got 3\.0"):
+        Camera.from_json(_edited(K=lower.tolist()))
+    neg = K.copy()
+    neg[1, 1] = -neg[1, 1]
+    with pytest.raises(ClipError, match="positive focal lengths"):
+        Camera.from_json(_edited(K=neg.tolist()))
+    skew = K.copy()
+    skew[0, 1] = 0.8
+    assert Camera.from_json(_edited(K=skew.tolist())).K[0, 1] == 0.8
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        ("dist", [0.1, "x", 0, 0, 0], r"'dist' must hold numbers, element \[1\] is 'x'"),
+        ("dist", "-0.2,0.1,0,0,0", r"'dist' must hold numbers, got '-0\.2,0\.1,0,0,0'"),
+        ("dist", {"k1": -0.2}, r"'dist' must hold numbers, got \{'k1': -0\.2\}"),
+        ("dist", [0.1, None, 0, 0, 0], r"'dist' must hold numbers, element \[1\] is None"),
+        ("dist", [0.1, 0.2, 0.0], r"'dist' must be \[k1, k2, p1, p2\(, k3\)\]"),
+        ("K", [[554, 0, 319.5], [0, 554, "239.5"], [0, 0, 1]], r"'K' must hold numbers, element \[1\]\[2\] is '239"),
+        ("K", [[554, 0, 319.5], [0, 554, 239.5], [0, 0]], r"'K' must have shape \(3, 3\), got ragged"),
+        ("R", None, r"'R' must hold numbers, got None"),
+        ("R", "identity", r"'R' must hold numbers, got 'identity'"),
+        ("t", {"x": 1, "y": 0, "z": 2}, r"'t' must hold numbers, got \{'x'"),
+        ("t", [0, True, 2], r"'t' must hold numbers, element \[1\] is True"),
+        ("width", True, r"'width' must be a positive integer \[px\], got True"),
+        ("height", "480", r"'height' must be a positive integer \[px\], got '480'"),
+        ("width", 640.5, r"'width' must be a positive integer \[px\], got 640\.5"),
+        ("height", 0, r"'height' must be a positive integer \[px\], got 0"),
+    ],
+)
+def test_malformed_fields_are_named(field: str, value: object, message: str) -> None:
+    with pytest.raises(ClipError, match=message):
+        Camera.from_json(_edited(**{field: value}))
+
+
+def test_integral_float_size_and_short_dist_accepted() -> None:
+    cam = Camera.from_json(_edited(width=640.0, dist=[0.1, 0.0, 0.0, 0.0]))
+    assert cam.width == 640 and isinstance(cam.width, int)
+    np.testing.assert_array_equal(cam.dist, [0.1, 0, 0, 0, 0])

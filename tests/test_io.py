@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from humim.camera import Camera
-from humim.exceptions import ClipError, InvalidParameter
+from humim.exceptions import ClipError, HumimWarning, InvalidParameter
 from humim.io import Clip, Truth, VideoWriter, load_clip, load_truth, open_video, save_truth, write_scene
 from humim.skeleton import DEFAULT_URDF
 
@@ -353,3 +353,86 @@ def test_truth_of_keypoints_only_and_frame_indices_round_trip(tmp_path: Path) ->
              frame=np.array([0.5, 1.5]))
     with pytest.raises(ClipError, match=r"c\.npz: 'frame' must be \(2,\) integer frame indices"):
         load_truth(tmp_path / "c.npz")
+
+
+def test_unpadded_frame_names_are_read_in_natural_order(tmp_path: Path) -> None:
+    frames = _frames()
+    d = tmp_path / "frames"
+    d.mkdir()
+    for i, f in enumerate(frames):  # frame_1 ... frame_12: lexicographic order would put frame_10 second
+        cv2.imwrite(str(d / f"frame_{i + 1}.png"), f)
+    (d / "notes.txt").write_text("ignored")
+    got = open_video(d, fps=10.0).read_all()
+    np.testing.assert_array_equal(got, np.stack(frames))
+
+
+def test_16_bit_png_frames_and_background_use_the_full_range(tmp_path: Path) -> None:
+    def to16(img: np.ndarray) -> np.ndarray:  # v * 257 + 128 -> v by 255/65535, v + 1 for v >= 128 by >> 8
+        return np.minimum(img.astype(np.int64) * 257 + 128, 65535).astype(np.uint16)
+
+    frames = _frames(3)
+    folder = _write_clip(tmp_path / "clip", video="frames", frames=frames)
+    for i, f in enumerate(frames):
+        cv2.imwrite(str(folder / "frames" / f"{i:04d}.png"), to16(f))
+    cv2.imwrite(str(folder / "background.png"), to16(cv2.cvtColor(frames[0], cv2.COLOR_BGR2GRAY)))
+    clip = load_clip(folder)
+    np.testing.assert_array_equal(clip.frames().read_all(), np.stack(frames))
+    np.testing.assert_array_equal(clip.background, cv2.cvtColor(cv2.cvtColor(frames[0], cv2.COLOR_BGR2GRAY),
+                                                                cv2.COLOR_GRAY2BGR))
+
+
+def test_nearly_black_first_frame_warns(tmp_path: Path) -> None:
+    d = tmp_path / "frames12"
+    d.mkdir()
+    for i, f in enumerate(_frames(3)):  # 12-bit camera data in 16-bit PNGs: max 4095 of 65535
+        cv2.imwrite(str(d / f"{i:03d}.png"), f.astype(np.uint16) * 16)
+    with pytest.warns(HumimWarning, match=r"frames12/000\.png: frame 0 is nearly black \(max value 1[56] of 255.*"
+                                         r"12-bit data in a 16-bit PNG\?"):
+        r = open_video(d)
+    assert r.read_all().max() <= 16  # scaled as every 16-bit file, not stretched per frame
+
+
+def test_unknown_scene_fields_warn_with_a_suggestion(tmp_path: Path) -> None:
+    folder = _write_clip(tmp_path / "clip")
+    scene = json.loads((folder / "scene.json").read_text())
+    scene["end_efectors"] = scene.pop("end_effectors")
+    scene["locked_joint"] = ["lumbar_rotation"]
+    scene["camera"]["distortion"] = [0.1, 0, 0, 0, 0]
+    scene["made_by"] = "another tool"
+    (folder / "scene.json").write_text(json.dumps(scene))
+    with pytest.warns(HumimWarning) as record:
+        clip = load_clip(folder)
+    messages = [str(w.message) for w in record]
+    sp = folder / "scene.json"
+    assert f"{sp}: unknown field 'end_efectors' is ignored; did you mean 'end_effectors'?" in messages
+    assert f"{sp}: unknown field 'locked_joint' is ignored; did you mean 'locked_joints'?" in messages
+    assert f"{sp}: 'camera': unknown field 'distortion' is ignored; did you mean 'dist'?" in messages
+    assert any(m.startswith(f"{sp}: unknown field 'made_by' is ignored; known fields: camera, fps") for m in messages)
+    assert clip.locked_joints == [] and clip.camera.dist is None  # not refused, not applied
+
+
+def test_missing_fps_of_a_frame_folder_says_missing(tmp_path: Path) -> None:
+    folder = _write_clip(tmp_path / "clip", video="frames")
+    _edit_scene(folder, fps=None)
+    with pytest.raises(ClipError, match=r"scene\.json: 'fps' is missing and .*frames does not store a frame rate"):
+        load_clip(folder)
+
+
+def test_require_init_says_init_json_does_not_exist(tmp_path: Path) -> None:
+    folder = _write_clip(tmp_path / "clip")
+    with pytest.raises(ClipError, match=r"clip/init\.json does not exist: tracking needs the pose at the first frame"):
+        load_clip(folder).require_init()
+    (folder / "init.json").write_text(json.dumps({"joints": {"neck_rotation": 0.1}}))
+    assert load_clip(folder).require_init() == {"joints": {"neck_rotation": 0.1}}
+
+
+def test_corrupt_truth_npz_cannot_be_read_as_npz(tmp_path: Path) -> None:
+    folder = _write_clip(tmp_path / "clip")
+    (folder / "truth.npz").write_bytes(b"junk\n")
+    with pytest.raises(ClipError, match=r"clip/truth\.npz: cannot be read as a \.npz \(not a NumPy zip archive"):
+        load_clip(folder)
+    data = (tmp_path / "good.npz")
+    save_truth(data, Truth([], np.zeros((2, 0)), ["head"], np.zeros((2, 1, 3))))
+    (folder / "truth.npz").write_bytes(data.read_bytes()[:-40])  # truncated
+    with pytest.raises(ClipError, match=r"truth\.npz: cannot be read as a \.npz"):
+        load_truth(folder / "truth.npz")

@@ -315,9 +315,12 @@ def test_other_urdf_with_renamed_frames(tmp_path: Path) -> None:
         text = text.replace(old, new)
     urdf = tmp_path / "renamed.urdf"
     urdf.write_text(text)
-    clip = make_clip(tmp_path / "clip", SynthSettings(seconds=1.0, fps=15, width=240, height=180,
-                                                      motion="waving", urdf=str(urdf), video="png"),
-                     progress=False)
+    from humim.exceptions import HumimWarning
+
+    with pytest.warns(HumimWarning, match="add 'end_effectors'"):  # what the mapping below supplies
+        clip = make_clip(tmp_path / "clip", SynthSettings(seconds=1.0, fps=15, width=240, height=180,
+                                                          motion="waving", urdf=str(urdf), video="png"),
+                         progress=False)
     scene = json.loads((clip / "scene.json").read_text())
     scene["end_effectors"] = {"head": "cranium_centre", "left_hand": "l_palm", "right_hand": "r_palm"}
     (clip / "scene.json").write_text(json.dumps(scene))
@@ -638,3 +641,10 @@ def test_clip_without_background_png_gets_a_completed_median(clip: Path, tmp_pat
     assert done > plain + 0.2 and done > 0.6, (plain, done)
     assert track_clip(clip, tmp_path / "with", settings=TrackerSettings(n_particles=5), max_frames=2,
                       progress=False).background == "background.png"
+
+
+def test_missing_init_json_is_named_as_missing(clip: Path, tmp_path: Path) -> None:
+    bad = _copy_clip(clip, tmp_path / "bad")
+    (bad / "init.json").unlink()
+    with pytest.raises(ClipError, match=r"init\.json does not exist: tracking needs the pose at the first frame"):
+        track_clip(bad, tmp_path / "out", progress=False)

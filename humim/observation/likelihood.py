@@ -320,7 +320,7 @@ class ObservationModel:
         skeleton = clip.skeleton()
         from ..pipeline import initial_pose  # lazy: pipeline imports this module
 
-        q0 = initial_pose(skeleton, clip.init, str(Path(clip.folder) / "init.json"))
+        q0 = initial_pose(skeleton, clip.require_init(), str(clip.init_path or Path(clip.folder) / "init.json"))
         with clip.frames() as reader:
             first = next((img for _, img in reader), None)
         if first is None:
