@@ -241,7 +241,9 @@ class VideoWriter:
     """Write BGR uint8 frames of a fixed size to a video file (context manager).
 
     The codec follows the suffix: ``mp4v`` for ``.mp4``/``.mov``, ``MJPG`` for ``.avi``/``.mkv``.
-    A folder path (no suffix) writes numbered PNG frames instead.
+    These codecs need an even width and height (they drop an odd last row or column): an odd-sized
+    frame is written padded by one replicated row/column instead (:attr:`coded_size`), so no pixel
+    is lost. A folder path (no suffix) writes numbered PNG frames of the exact size instead.
     """
 
     def __init__(self, path: str | Path, fps: float, size: tuple[int, int]) -> None:
@@ -253,6 +255,7 @@ class VideoWriter:
         if self.size[0] <= 0 or self.size[1] <= 0:
             raise InvalidParameter(f"VideoWriter {self.path}: bad frame size {size}")
         self.count = 0
+        self.coded_size = self.size  #: size of the frames in the file [px]
         self._writer: cv2.VideoWriter | None = None
         suffix = self.path.suffix.lower()
         if suffix == "":
@@ -262,7 +265,8 @@ class VideoWriter:
             raise ClipError(f"{self.path}: unsupported video suffix {suffix!r}; use one of {sorted(FOURCC)}")
         if not self.path.parent.is_dir():
             raise ClipError(f"{self.path}: folder {self.path.parent} does not exist")
-        w = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*FOURCC[suffix]), self.fps, self.size)
+        self.coded_size = (self.size[0] + self.size[0] % 2, self.size[1] + self.size[1] % 2)
+        w = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*FOURCC[suffix]), self.fps, self.coded_size)
         if not w.isOpened():
             raise ClipError(
                 f"{self.path}: OpenCV cannot open a {FOURCC[suffix]} video writer "
@@ -280,6 +284,9 @@ class VideoWriter:
                 f"writer expects {self.size[0]}x{self.size[1]}"
             )
         if self._writer is not None:
+            dw, dh = self.coded_size[0] - self.size[0], self.coded_size[1] - self.size[1]
+            if dw or dh:
+                img = cv2.copyMakeBorder(img, 0, dh, 0, dw, cv2.BORDER_REPLICATE)
             self._writer.write(np.ascontiguousarray(img))
         else:
             cv2.imwrite(str(self.path / f"{self.count:06d}.png"), img)

@@ -436,3 +436,20 @@ def test_corrupt_truth_npz_cannot_be_read_as_npz(tmp_path: Path) -> None:
     (folder / "truth.npz").write_bytes(data.read_bytes()[:-40])  # truncated
     with pytest.raises(ClipError, match=r"truth\.npz: cannot be read as a \.npz"):
         load_truth(folder / "truth.npz")
+
+
+@pytest.mark.parametrize("suffix", [".mp4", ".avi"])
+def test_odd_sized_frames_are_padded_for_the_codec_not_cropped(tmp_path: Path, suffix: str) -> None:
+    """mp4v/MJPG drop an odd last row/column: the writer pads it (an overlay of a 641x479 clip loses nothing)."""
+    img = np.zeros((49, 65, 3), np.uint8)
+    img[:, -1] = 255  # the last column, which a codec would drop
+    img[-1, :] = 255
+    path = tmp_path / f"odd{suffix}"
+    with VideoWriter(path, 10.0, (65, 49)) as w:
+        assert w.coded_size == (66, 50)
+        for _ in range(3):
+            w.write(img)
+    with open_video(path) as r:
+        assert r.size == (66, 50)
+        frame = next(iter(r))[1]
+    assert frame[:, 64:].mean() > 200 and frame[48:, :].mean() > 200 and frame[:40, :40].mean() < 30
