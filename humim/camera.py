@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -232,13 +233,31 @@ class Camera:
         """Depth along the optical axis [m] of world points (..., 3) -> (...)."""
         return np.asarray(points, dtype=float) @ self.R[2] + self.t[2]
 
+    @cached_property
+    def fold_radius2(self) -> float:
+        """r² = (x/z)² + (y/z)² beyond which the radial distortion r(1 + k1 r² + k2 r⁴ + k3 r⁶) stops
+        growing (inf if it never does): the smallest positive root of 1 + 3 k1 u + 5 k2 u² + 7 k3 u³."""
+        if self.dist is None:
+            return math.inf
+        k1, k2, _, _, k3 = (float(v) for v in self.dist)
+        roots = np.roots([7 * k3, 5 * k2, 3 * k1, 1.0]) if (k1, k2, k3) != (0.0, 0.0, 0.0) else []
+        pos = [r.real for r in np.atleast_1d(roots) if abs(r.imag) < 1e-12 and r.real > 0]
+        return min(pos) if pos else math.inf
+
     def _distort(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """OpenCV's 5-coefficient model; beyond :attr:`fold_radius2` (far outside the view of a
+        calibrated lens, or a point near the camera plane) the polynomial folds back toward the
+        image centre, so there the point is distorted as at the fold radius and scaled radially
+        outward: projections stay monotonic in the angle off the axis and never re-enter the image."""
         k1, k2, p1, p2, k3 = self.dist  # type: ignore[misc]
         r2 = x * x + y * y
+        u_max = self.fold_radius2
+        scale = np.sqrt(u_max / np.maximum(r2, u_max)) if math.isfinite(u_max) else 1.0  # 1 inside the fold
+        x, y, r2 = x * scale, y * scale, r2 * scale * scale
         radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
         xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
         yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        return xd, yd
+        return xd / scale, yd / scale
 
     def project_camera(self, p_cam: np.ndarray) -> np.ndarray:
         """Camera-frame points (..., 3) -> pixels (..., 2). Depths below MIN_DEPTH are clamped."""

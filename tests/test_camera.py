@@ -178,3 +178,26 @@ def test_integral_float_size_and_short_dist_accepted() -> None:
     cam = Camera.from_json(_edited(width=640.0, dist=[0.1, 0.0, 0.0, 0.0]))
     assert cam.width == 640 and isinstance(cam.width, int)
     np.testing.assert_array_equal(cam.dist, [0.1, 0, 0, 0, 0])
+
+
+def test_strong_distortion_never_folds_points_back_into_the_image() -> None:
+    """Barrel k1 < 0 with k3 < 0: the polynomial r(1 + k1 r² + k2 r⁴ + k3 r⁶) turns back at r² = fold_radius2
+    (a limb far off-axis, or near the camera plane, would land inside the image); projections stay
+    monotonic in the off-axis angle, and equal OpenCV's inside the fold."""
+    import cv2
+
+    cam = Camera.look_at([2.0, 0.0, 1.0], [0.0, 0.0, 1.0], width=640, height=480, hfov_deg=60,
+                         dist=[-0.35, 0.12, 0.001, -0.001, -0.02])
+    u = cam.fold_radius2
+    k1, k2, k3 = -0.35, 0.12, -0.02
+    assert 1 + 3 * k1 * u + 5 * k2 * u**2 + 7 * k3 * u**3 == pytest.approx(0.0, abs=1e-9)
+    ang = np.radians(np.linspace(0.0, 89.0, 179))
+    P = np.stack([np.tan(ang) * np.cos(0.3), np.tan(ang) * np.sin(0.3), np.ones_like(ang)], axis=1)
+    uv = cam.project_camera(P)
+    r = np.linalg.norm(uv - cam.K[:2, 2], axis=1)
+    assert np.all(np.diff(r) > 0)
+    inside = np.tan(ang) ** 2 < u
+    ref, _ = cv2.projectPoints(P[inside].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), cam.K, cam.dist)
+    np.testing.assert_allclose(uv[inside], ref.reshape(-1, 2), atol=1e-9)
+    assert Camera.look_at([2.0, 0.0, 1.0], [0.0, 0.0, 1.0], width=64, height=48, hfov_deg=60,
+                          dist=[0.1, 0.0, 0.0, 0.0, 0.0]).fold_radius2 == math.inf
