@@ -28,14 +28,17 @@ have the same signs. Decompositions (see docs/angles.md for the table of axes an
 
 from __future__ import annotations
 
+import json
 import math
+import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .exceptions import InvalidFrame, InvalidParameter, ShapeError
+from .exceptions import HumimWarning, InvalidFrame, InvalidParameter, ShapeError
 from .skeleton import Skeleton
 
 SIDES = ("left", "right")
@@ -122,19 +125,40 @@ class SegmentMap:
             if np.asarray(R).shape != (3, 3):
                 raise ShapeError(f"SegmentMap.offsets[{seg!r}] must be 3x3, got {np.asarray(R).shape}")
 
-    def calibrated(self, skeleton: Skeleton, q_neutral: np.ndarray | Mapping[str, float] | None = None
-                   ) -> SegmentMap:
-        """A copy whose offsets make every segment's anatomical frame world-aligned at ``q_neutral``.
+    def calibrated(self, skeleton: Skeleton, q_neutral: np.ndarray | Mapping[str, float] | None = None,
+                   axes: np.ndarray | None = None) -> SegmentMap:
+        """A copy whose offsets make every segment's anatomical frame the body axes at ``q_neutral``.
 
         ``q_neutral`` (joint vector or name -> value, default all zeros) must be the anatomical
-        neutral posture with the subject facing world +x (z up): upright, arms hanging, thumbs forward.
+        neutral posture: upright, arms hanging, thumbs forward. ``axes`` (3x3, columns forward, left,
+        up in world coordinates, see :func:`body_axes`) says where the subject faces; default
+        identity: facing world +x, z up.
         """
         self.check(skeleton)
         q0 = _q_of(skeleton, q_neutral)
         skeleton.forward(q0)
         om = skeleton.data.oMf
-        offs = {seg: om[skeleton.frame_id(fr)].rotation.T.copy() for seg, fr in self.frames().items()}
+        U = np.eye(3) if axes is None else np.asarray(axes, dtype=float)
+        offs = {seg: om[skeleton.frame_id(fr)].rotation.T @ U for seg, fr in self.frames().items()}
         return replace(self, offsets=offs)
+
+    @classmethod
+    def from_json(cls, data: object, source: str = "segment map") -> SegmentMap:
+        """A map from a JSON object: segment -> frame name (null skips it), optional ``offsets``
+        segment -> 3x3; segments not named keep their defaults. Errors name ``source`` and the key."""
+        data = dict(_json_object(data, source))
+        offsets = data.pop("offsets", None) or {}
+        if not isinstance(offsets, dict):
+            raise InvalidParameter(f"{source}: 'offsets' must be an object segment -> 3x3 rotation")
+        m = _map_from_json(cls, data, source)
+        try:
+            offs = {str(k): np.asarray(v, dtype=float) for k, v in offsets.items()}
+        except (TypeError, ValueError) as e:
+            raise InvalidParameter(f"{source}: 'offsets': {e}") from None
+        for k, R in offs.items():
+            if k not in cls.SEGMENTS or R.shape != (3, 3):
+                raise InvalidParameter(f"{source}: offsets[{k!r}] must be a 3x3 rotation of one of {cls.SEGMENTS}")
+        return replace(m, offsets=offs)
 
 
 @dataclass(frozen=True)
@@ -159,6 +183,12 @@ class KeypointMap:
     right_wrist: str = "right_wrist"
     min_elbow_flexion_deg: float = 20.0
 
+    @classmethod
+    def from_json(cls, data: object, source: str = "keypoint map") -> KeypointMap:
+        """A map from a JSON object: field -> keypoint name (null for ``head``); fields not named keep
+        their defaults. Errors name ``source`` and the key."""
+        return _map_from_json(cls, dict(_json_object(data, source)), source)
+
     def index(self, names: Sequence[str], key: str) -> int:
         """Position of the keypoint mapped by field ``key`` in ``names``."""
         name = getattr(self, key)
@@ -166,6 +196,45 @@ class KeypointMap:
             return list(names).index(name)
         except ValueError:
             raise _named(InvalidFrame(name, names, what="keypoint"), f"KeypointMap.{key}") from None
+
+
+def _json_object(data: object, source: str) -> Mapping[str, object]:
+    if not isinstance(data, Mapping):
+        raise InvalidParameter(f"{source}: must be a JSON object field -> name, got {data!r}")
+    return data
+
+
+def _map_from_json(cls: type, data: Mapping[str, object], source: str) -> object:
+    """A SegmentMap / KeypointMap dataclass from field -> value (names as str, optional fields null)."""
+    kinds = {f.name: f for f in fields(cls) if f.name != "offsets"}
+    kw: dict[str, object] = {}
+    for k, v in data.items():
+        f = kinds.get(k)
+        if f is None:
+            raise InvalidParameter(f"{source}: unknown field {k!r}; valid fields: {', '.join(kinds)}")
+        if f.type == "float":
+            ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+        else:
+            ok = isinstance(v, str) or (v is None and "None" in str(f.type))
+        if not ok:
+            raise InvalidParameter(f"{source}: {k!r} must be {'a number' if f.type == 'float' else 'a name'}"
+                                   f"{' or null' if 'None' in str(f.type) else ''}, got {v!r}")
+        kw[k] = v
+    return cls(**kw)
+
+
+def read_map(cls: type[SegmentMap] | type[KeypointMap], text: str, option: str) -> SegmentMap | KeypointMap:
+    """A SegmentMap / KeypointMap from ``text``: a JSON object, or the path of a JSON file holding one."""
+    path = Path(text)
+    source = option
+    if not text.lstrip().startswith("{") and path.is_file():
+        source = f"{option} {path}"
+        text = path.read_text(encoding="utf-8-sig")
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise InvalidParameter(f"{source}: not a JSON object or a JSON file ({e.msg} at column {e.colno})") from None
+    return cls.from_json(data, source)
 
 
 # ---------------------------------------------------------------------------------------------- result
@@ -342,9 +411,16 @@ def segment_rotations_from_q(skeleton: Skeleton, Q: np.ndarray, segments: Segmen
 
 
 def angles_from_q(skeleton: Skeleton, Q: np.ndarray, time: np.ndarray | None = None, *,
-                  segments: SegmentMap | None = None) -> AngleSeries:
-    """Clinical angles [deg] from joint vectors Q (T, nq) through the skeleton's frame placements."""
+                  segments: SegmentMap | None = None, axes: np.ndarray | None = None) -> AngleSeries:
+    """Clinical angles [deg] from joint vectors Q (T, nq) through the skeleton's frame placements.
+
+    ``axes`` (body forward, left, up as world columns, :func:`body_axes`) is the trunk reference
+    when the map has no pelvis (default: the world, z up, facing +x).
+    """
     rots = segment_rotations_from_q(skeleton, Q, segments)
+    U = _non_identity(axes)
+    if "pelvis" not in rots and U is not None:
+        rots["pelvis"] = U
     return angles_from_segment_rotations(rots, time, method="frames")
 
 
@@ -370,9 +446,88 @@ def _keypoint_midline_frames(kp: np.ndarray, names: Sequence[str], kmap: Keypoin
     return Kt, Kh
 
 
+#: World axes named in messages, by (index, sign).
+_AXIS_NAMES = {(i, sg): f"{'+' if sg > 0 else '-'}{'xyz'[i]}" for i in range(3) for sg in (1, -1)}
+#: Up directions this far from the nearest world axis [deg] are reported (the snapped axis is still used).
+UP_AXIS_WARN_DEG = 30.0
+
+
+def axis_name(v: np.ndarray) -> str:
+    """``"+z"``, ``"-y"``, ... for a (snapped) world axis vector."""
+    i = int(np.argmax(np.abs(v)))
+    return _AXIS_NAMES[(i, 1 if v[i] > 0 else -1)]
+
+
+def _snap(v: np.ndarray, exclude: int | None = None) -> np.ndarray:
+    a = np.abs(v)
+    if exclude is not None:
+        a[exclude] = -1.0
+    i = int(np.argmax(a))
+    out = np.zeros(3)
+    out[i] = 1.0 if v[i] > 0 else -1.0
+    return out
+
+
+def body_axes(keypoints: np.ndarray, names: Sequence[str], kmap: KeypointMap | None = None,
+              neutral: np.ndarray | None = None, source: str = "keypoints") -> np.ndarray | None:
+    """World directions (columns forward, left, up) of the body, each snapped to a signed world axis.
+
+    humim's world is z up, x forward (REP 103) unless a URDF says otherwise; this reads the URDF's
+    choice from the data. Up = the pelvis -> neck direction (pelvis -> head without a neck
+    keypoint) of the neutral posture's keypoints ``neutral`` (k, 3) when given, else its mean over
+    the frames of ``keypoints`` (T, k, 3) [m]; left = right -> left shoulder of the neutral posture,
+    made perpendicular to up (without a neutral posture: forward = world +x when up is not along x,
+    as in REP 103 and OpenSim). Returns None when the keypoints do not include the pelvis and a
+    neck or head (callers then assume z up, x forward). An up direction more than
+    :data:`UP_AXIS_WARN_DEG` from the nearest axis is reported as a HumimWarning naming ``source``.
+    The default model in its z-up world gives exactly the identity.
+    """
+    kmap = kmap or KeypointMap()
+    names = list(names)
+    pts = np.asarray(neutral, dtype=float)[None] if neutral is not None else np.asarray(keypoints, dtype=float)
+    top = kmap.neck if kmap.neck in names else kmap.head
+    if kmap.pelvis not in names or top is None or top not in names:
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN frames
+        d = np.nanmean(pts[:, names.index(top)] - pts[:, names.index(kmap.pelvis)], axis=0)
+    if not np.isfinite(d).all() or np.linalg.norm(d) < 1e-9:
+        return None
+    up = _snap(d)
+    off = math.degrees(math.acos(min(1.0, abs(float(d @ up)) / float(np.linalg.norm(d)))))
+    if off > UP_AXIS_WARN_DEG:
+        warnings.warn(f"{source}: the body's up direction ({kmap.pelvis} -> {top}) is {off:.0f} deg from the "
+                      f"nearest world axis {axis_name(up)}; angles and exports take {axis_name(up)} as up",
+                      HumimWarning, stacklevel=2)
+    iu = int(np.argmax(np.abs(up)))
+    left = None
+    if neutral is not None and kmap.left_shoulder in names and kmap.right_shoulder in names:
+        s = pts[0, names.index(kmap.left_shoulder)] - pts[0, names.index(kmap.right_shoulder)]
+        if np.isfinite(s).all() and np.linalg.norm(s - (s @ up) * up) > 1e-9:
+            left = _snap(s, exclude=iu)
+    if left is None:
+        fwd = np.array([1.0, 0.0, 0.0]) if iu != 0 else np.array([0.0, 1.0, 0.0])
+        left = np.cross(up, fwd)
+    return np.stack([np.cross(left, up), left, up], axis=1)
+
+
+def _non_identity(axes: np.ndarray | None) -> np.ndarray | None:
+    """Body axes as an array, or None for the identity (z up, facing +x: results kept bit for bit)."""
+    if axes is None or np.array_equal(axes, np.eye(3)):
+        return None
+    U = np.asarray(axes, dtype=float)
+    if U.shape != (3, 3):
+        raise ShapeError(f"axes must be 3x3 (columns forward, left, up), got {U.shape}")
+    return U
+
+
+def _times(R: np.ndarray, U: np.ndarray | None) -> np.ndarray:
+    return R if U is None else R @ U
+
+
 def angles_from_keypoints(
     keypoints: np.ndarray, names: Sequence[str], time: np.ndarray | None = None, *,
-    kmap: KeypointMap | None = None, neutral: np.ndarray | None = None,
+    kmap: KeypointMap | None = None, neutral: np.ndarray | None = None, axes: np.ndarray | None = None,
 ) -> AngleSeries:
     """Clinical angles [deg] from world keypoints alone.
 
@@ -387,25 +542,29 @@ def angles_from_keypoints(
         keypoints: (T, k, 3) world positions [m]; names: (k,) keypoint names.
         time: (T,) seconds.
         kmap: keypoint names of the segments (default: humim's standard names).
-        neutral: (k, 3) keypoints in the anatomical neutral posture (subject facing +x): thorax and
-            head frames are calibrated so their angles are zero there (e.g. the head keypoint lies
-            in front of the neck). None: no calibration.
+        neutral: (k, 3) keypoints in the anatomical neutral posture: thorax and head frames are
+            calibrated so their angles are zero there (e.g. the head keypoint lies in front of the
+            neck). None: no calibration.
+        axes: (3, 3) world directions of the body's forward, left, up axes (columns; see
+            :func:`body_axes`): the trunk reference and the neutral posture's orientation.
+            None: identity (z up, facing +x).
     """
     kmap = kmap or KeypointMap()
     kp = np.asarray(keypoints, dtype=float)
     if kp.ndim != 3 or kp.shape[1:] != (len(names), 3):
         raise ShapeError(f"keypoints must have shape (T, {len(names)}, 3), got {kp.shape}")
     Kt, Kh = _keypoint_midline_frames(kp, names, kmap)
+    U = _non_identity(axes)
     if neutral is not None:
         n = np.asarray(neutral, dtype=float)[None]
         if n.shape[1:] != (len(names), 3):
             raise ShapeError(f"neutral keypoints must have shape ({len(names)}, 3), got {n.shape[1:]}")
         Kt0, Kh0 = _keypoint_midline_frames(n, names, kmap)
-        Kt = Kt @ np.swapaxes(Kt0[0], -1, -2)
+        Kt = _times(Kt @ np.swapaxes(Kt0[0], -1, -2), U)
         if Kh is not None and Kh0 is not None:
             # head frame is built from the thorax's y axis: calibrate relative to the calibrated thorax
-            Kh = Kh @ np.swapaxes(Kh0[0], -1, -2)
-    rots: dict[str, np.ndarray | None] = {"pelvis": None, "thorax": Kt, "head": Kh}
+            Kh = _times(Kh @ np.swapaxes(Kh0[0], -1, -2), U)
+    rots: dict[str, np.ndarray | None] = {"pelvis": U, "thorax": Kt, "head": Kh}
     res = angles_from_segment_rotations(rots, time, method="keypoints")
     vals = res.as_dict()
     vals["neck_rotation"][:] = np.nan  # the head axis neck -> head carries no rotation about itself
@@ -473,12 +632,20 @@ def compute_angles(
             (frames when a skeleton whose joints match the track is given, else keypoints).
         segments, kmap: segment / keypoint maps (defaults: humim's model).
         q_neutral: anatomical neutral posture for keypoint calibration (default zeros).
+
+    With ``"auto"`` and the default segment map, a skeleton lacking the map's frames falls back to
+    keypoints (HumimWarning); InvalidFrame names the frame / keypoint missing for both. The body's
+    up axis comes from the data (:func:`body_axes`): a y-up URDF world gets the same angles as z-up.
     """
     if method not in ("auto", "frames", "keypoints"):
         raise InvalidParameter(f"method must be 'auto', 'frames' or 'keypoints', got {method!r}")
     time = getattr(track, "time", None)
     jn = list(track.joint_names)  # type: ignore[attr-defined]
     q = np.asarray(track.q, dtype=float)  # type: ignore[attr-defined]
+    names = list(track.keypoint_names)  # type: ignore[attr-defined]
+    kp = track.keypoints  # type: ignore[attr-defined]
+    neutral = neutral_keypoints(skeleton, names, q_neutral) if skeleton is not None else None
+    axes = body_axes(kp, names, kmap, neutral)
     can_frames = skeleton is not None and set(skeleton.joint_names) <= set(jn)
     if method == "frames" or (method == "auto" and can_frames):
         if not can_frames:
@@ -486,8 +653,18 @@ def compute_angles(
                                    f"(track joints {jn[:4]}..., skeleton {skeleton!r})")
         assert skeleton is not None
         Q = q[:, [jn.index(n) for n in skeleton.joint_names]]
-        return angles_from_q(skeleton, Q, time, segments=segments)
-    names = list(track.keypoint_names)  # type: ignore[attr-defined]
-    neutral = neutral_keypoints(skeleton, names, q_neutral) if skeleton is not None else None
-    kp = track.keypoints  # type: ignore[attr-defined]
-    return angles_from_keypoints(kp, names, time, kmap=kmap, neutral=neutral)
+        try:
+            return angles_from_q(skeleton, Q, time, segments=segments, axes=axes)
+        except InvalidFrame as e:
+            if method == "frames" or segments is not None:
+                raise
+            frames_error = e
+        try:
+            out = angles_from_keypoints(kp, names, time, kmap=kmap, neutral=neutral, axes=axes)
+        except InvalidFrame as e:
+            raise _named(e, f"frame-based angles: {frames_error}; keypoint-based angles") from None
+        warnings.warn(f"frame-based angles not possible ({frames_error}); angles from keypoints instead "
+                      "(a SegmentMap naming the skeleton's frames gives the frame-based ones)",
+                      HumimWarning, stacklevel=2)
+        return out
+    return angles_from_keypoints(kp, names, time, kmap=kmap, neutral=neutral, axes=axes)

@@ -9,8 +9,10 @@ fails midway keeps every frame already done.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .exceptions import ClipError
+from .exceptions import ClipError, HumimWarning
 
 POSES_CSV = "poses.csv"
 SUMMARY_JSON = "summary.json"
@@ -113,41 +115,152 @@ def write_poses(path: str | Path, track: PoseTrack) -> None:
             w.write(int(track.frame[i]), float(track.time[i]), track.q[i], track.keypoints[i])
 
 
-def read_poses(path: str | Path) -> PoseTrack:
-    """Read poses.csv (a file, or a result folder containing one)."""
+def read_summary(folder: str | Path) -> dict[str, Any]:
+    """summary.json of a result folder as a dict ({} when absent); ClipError naming the file when malformed."""
+    p = Path(folder) / SUMMARY_JSON
+    if not p.is_file():
+        return {}
+    try:
+        data = json.loads(p.read_text(encoding="utf-8-sig"))
+    except (OSError, UnicodeDecodeError) as e:
+        raise ClipError(f"{p}: cannot read ({e})") from e
+    except json.JSONDecodeError as e:
+        raise ClipError(f"{p}: invalid JSON at line {e.lineno}: {e.msg}") from e
+    return data if isinstance(data, dict) else {}
+
+
+def _names(value: Any, what: str, source: str) -> list[str] | None:
+    if value is None:
+        return None
+    if not (isinstance(value, list | tuple) and all(isinstance(n, str) for n in value)):
+        raise ClipError(f"{source}: {what} must be a list of names, got {value!r}")
+    return list(value)
+
+
+def split_columns(header: Sequence[str], path: str | Path, joint_names: Sequence[str] | None = None,
+                  keypoint_names: Sequence[str] | None = None, source: str = "the names given") -> tuple[
+                      list[str], list[str]]:
+    """(joint names, keypoint names) of a poses.csv header ``frame,time,...``.
+
+    With names given (either half fixes the split), the columns must be exactly those joints then
+    the keypoints' ``_x, _y, _z`` triples. Without, the keypoints are the trailing run of complete
+    ``<name>_x, <name>_y, <name>_z`` triples: joints named ``*_x, *_y, *_z`` just before the keypoints
+    would be taken for one, which only the names (summary.json ``joint_names``) can tell apart.
+    """
+    cols = list(header[2:])
+    if joint_names is not None:
+        jn = list(joint_names)
+        rest = cols[len(jn):]
+        i = len(rest)
+        kp = [rest[j][:-2] for j in range(0, i - i % 3, 3)]
+        if keypoint_names is not None and kp != list(keypoint_names):
+            kp = list(keypoint_names)
+    elif keypoint_names is not None:
+        kp = list(keypoint_names)
+        jn = cols[:max(len(cols) - 3 * len(kp), 0)]
+    else:
+        i = len(cols)
+        while i >= 3 and cols[i - 3].endswith("_x") and cols[i - 2:i] == [cols[i - 3][:-2] + "_y",
+                                                                       cols[i - 3][:-2] + "_z"]:
+            i -= 3
+        jn, kp = cols[:i], [c[:-2] for c in cols[i::3]]
+    want = poses_header(jn, kp)[2:]
+    if cols != want:
+        j = next((j for j, (a, b) in enumerate(zip(cols, want, strict=False)) if a != b), min(len(cols), len(want)))
+        got = repr(cols[j]) if j < len(cols) else "no column"
+        exp = repr(want[j]) if j < len(want) else "no column"
+        raise ClipError(f"{path}: column {j + 3} is {got}, expected {exp} from the joint / keypoint names of "
+                        f"{source} ({len(jn)} joints, keypoints {kp})")
+    return jn, kp
+
+
+def read_poses(path: str | Path, *, joint_names: Sequence[str] | None = None,
+               keypoint_names: Sequence[str] | None = None) -> PoseTrack:
+    """Read poses.csv (a file, or a result folder containing one).
+
+    Columns are split into joints and keypoints by ``joint_names`` / ``keypoint_names``, else by
+    the ``joint_names`` / ``keypoint_names`` lists of the summary.json beside the file, else by
+    :func:`split_columns`' rule (keypoints = trailing run of complete x, y, z triples).
+
+    Damaged files: a UTF-8 BOM is accepted; an incomplete last line (a run cut short, a truncated
+    copy) is dropped with a :class:`~humim.exceptions.HumimWarning` naming it; rows out of frame
+    order are sorted by frame with a warning (each row carries its frame index, so the order is
+    recovered exactly). Refused with a ClipError naming the file, line and column: an empty or
+    non-numeric cell, a row of the wrong length elsewhere, a frame index that is not a whole
+    number, and a frame index given twice (which of the two rows is right cannot be told).
+    """
     path = Path(path)
     if path.is_dir():
         path = path / POSES_CSV
     if not path.is_file():
         raise ClipError(f"no poses file at {path}")
-    with path.open(newline="") as f:
-        rows = list(csv.reader(f))
-    if not rows or rows[0][:2] != ["frame", "time"]:
-        raise ClipError(f"{path}: header must start with 'frame,time', got {rows[0][:3] if rows else 'nothing'}")
-    header = rows[0]
-    kp_names = []
-    joint_names = []
-    i = 2
-    while i < len(header):
-        h = header[i]
-        if h.endswith("_x") and i + 2 < len(header) and header[i + 1] == h[:-2] + "_y" \
-                and header[i + 2] == h[:-2] + "_z":
-            kp_names.append(h[:-2])
-            i += 3
-        else:
-            if kp_names:
-                raise ClipError(f"{path}: joint column {h!r} after keypoint columns")
-            joint_names.append(h)
-            i += 1
+    source = "the caller"
+    if joint_names is None and keypoint_names is None:
+        summary = read_summary(path.parent)
+        source = str(path.parent / SUMMARY_JSON)
+        joint_names = _names(summary.get("joint_names"), "'joint_names'", source)
+        keypoint_names = _names(summary.get("keypoint_names"), "'keypoint_names'", source)
     try:
-        data = np.array([[float(v) for v in r] for r in rows[1:] if r], dtype=float).reshape(-1, len(header))
-    except ValueError as e:
-        raise ClipError(f"{path}: non-numeric value ({e})") from e
-    nq = len(joint_names)
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as e:
+        raise ClipError(f"{path}: cannot read ({e})") from e
+    reader = csv.reader(io.StringIO(text, newline=""))
+    rows: list[tuple[int, list[str]]] = []
+    header: list[str] = []
+    for r in reader:
+        if not header:
+            header = [h.strip() for h in r]
+        elif r and any(c.strip() for c in r):
+            rows.append((reader.line_num, r))
+    if header[:2] != ["frame", "time"]:
+        got = f"{','.join(header)[:60]!r}" if header else "nothing"
+        hint = " (columns must be separated by commas)" if header and ";" in header[0] else ""
+        raise ClipError(f"{path}: header must start with 'frame,time', got {got}{hint}")
+    jn, kp = split_columns(header, path, joint_names, keypoint_names, source)
+    n = len(header)
+    if rows and (len(rows[-1][1]) < n or (len(rows[-1][1]) == n and not text.endswith(("\n", "\r"))
+                                          and not rows[-1][1][-1].strip())):
+        line, r = rows.pop()
+        warnings.warn(f"{path}: line {line} is incomplete ({len(r)} of {n} columns; the file was cut short?): "
+                      f"dropped, {len(rows)} complete rows kept", HumimWarning, stacklevel=2)
+    data = np.empty((len(rows), n))
+    for i, (line, r) in enumerate(rows):
+        if len(r) != n:
+            raise ClipError(f"{path}: line {line} has {len(r)} columns, the header has {n}")
+        try:
+            data[i] = r
+        except ValueError:
+            j, v = next((j, v) for j, v in enumerate(r) if not _is_number(v))
+            what = "empty cell" if not v.strip() else f"{v.strip()!r} is not a number"
+            raise ClipError(f"{path}: line {line}, column {header[j]!r}: {what}") from None
+    frames = data[:, 0]
+    bad = np.flatnonzero(~np.isfinite(frames) | (frames != np.round(frames)) | (frames < 0))
+    if bad.size:
+        raise ClipError(f"{path}: line {rows[bad[0]][0]}, column 'frame': {rows[bad[0]][1][0].strip()!r} is not a "
+                        "frame index (0, 1, 2, ...)")
+    order = np.argsort(frames, kind="stable")
+    dup = np.flatnonzero(np.diff(frames[order]) == 0)
+    if dup.size:
+        a, b = order[dup[0]], order[dup[0] + 1]
+        raise ClipError(f"{path}: frame {int(frames[a])} appears twice (lines {rows[a][0]} and {rows[b][0]})")
+    if (order != np.arange(len(order))).any():
+        first = int(np.flatnonzero(np.diff(frames) < 0)[0]) + 1
+        warnings.warn(f"{path}: rows are not in frame order (line {rows[first][0]}: frame {int(frames[first])} "
+                      f"after frame {int(frames[first - 1])}): sorted by frame", HumimWarning, stacklevel=2)
+        data = data[order]
+    nq = len(jn)
     return PoseTrack(
-        joint_names, kp_names, data[:, 0].astype(int), data[:, 1], data[:, 2:2 + nq],
-        data[:, 2 + nq:].reshape(len(data), len(kp_names), 3),
+        jn, kp, data[:, 0].astype(int), data[:, 1], data[:, 2:2 + nq],
+        data[:, 2 + nq:].reshape(len(data), len(kp), 3),
     )
+
+
+def _is_number(v: str) -> bool:
+    try:
+        float(v)
+    except ValueError:
+        return False
+    return True
 
 
 def _jsonable(obj: Any) -> Any:

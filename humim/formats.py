@@ -3,8 +3,11 @@
 Axes of the exported files (TRC and BVH): humim's world is z up, x forward, y left (REP 103);
 OpenSim and BVH viewers are y up. Exports use **X = x (forward), Y = z (up), Z = -y (right)**
 (a proper rotation, :data:`WORLD_TO_YUP`), i.e. OpenSim's ground frame convention (x forward,
-y up, z to the subject's right). Units: TRC millimetres; BVH centimetres by default
-(``units="m"`` for metres); angles.csv degrees.
+y up, z to the subject's right). A URDF whose world is not z up (e.g. y up) is detected from
+the data (:func:`humim.angles.body_axes`: pelvis -> neck snapped to the nearest world axis) and
+passed as ``axes``: the exports are then rotated so that the body is still upright in Y
+(:func:`export_rotation`). Units: TRC millimetres; BVH centimetres by default (``units="m"`` for
+metres); angles.csv degrees.
 """
 
 from __future__ import annotations
@@ -26,6 +29,22 @@ from .skeleton import Skeleton
 
 #: p_yup = WORLD_TO_YUP @ p_world (rows: X = x, Y = z, Z = -y).
 WORLD_TO_YUP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
+
+def export_rotation(axes: np.ndarray | None = None) -> np.ndarray:
+    """p_export = R @ p_world for body axes (3x3, columns forward, left, up in world coordinates).
+
+    Rows of R: X = forward, Y = up, Z = right (= -left). ``axes`` None (z up, facing +x) gives
+    :data:`WORLD_TO_YUP`.
+    """
+    if axes is None:
+        return WORLD_TO_YUP
+    U = np.asarray(axes, dtype=float)
+    if U.shape != (3, 3) or not np.allclose(U.T @ U, np.eye(3), atol=1e-9) or np.linalg.det(U) < 0:
+        raise InvalidParameter(f"axes must be a proper 3x3 rotation (columns forward, left, up), got {U.tolist()}")
+    return WORLD_TO_YUP @ U.T
+
 
 ANGLES_CSV = "angles.csv"
 MARKERS_TRC = "markers.trc"
@@ -65,8 +84,10 @@ def read_angles_csv(path: str | Path) -> tuple[np.ndarray, AngleSeries]:
 
 # ---------------------------------------------------------------------------------------------- TRC
 def write_trc(path: str | Path, keypoints: np.ndarray, names: Sequence[str], rate: float,
-              *, time: np.ndarray | None = None, units: str = "mm") -> Path:
+              *, time: np.ndarray | None = None, units: str = "mm", axes: np.ndarray | None = None) -> Path:
     """OpenSim marker file (tab separated) of world keypoints (T, k, 3) [m] converted to y-up.
+
+    ``axes``: the body's forward, left, up directions in the world (:func:`export_rotation`; default z up).
 
     Header: ``PathFileType 4 (X/Y/Z) <file>``, the ``DataRate CameraRate NumFrames NumMarkers Units
     OrigDataRate OrigDataStartFrame OrigNumFrames`` line and its values, marker names, ``X1 Y1 Z1 ...``
@@ -82,7 +103,7 @@ def write_trc(path: str | Path, keypoints: np.ndarray, names: Sequence[str], rat
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     T, k = kp.shape[:2]
-    p = kp @ WORLD_TO_YUP.T * _UNIT_SCALE[units]
+    p = kp @ export_rotation(axes).T * _UNIT_SCALE[units]
     t = np.arange(T) / rate if time is None else np.asarray(time, dtype=float)
     lines = [
         f"PathFileType\t4\t(X/Y/Z)\t{path.name}",
@@ -203,7 +224,8 @@ def _euler(R: np.ndarray, order: str) -> np.ndarray:
     return np.unwrap(e, period=360.0, axis=0)
 
 
-def write_bvh(path: str | Path, skeleton: Skeleton, Q: np.ndarray, rate: float, *, units: str = "cm") -> Path:
+def write_bvh(path: str | Path, skeleton: Skeleton, Q: np.ndarray, rate: float, *, units: str = "cm",
+              axes: np.ndarray | None = None) -> Path:
     """BVH animation of joint vectors Q (T, nq) on the skeleton's hierarchy (:func:`bvh_hierarchy`).
 
     Each BVH joint's frame is its Pinocchio joint frame expressed in y-up axes (:data:`WORLD_TO_YUP`);
@@ -211,6 +233,7 @@ def write_bvh(path: str | Path, skeleton: Skeleton, Q: np.ndarray, rate: float, 
     (chosen per joint among :data:`BVH_ORDERS`) whose middle angle stays farthest from +-90 deg
     over the clip. The root has ``Xposition Yposition Zposition`` and three rotations. OFFSETs
     and positions in ``units`` (``cm`` default, or ``m``/``mm``). ``Frame Time`` = 1 / rate.
+    ``axes``: the body's forward, left, up directions in the world (:func:`export_rotation`; default z up).
     """
     if units not in _UNIT_SCALE:
         raise InvalidParameter(f"BVH units must be one of {sorted(_UNIT_SCALE)}, got {units!r}")
@@ -221,7 +244,7 @@ def write_bvh(path: str | Path, skeleton: Skeleton, Q: np.ndarray, rate: float, 
         raise ShapeError(f"Q must have shape (T, {skeleton.nq}), got {Q.shape}")
     nodes = bvh_hierarchy(skeleton)
     scale = _UNIT_SCALE[units]
-    C = WORLD_TO_YUP
+    C = export_rotation(axes)
     T = len(Q)
     # world rotations/positions of every node's Pinocchio joint frame
     R = np.empty((T, len(nodes), 3, 3))

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from .angles import ANGLE_SIGNS, SIDES, AngleSeries, compute_angles
+from .angles import ANGLE_SIGNS, SIDES, AngleSeries, KeypointMap, SegmentMap, axis_name, body_axes, compute_angles
 from .clinical import (
     DEFAULT_CUTOFF_HZ,
     RepetitionSettings,
@@ -33,8 +33,8 @@ from .clinical import (
     sampling_rate,
     session_summary,
 )
-from .exceptions import ClipError, HumimError
-from .export import SUMMARY_JSON, PoseTrack, read_poses
+from .exceptions import ClipError, HumimError, HumimWarning, InvalidFrame
+from .export import PoseTrack, read_poses, read_summary
 from .skeleton import Skeleton
 
 REPORT_HTML = "report.html"
@@ -80,6 +80,7 @@ class Analysis:
         fps: frame rate [Hz]; raw, angles: unfiltered and filtered angles [deg].
         session: repetition / asymmetry / normal-range summary of the filtered angles.
         settings: analysis settings (filter, method, repetition detection).
+        notes: what limited the analysis (clip not found, no clinical angles and why, ...), as warned.
     """
 
     folder: Path
@@ -91,18 +92,7 @@ class Analysis:
     angles: AngleSeries
     session: SessionSummary
     settings: dict[str, Any] = field(default_factory=dict)
-
-
-def read_summary(folder: str | Path) -> dict[str, Any]:
-    """summary.json of a result folder as a dict ({} when absent)."""
-    p = Path(folder) / SUMMARY_JSON
-    if not p.is_file():
-        return {}
-    try:
-        data = json.loads(p.read_text())
-    except json.JSONDecodeError as e:
-        raise ClipError(f"{p}: invalid JSON at line {e.lineno}: {e.msg}") from e
-    return data if isinstance(data, dict) else {}
+    notes: list[str] = field(default_factory=list)
 
 
 def result_fps(track: PoseTrack, summary: dict[str, Any]) -> float:
@@ -115,37 +105,102 @@ def result_fps(track: PoseTrack, summary: dict[str, Any]) -> float:
     return sampling_rate(track.time)
 
 
+#: A skeleton is the result's when its forward kinematics puts the keypoints within this of poses.csv [m].
+FK_TOLERANCE = 0.01
+
+
+def keypoint_mismatch(skeleton: Skeleton, track: PoseTrack) -> float:
+    """Largest distance [m] between the skeleton's keypoints at the track's q and the track's keypoints,
+    over the first frame whose values are all finite (0 when nothing can be compared)."""
+    common = [n for n in track.keypoint_names if n in skeleton.keypoints]
+    if not common or not set(skeleton.joint_names) <= set(track.joint_names):
+        return 0.0
+    cols = [track.joint_names.index(n) for n in skeleton.joint_names]
+    rows = np.flatnonzero(np.isfinite(track.q).all(axis=1) & np.isfinite(track.keypoints).all(axis=(1, 2)))
+    if not rows.size:
+        return 0.0
+    i = int(rows[0])
+    fk = skeleton.frame_positions(track.q[i, cols], [skeleton.keypoints[n] for n in common])
+    ref = track.keypoints[i, [track.keypoint_names.index(n) for n in common]]
+    return float(np.max(np.linalg.norm(fk - ref, axis=1)))
+
+
 def resolve_skeleton(track: PoseTrack, clip: str | Path | None = None, summary: dict[str, Any] | None = None,
                      folder: str | Path | None = None) -> Skeleton | None:
     """The skeleton of a result: the clip's (scene.json ``urdf``), else the default model if joints match.
 
-    Without ``clip``, summary.json's ``clip`` path is tried (as given, then relative to ``folder``).
+    Without ``clip``, summary.json's ``clip`` path is tried as given (relative to the working
+    directory), then relative to ``folder`` and to ``folder``'s parent (where ``humim track`` puts a
+    result next to its clip). A given ``clip`` without scene.json, or whose URDF cannot be loaded, is
+    a ClipError; a summary.json clip that is not found, cannot be loaded or whose joints are not the
+    track's is reported (HumimWarning naming the paths tried) before falling back to the default
+    model, or to None (keypoint angles only) when the track's joints are not the default model's.
     """
     candidates: list[Path] = []
+    named = None
     if clip is not None:
+        if not (Path(clip) / "scene.json").is_file():
+            raise ClipError(f"{clip}: no scene.json (the clip folder gives the skeleton's URDF)")
         candidates.append(Path(clip))
-    elif summary and isinstance(summary.get("clip"), str):
-        candidates.append(Path(summary["clip"]))
-        if folder is not None and not Path(summary["clip"]).is_absolute():
-            candidates.append(Path(folder) / summary["clip"])
+    elif summary and isinstance(summary.get("clip"), str) and summary["clip"]:
+        named = Path(summary["clip"])
+        candidates.append(named)
+        if folder is not None and not named.is_absolute():
+            candidates += [Path(folder) / named, Path(folder).resolve().parent / named]
+    problem = None
     for c in candidates:
-        if (c / "scene.json").is_file():
-            from .io import load_clip
+        if not (c / "scene.json").is_file():
+            continue
+        from .io import load_clip
 
-            try:
-                sk = load_clip(c, validate=False).skeleton()
-            except HumimError:
-                if clip is not None:
-                    raise
-                continue
-            if set(sk.joint_names) <= set(track.joint_names):
-                return sk
+        try:
+            sk = load_clip(c, validate=False).skeleton()
+        except HumimError as e:
+            if clip is not None:
+                raise
+            problem = f"its skeleton could not be loaded ({e})"
+            break
+        missing = sorted(set(sk.joint_names) - set(track.joint_names))
+        off = keypoint_mismatch(sk, track)
+        if not missing and off <= FK_TOLERANCE:
+            return sk
+        why = (f"its URDF has joints that are not in poses.csv ({', '.join(missing[:5])}"
+               f"{', ...' if len(missing) > 5 else ''})" if missing else
+               f"its URDF puts the keypoints {off:.3g} m away from poses.csv's")
+        if clip is not None:
+            raise ClipError(f"{c}: {why}: not the skeleton of this result")
+        problem = why
+        break
+    else:
+        if named is not None:
+            tried = list(dict.fromkeys(str(c.absolute()) for c in candidates))
+            problem = f"it was not found (tried {', '.join(tried)})"
     sk = Skeleton.default()
-    return sk if set(sk.joint_names) <= set(track.joint_names) else None
+    ok = set(sk.joint_names) <= set(track.joint_names)
+    off = keypoint_mismatch(sk, track) if ok else 0.0
+    where = f"{Path(folder) / 'summary.json'}" if folder is not None else "summary.json"
+    fallback = "no skeleton: angles from keypoints only, no BVH" if not ok or off > FK_TOLERANCE else \
+        "using the default model"
+    hint = "give the clip folder: humim report DIR CLIP, humim export DIR --clip CLIP"
+    if problem is not None:
+        warnings.warn(f"{where}: clip {str(named)!r}: {problem}; {fallback} (to use its URDF, {hint})",
+                      HumimWarning, stacklevel=2)
+    elif off > FK_TOLERANCE:
+        warnings.warn(f"the default model has the result's joints but puts its keypoints {off:.3g} m away from "
+                      f"poses.csv's: not its skeleton; {fallback} ({hint})", HumimWarning, stacklevel=2)
+    return sk if ok and off <= FK_TOLERANCE else None
+
+
+#: How to give the mappings (in the report and in warnings).
+MAPPING_HINT = ("give the skeleton's names with --segments '{\"thorax\": FRAME, \"pelvis\": FRAME, \"head\": "
+                "FRAME, \"left_humerus\": FRAME, ...}' (frame-based angles) or --keypoint-map '{\"neck\": KEYPOINT, "
+                "...}' (keypoint-based), as JSON or a JSON file; fields not given keep humim's names, null skips a "
+                "segment")
 
 
 def analyze(folder: str | Path, clip: str | Path | None = None, *, cutoff: float | None = DEFAULT_CUTOFF_HZ,
-            method: str = "auto", repetitions: RepetitionSettings | None = None) -> Analysis:
+            method: str = "auto", repetitions: RepetitionSettings | None = None,
+            segments: SegmentMap | None = None, kmap: KeypointMap | None = None) -> Analysis:
     """Angles, filtering and session summary of a result folder.
 
     Args:
@@ -154,6 +209,10 @@ def analyze(folder: str | Path, clip: str | Path | None = None, *, cutoff: float
         cutoff: low-pass cutoff [Hz] (None or 0: no filtering).
         method: ``auto`` / ``frames`` / ``keypoints`` (see :func:`humim.angles.compute_angles`).
         repetitions: repetition detection settings.
+        segments, kmap: which skeleton frames / keypoints are the anatomical segments (default
+            humim's model's names). When the default names are not in the skeleton / track, the
+            analysis has no clinical angles and says why in ``notes`` (also a HumimWarning);
+            a map that is given and does not fit is an InvalidFrame error.
     """
     folder = Path(folder)
     track = read_poses(folder)
@@ -161,16 +220,32 @@ def analyze(folder: str | Path, clip: str | Path | None = None, *, cutoff: float
         raise ClipError(f"{folder / 'poses.csv'}: no frames")
     summary = read_summary(folder)
     fps = result_fps(track, summary)
-    skeleton = resolve_skeleton(track, clip, summary, folder)
-    raw = compute_angles(track, skeleton, method=method)
-    angles = filter_angles(raw, fps, cutoff) if cutoff else raw
+    with warnings.catch_warnings(record=True) as caught:  # shown in the report too
+        warnings.simplefilter("always", HumimWarning)
+        skeleton = resolve_skeleton(track, clip, summary, folder)
+        try:
+            raw = compute_angles(track, skeleton, method=method, segments=segments, kmap=kmap)
+        except InvalidFrame as e:
+            if segments is not None or kmap is not None:
+                raise
+            warnings.warn(f"clinical angles not computed: {e}; {MAPPING_HINT}", HumimWarning, stacklevel=2)
+            raw = AngleSeries(np.asarray(track.time, dtype=float), [], np.zeros((len(track), 0)), "none")
+    for w in caught:
+        warnings.warn(w.message, w.category, stacklevel=2)
+    notes = [str(w.message) for w in caught if issubclass(w.category, HumimWarning)]
+    angles = filter_angles(raw, fps, cutoff) if cutoff and raw.names else raw
     rep = repetitions or RepetitionSettings()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", HumimWarning)  # already reported by compute_angles
+        axes = body_axes(track.keypoints, track.keypoint_names, kmap)
     settings = {"filter": {"type": "Butterworth low-pass, zero lag (sosfiltfilt)", "order": 4,
                            "cutoff_hz": cutoff} if cutoff else None,
                 "method": raw.method, "fps": fps,
-                "skeleton": str(skeleton.urdf_path) if skeleton is not None and skeleton.urdf_path else None}
+                "skeleton": str(skeleton.urdf_path) if skeleton is not None and skeleton.urdf_path else None,
+                "world_up": axis_name(axes[:, 2]) if axes is not None else None,
+                **({"notes": notes} if notes else {})}
     session = session_summary(angles, fps=fps, settings=rep, extra_settings=settings)
-    return Analysis(folder, track, summary, skeleton, fps, raw, angles, session, settings)
+    return Analysis(folder, track, summary, skeleton, fps, raw, angles, session, settings, notes)
 
 
 # ---------------------------------------------------------------------------------------------- plots
@@ -399,6 +474,7 @@ def render_html(an: Analysis, snaps: Sequence[tuple[str, str]] = ()) -> str:
                  f"({an.session.duration:.1f} s); angles from {html.escape(an.raw.method)}; "
                  f"filter: {html.escape(_filter_text(an.settings.get('filter')))}.</p>")
     notes = input_notes(an.summary)
+    notes[:0] = [n[0].upper() + n[1:] + "." for n in an.notes]
     if notes:
         parts.append("<div class='warn'><b>About the input</b><ul>"
                      + "".join(f"<li>{html.escape(n)}</li>" for n in notes) + "</ul></div>")
@@ -447,7 +523,7 @@ def render_html(an: Analysis, snaps: Sequence[tuple[str, str]] = ()) -> str:
         parts.append("</div>")
     parts.append("<h2>Settings</h2>")
     parts.append("<h3 style='font-size:14px'>Analysis</h3>")
-    parts.append(_table(["setting", "value"], _flatten(an.settings)))
+    parts.append(_table(["setting", "value"], _flatten({k: v for k, v in an.settings.items() if k != "notes"})))
     if an.summary:
         parts.append("<h3 style='font-size:14px'>Tracking (summary.json)</h3>")
         parts.append(_table(["setting", "value"], _flatten(an.summary)))
@@ -457,10 +533,15 @@ def render_html(an: Analysis, snaps: Sequence[tuple[str, str]] = ()) -> str:
 
 def write_report(folder: str | Path, clip: str | Path | None = None, *, out: str | Path | None = None,
                  cutoff: float | None = DEFAULT_CUTOFF_HZ, method: str = "auto",
-                 repetitions: RepetitionSettings | None = None, n_snapshots: int = 4) -> Path:
-    """Analyse a result folder and write ``report.html`` (default: in the folder) and ``clinical.json``."""
+                 repetitions: RepetitionSettings | None = None, n_snapshots: int = 4,
+                 segments: SegmentMap | None = None, kmap: KeypointMap | None = None) -> Path:
+    """Analyse a result folder and write ``report.html`` (default: in the folder) and ``clinical.json``.
+
+    Without clinical angles (see :func:`analyze`) the report is still written, saying why at the top.
+    """
     _require_matplotlib()
-    an = analyze(folder, clip, cutoff=cutoff, method=method, repetitions=repetitions)
+    an = analyze(folder, clip, cutoff=cutoff, method=method, repetitions=repetitions, segments=segments,
+                 kmap=kmap)
     snaps = snapshots(an, clip, n_snapshots) if clip is not None else []
     out = Path(out) if out is not None else an.folder / REPORT_HTML
     out.parent.mkdir(parents=True, exist_ok=True)

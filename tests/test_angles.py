@@ -19,12 +19,14 @@ from humim.angles import (
     SegmentMap,
     angles_from_keypoints,
     angles_from_q,
+    body_axes,
     compute_angles,
     humerothoracic,
     neutral_keypoints,
+    read_map,
     segment_rotations_from_q,
 )
-from humim.exceptions import InvalidFrame
+from humim.exceptions import HumimWarning, InvalidFrame, InvalidParameter
 from humim.export import PoseTrack
 from humim.skeleton import Skeleton
 
@@ -348,3 +350,106 @@ def test_calibration_at_a_named_neutral(upper_body):
     a = angles_from_q(upper_body, q[None], segments=seg)
     for n in ("trunk_flexion", "right_elbow_flexion", "right_shoulder_flexion"):
         assert a[n][0] == pytest.approx(0, abs=1e-6)
+
+
+# ------------------------------------------------------------------------------------------ y-up worlds
+#: The default body under a root rotated so that its up axis is world +y (x forward, z right).
+YUP_ROOT = ('<link name="world_root"/>\n<joint name="yup_root" type="fixed"><parent link="world_root"/>'
+            '<child link="pelvis"/><origin xyz="0 0 0" rpy="-1.5707963267948966 0 0"/></joint>\n')
+#: Body axes (columns forward, left, up) of that world.
+YUP_AXES = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
+def yup_urdf(tmp_dir: Path) -> Path:
+    """The default URDF under a y-up root (as /tmp/rb/urdf/yup.urdf of the bug report)."""
+    text = Path(Skeleton.default().urdf_path).read_text()
+    path = tmp_dir / "yup.urdf"
+    path.write_text(text.replace('<link name="pelvis"', YUP_ROOT + '<link name="pelvis"', 1))
+    return path
+
+
+@pytest.fixture(scope="module")
+def yup_skeleton(tmp_path_factory) -> Skeleton:
+    return Skeleton.from_urdf(yup_urdf(tmp_path_factory.mktemp("yup")), keypoints=Skeleton.default().keypoints)
+
+
+def track_of(sk: Skeleton, Q: np.ndarray) -> PoseTrack:
+    kp = np.array([sk.keypoint_positions(q) for q in Q])
+    return PoseTrack(sk.joint_names, list(sk.keypoints), np.arange(len(Q)), np.arange(len(Q)) / 25.0, Q, kp)
+
+
+def test_yup_world_gives_the_zup_angles(upper_body, yup_skeleton, rng):
+    """Same motion in a y-up URDF world: same angles by frames and by keypoints (was -80..-12 deg shoulder
+    abduction by keypoints against 9..77 by frames); the up axis is read from the data."""
+    assert yup_skeleton.joint_names == upper_body.joint_names
+    Q = upper_body.random(rng, 12) * 0.6
+    Q[:, upper_body.joint_index("right_shoulder_abduction")] = np.linspace(0.2, 1.3, len(Q))
+    tz, ty = track_of(upper_body, Q), track_of(yup_skeleton, Q)
+    np.testing.assert_array_equal(body_axes(tz.keypoints, tz.keypoint_names), np.eye(3))
+    np.testing.assert_array_equal(body_axes(ty.keypoints, ty.keypoint_names), YUP_AXES)
+    neutral = neutral_keypoints(yup_skeleton, ty.keypoint_names)
+    np.testing.assert_array_equal(body_axes(ty.keypoints, ty.keypoint_names, neutral=neutral), YUP_AXES)
+    for method in ("frames", "keypoints"):
+        az = compute_angles(tz, upper_body, method=method)
+        ay = compute_angles(ty, yup_skeleton, method=method)
+        np.testing.assert_allclose(ay.values, az.values, atol=1e-6, equal_nan=True, err_msg=method)
+    np.testing.assert_allclose(compute_angles(ty).values, compute_angles(tz).values, atol=1e-6, equal_nan=True)
+    assert compute_angles(ty, yup_skeleton, method="keypoints")["right_shoulder_abduction"].min() > 0
+
+
+def test_zup_default_results_unchanged(upper_body, rng):
+    """The default model in its z-up world: axes exactly identity, angles bit for bit the axes-free ones."""
+    tr = track_of(upper_body, upper_body.random(rng, 6) * 0.6)
+    axes = body_axes(tr.keypoints, tr.keypoint_names, neutral=neutral_keypoints(upper_body, tr.keypoint_names))
+    np.testing.assert_array_equal(axes, np.eye(3))
+    neutral = neutral_keypoints(upper_body, tr.keypoint_names)
+    old = angles_from_keypoints(tr.keypoints, tr.keypoint_names, tr.time, neutral=neutral)
+    np.testing.assert_array_equal(compute_angles(tr, upper_body, method="keypoints").values, old.values)
+    old = angles_from_q(upper_body, tr.q, tr.time)
+    np.testing.assert_array_equal(compute_angles(tr, upper_body, method="frames").values, old.values)
+
+
+def test_tilted_body_is_reported(upper_body):
+    tr = track_of(upper_body, np.zeros((2, upper_body.nq)))
+    R = Rotation.from_euler("y", 40, degrees=True).as_matrix()
+    with pytest.warns(HumimWarning, match=r"up direction \(pelvis -> neck\) is \d+ deg from the nearest world "
+                                          r"axis \+z"):
+        body_axes(tr.keypoints @ R.T, tr.keypoint_names)
+    assert body_axes(tr.keypoints, ["a"] * len(tr.keypoint_names)) is None  # no pelvis / neck: caller assumes z up
+
+
+# ------------------------------------------------------------------------------------------ maps from JSON
+def test_maps_from_json(tmp_path, other_skeleton):
+    seg = read_map(SegmentMap, '{"pelvis": "base", "thorax": "chest", "head": null}', "--segments")
+    assert (seg.pelvis, seg.thorax, seg.head, seg.left_humerus) == ("base", "chest", None, "left_upper_arm")
+    (tmp_path / "k.json").write_text(json.dumps({"neck": "c7", "min_elbow_flexion_deg": 10}))
+    km = read_map(KeypointMap, str(tmp_path / "k.json"), "--keypoint-map")
+    assert (km.neck, km.pelvis, km.min_elbow_flexion_deg) == ("c7", "pelvis", 10)
+    with pytest.raises(InvalidParameter, match=r"--segments: unknown field 'torso'; valid fields: pelvis, thorax"):
+        read_map(SegmentMap, '{"torso": "chest"}', "--segments")
+    with pytest.raises(InvalidParameter, match=r"--segments: 'thorax' must be a name, got None"):
+        read_map(SegmentMap, '{"thorax": null}', "--segments")
+    with pytest.raises(InvalidParameter, match=r"--keypoint-map: not a JSON object or a JSON file"):
+        read_map(KeypointMap, "neck=c7", "--keypoint-map")
+    with pytest.raises(InvalidParameter, match=r"offsets\['thorax'\] must be a 3x3"):
+        SegmentMap.from_json({"offsets": {"thorax": [1, 0, 0]}})
+    m = SegmentMap.from_json({**OTHER_MAP.frames(), "offsets": {"thorax": np.eye(3).tolist()}})
+    m.check(other_skeleton)
+    np.testing.assert_array_equal(m.offsets["thorax"], np.eye(3))
+
+
+def test_auto_falls_back_to_keypoints_then_names_both(other_skeleton, rng):
+    """A skeleton without humim's frame names: auto uses keypoints (warned); without their names either,
+    the error names the frame and the keypoint missing."""
+    Q = other_skeleton.random(rng, 4) * 0.5
+    sk = Skeleton.default()
+    kp = np.array([sk.keypoint_positions(q) for q in sk.random(rng, 4) * 0.5])
+    tr = PoseTrack(other_skeleton.joint_names, list(sk.keypoints), np.arange(4), np.arange(4) / 25, Q, kp)
+    with pytest.warns(HumimWarning, match=r"frame-based angles not possible \(SegmentMap.pelvis: unknown frame"):
+        a = compute_angles(tr, other_skeleton)
+    assert a.method == "keypoints"
+    tr.keypoint_names = [f"k{i}" for i in range(len(tr.keypoint_names))]
+    with pytest.raises(InvalidFrame, match=r"frame-based angles: SegmentMap.pelvis: unknown frame 'pelvis'.*"
+                                           r"keypoint-based angles: KeypointMap.pelvis: unknown keypoint"):
+        compute_angles(tr, other_skeleton)
+    assert compute_angles(tr, other_skeleton, segments=OTHER_MAP).method == "frames"

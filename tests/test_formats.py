@@ -268,3 +268,60 @@ def test_bvh_any_urdf(tmp_path, rng):
         np.testing.assert_allclose(pos["mid_site"], ref[1], atol=1e-5)
         np.testing.assert_allclose(pos["l3"], ref[2], atol=1e-5)
         np.testing.assert_allclose(ends["l3"], ref[3], atol=1e-5)
+
+
+# ------------------------------------------------------------------------------ other worlds, other skeletons
+def test_yup_world_exports_upright(tmp_path, upper_body, rng, capsys):
+    """A URDF whose world is y up: TRC and BVH are the z-up model's (upright), not lying flat; the
+    default z-up export is unchanged (WORLD_TO_YUP, the tests above)."""
+    from test_angles import yup_urdf
+    from test_report import make_clip
+
+    ysk = Skeleton.from_urdf(yup_urdf(tmp_path), keypoints=upper_body.keypoints)
+    tz = exercise_track(upper_body, rng, 30)
+    ty = PoseTrack(ysk.joint_names, list(ysk.keypoints), tz.frame, tz.time, tz.q,
+                   np.array([ysk.keypoint_positions(q) for q in tz.q]))
+    for name, tr in (("z", tz), ("y", ty)):
+        write_poses(tmp_path / name / "poses.csv", tr)
+        write_json(tmp_path / name / "summary.json", {"fps_video": FPS})
+    clip = make_clip(tmp_path / "clip", 30, urdf=str(ysk.urdf_path))
+    assert main(["export", str(tmp_path / "z")]) == 0
+    assert main(["export", str(tmp_path / "y"), "--clip", str(clip)]) == 0
+    assert "warning" not in capsys.readouterr().err
+    z, y = parse_trc(tmp_path / "z" / "markers.trc"), parse_trc(tmp_path / "y" / "markers.trc")
+    np.testing.assert_allclose(y["data"], z["data"], atol=2e-5)  # mm, 5 decimals
+    head, pelvis = (2 + 3 * z["names"].index(n) for n in ("head", "pelvis"))
+    up = np.mean(y["data"][:, head:head + 3] - y["data"][:, pelvis:pelvis + 3], axis=0)
+    assert up[1] > 300 and up[1] > np.abs(up[[0, 2]]).max()  # Y up: the head above the pelvis (flat: Y ~ 0)
+    jz, _, dz = parse_bvh(tmp_path / "z" / "motion.bvh")
+    jy, _, dy = parse_bvh(tmp_path / "y" / "motion.bvh")
+    for t in (0, 17):
+        pz, ez = bvh_fk(jz, dz[t])
+        py, ey = bvh_fk(jy, dy[t])
+        for n in ("left_forearm", "skull"):
+            np.testing.assert_allclose(py[n], pz[n], atol=1e-4)
+
+
+def test_export_all_writes_what_it_can(tmp_path, capsys):
+    """A skeleton without humim's segment / keypoint names: ``--format all`` writes markers.trc and
+    motion.bvh and says why angles.csv is missing (was: SegmentMap.thorax: unknown frame, nothing
+    written); ``--segments`` names the frames; ``--format angles`` alone is an error."""
+    from test_report import make_clip, renamed_model
+
+    urdf, kps = renamed_model(tmp_path / "model")
+    sk = Skeleton.from_urdf(urdf, keypoints=kps)
+    tr = exercise_track(sk, np.random.default_rng(3), 20)
+    write_poses(tmp_path / "r" / "poses.csv", tr)
+    clip = make_clip(tmp_path / "clip", 20, urdf=str(urdf), keypoints=kps)
+    write_json(tmp_path / "r" / "summary.json", {"fps_video": FPS, "clip": str(clip)})
+    assert main(["export", str(tmp_path / "r")]) == 0
+    err = capsys.readouterr().err
+    assert "angles.csv not written: clinical angles not computed: frame-based angles: SegmentMap.thorax: " \
+           "unknown frame 'thorax'" in err and "--segments" in err
+    assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["markers.trc", "motion.bvh", "poses.csv",
+                                                                 "summary.json"]
+    assert main(["export", str(tmp_path / "r"), "--format", "angles"]) == 1
+    assert "error: clinical angles not computed" in capsys.readouterr().err
+    assert main(["export", str(tmp_path / "r"), "--format", "angles", "--segments", '{"thorax": "chest"}']) == 0
+    _, a = read_angles_csv(tmp_path / "r" / "angles.csv")
+    assert np.isfinite(a["right_shoulder_flexion"]).all()

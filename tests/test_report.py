@@ -12,10 +12,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from test_angles import yup_urdf
 
 from humim.camera import Camera
 from humim.cli import main
-from humim.exceptions import HumimError
+from humim.exceptions import HumimError, HumimWarning
 from humim.export import PoseTrack, write_json, write_poses
 from humim.report import BONES, analyze, write_report
 from humim.skeleton import Skeleton
@@ -50,13 +51,29 @@ def result_and_clip(tmp_path_factory) -> tuple[Path, Path]:
     write_poses(res / "poses.csv", tr)
     write_json(res / "summary.json", {"tracker": "end_effector", "fps_video": FPS,
                                       "settings": {"particles": 25, "seed": 7}})
+    make_clip(clip, len(tr))
+    return res, clip
+
+
+def make_clip(clip: Path, n: int, **scene: object) -> Path:
+    """A clip folder: scene.json (camera, fps and ``scene`` fields, e.g. urdf, keypoints), n grey frames."""
+    clip.mkdir(parents=True, exist_ok=True)
     cam = Camera.look_at([2.4, -0.4, 0.6], [0, 0, 0.3], width=320, height=240)
-    (clip / "scene.json").write_text(json.dumps({"camera": cam.to_json(), "fps": FPS}))
+    (clip / "scene.json").write_text(json.dumps({"camera": cam.to_json(), "fps": FPS, **scene}))
     vw = cv2.VideoWriter(str(clip / "video.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), FPS, (320, 240))
-    for _ in range(len(tr)):
+    for _ in range(n):
         vw.write(np.full((240, 320, 3), 100, np.uint8))  # plain grey: anything else is the overlay
     vw.release()
-    return res, clip
+    return clip
+
+
+def renamed_model(folder: Path) -> tuple[Path, dict[str, str]]:
+    """The default URDF with its thorax link called 'chest', and keypoints without a neck: neither
+    humim's segment names nor its keypoint names fit. Returns (urdf, scene.json keypoints)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    urdf = folder / "chest.urdf"
+    urdf.write_text(Path(Skeleton.default().urdf_path).read_text().replace('"thorax"', '"chest"'))
+    return urdf, {k: v for k, v in Skeleton.default().keypoints.items() if k != "neck"}
 
 
 def _images(html: str) -> list[bytes]:
@@ -189,3 +206,52 @@ def test_input_notes_in_the_report(result_and_clip, tmp_path):
     write_report(out)
     page = (out / "report.html").read_text()
     assert "About the input" in page and "no background.png" in page and "6.0 deg rms" in page
+
+
+def test_report_for_a_skeleton_without_humims_names(tmp_path, capsys):
+    """Another URDF: the report is still written, without clinical angles, saying which frame / keypoint
+    is missing and how to name them (was: SegmentMap.thorax: unknown frame 'thorax', no report)."""
+    urdf, kps = renamed_model(tmp_path / "model")
+    sk = Skeleton.from_urdf(urdf, keypoints=kps)
+    tr = flexion_exercise(sk, 2)
+    res = tmp_path / "result"
+    write_poses(res / "poses.csv", tr)
+    clip = make_clip(tmp_path / "clip", len(tr), urdf=str(urdf), keypoints=kps)
+    write_json(res / "summary.json", {"fps_video": FPS, "clip": str(clip)})
+    assert main(["report", str(res)]) == 0
+    err = capsys.readouterr().err
+    assert "warning: clinical angles not computed: frame-based angles: SegmentMap.thorax: unknown frame " \
+           "'thorax'" in err and "KeypointMap.neck: unknown keypoint 'neck'" in err and "--segments" in err
+    page = (res / "report.html").read_text()
+    assert "Clinical angles not computed" in page and "--keypoint-map" in page
+    assert json.loads((res / "clinical.json").read_text())["angles"] == {}
+    assert main(["report", str(res), "--segments", '{"thorax": "chest"}']) == 0
+    an = json.loads((res / "clinical.json").read_text())
+    assert an["settings"]["method"] == "frames"
+    assert an["angles"]["right_shoulder_flexion"]["count"] == 2
+    assert main(["report", str(res), "--segments", '{"thorax": "torso"}']) == 1  # a given map must fit
+    assert "SegmentMap.thorax: unknown frame 'torso'" in capsys.readouterr().err
+
+
+def test_summary_clip_resolved_or_said(tmp_path, monkeypatch, capsys):
+    """summary.json's clip is relative to the working directory at track time: also tried next to the
+    result; when not found, the paths tried are named (was: the default model, silently)."""
+    (tmp_path / "model").mkdir()
+    urdf = yup_urdf(tmp_path / "model")  # the default's joints: only its keypoints tell it from the default
+    sk = Skeleton.from_urdf(urdf, keypoints=Skeleton.default().keypoints)
+    tr = flexion_exercise(sk, 2)
+    res = tmp_path / "work" / "clip_r"
+    write_poses(res / "poses.csv", tr)
+    write_json(res / "summary.json", {"fps_video": FPS, "clip": "clip"})
+    make_clip(tmp_path / "work" / "clip", len(tr), urdf=str(urdf))
+    monkeypatch.chdir(tmp_path)
+    an = analyze(res)
+    assert an.skeleton is not None and an.skeleton.urdf_path == urdf
+    assert an.raw.method == "frames" and an.settings["skeleton"] == str(urdf)
+    shutil.rmtree(tmp_path / "work" / "clip")
+    with pytest.warns(HumimWarning, match=r"summary.json: clip 'clip': it was not found \(tried .*clip, "
+                                          r".*clip_r/clip, .*work/clip\); no skeleton"):
+        an = analyze(res)
+    assert an.skeleton is None and "it was not found" in an.notes[0]
+    assert main(["report", str(res), str(tmp_path / "work")]) == 1  # a given clip without scene.json
+    assert "no scene.json" in capsys.readouterr().err

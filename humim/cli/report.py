@@ -7,6 +7,32 @@ import sys
 
 from ..clinical import DEFAULT_CUTOFF_HZ, RepetitionSettings
 
+MAPPING_HELP = ("For a URDF other than humim's model: --segments names the skeleton frames of the anatomical "
+                "segments, e.g. '{\"pelvis\": \"pelvis\", \"thorax\": \"chest\", \"head\": \"skull\", "
+                "\"left_humerus\": \"left_upper_arm\", \"right_humerus\": \"right_upper_arm\", \"left_forearm\": "
+                "\"left_forearm\", \"right_forearm\": \"right_forearm\"}' (fields not given keep these default "
+                "names, null skips a segment, optional \"offsets\": {segment: 3x3} when a frame is not x forward, "
+                "y left, z up at q = 0); --keypoint-map names the keypoints, fields pelvis, neck, head, "
+                "left_shoulder, left_elbow, left_wrist, right_* (e.g. '{\"neck\": \"head\"}'). Each is JSON text "
+                "or a JSON file. Without them, a skeleton lacking humim's names gets no clinical angles, and says "
+                "which frame or keypoint is missing.")
+
+
+def add_mapping_options(p: argparse.ArgumentParser) -> None:
+    """``--segments`` / ``--keypoint-map`` (SegmentMap / KeypointMap as JSON or a JSON file)."""
+    p.add_argument("--segments", default=None, metavar="JSON",
+                   help="skeleton frames of the anatomical segments (JSON object or file; see below)")
+    p.add_argument("--keypoint-map", default=None, metavar="JSON",
+                   help="keypoint names of the segments (JSON object or file; see below)")
+
+
+def mapping_args(args: argparse.Namespace) -> dict[str, object]:
+    """``segments`` / ``kmap`` keyword arguments from the parsed ``--segments`` / ``--keypoint-map``."""
+    from ..angles import KeypointMap, SegmentMap, read_map
+
+    return {"segments": read_map(SegmentMap, args.segments, "--segments") if args.segments else None,
+            "kmap": read_map(KeypointMap, args.keypoint_map, "--keypoint-map") if args.keypoint_map else None}
+
 
 def _run(args: argparse.Namespace) -> int:
     from ..report import write_report
@@ -15,7 +41,7 @@ def _run(args: argparse.Namespace) -> int:
     reps = RepetitionSettings(min_prominence=args.min_prominence, min_duration=args.min_duration,
                               min_excursion_deg=args.min_excursion)
     out = write_report(args.dir, args.clip, out=args.out, cutoff=cutoff, method=args.method, repetitions=reps,
-                       n_snapshots=args.snapshots)
+                       n_snapshots=args.snapshots, **mapping_args(args))
     print(f"wrote {out}", file=sys.stderr)
     return 0
 
@@ -25,7 +51,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("report", help="clinical report (angles, repetitions, normal ranges) of a result",
                        description="Write DIR/report.html (self-contained: plots and snapshots embedded) and "
                                    "DIR/clinical.json from DIR/poses.csv; with CLIP, add video snapshots at "
-                                   "the extremes of motion and use the clip's URDF.")
+                                   "the extremes of motion and use the clip's URDF (else the clip named by "
+                                   "summary.json, else the default model). " + MAPPING_HELP)
     p.add_argument("dir", help="result folder (poses.csv, summary.json)")
     p.add_argument("clip", nargs="?", default=None, help="clip folder (scene.json, video.mp4); optional")
     p.add_argument("--out", default=None, help="output HTML file (default DIR/report.html)")
@@ -34,6 +61,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-filter", action="store_true", help="do not low-pass the angles")
     p.add_argument("--method", choices=("auto", "frames", "keypoints"), default="auto",
                    help="segment orientations from skeleton frames or from keypoints (default auto)")
+    add_mapping_options(p)
     p.add_argument("--min-prominence", type=float, default=RepetitionSettings.min_prominence,
                    help="repetition prominence as a fraction of the angle's excursion")
     p.add_argument("--min-excursion", type=float, default=RepetitionSettings.min_excursion_deg,

@@ -1,0 +1,98 @@
+"""poses.csv reading (humim.export.read_poses): column split by names, damaged and edited files."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from humim.exceptions import ClipError, HumimWarning
+from humim.export import PoseTrack, read_poses, write_json, write_poses
+
+
+def track(joints: list[str], keypoints: list[str], n: int = 6) -> PoseTrack:
+    rng = np.random.default_rng(1)
+    return PoseTrack(joints, keypoints, np.arange(n), np.arange(n) / 10.0, rng.uniform(-1, 1, (n, len(joints))),
+                     rng.uniform(-1, 1, (n, len(keypoints), 3)))
+
+
+def same(a: PoseTrack, b: PoseTrack) -> None:
+    assert (a.joint_names, a.keypoint_names) == (b.joint_names, b.keypoint_names)
+    np.testing.assert_array_equal(a.frame, b.frame)
+    np.testing.assert_allclose(a.q, b.q, rtol=1e-8)
+    np.testing.assert_allclose(a.keypoints, b.keypoints, rtol=1e-8)
+
+
+def test_joints_named_like_keypoint_triples(tmp_path):
+    """cervical_x, _y, _z joints (converted mocap skeletons) are joints, not a keypoint."""
+    mid = track(["lumbar", "cervical_x", "cervical_y", "cervical_z", "left_elbow"], ["head", "pelvis"])
+    write_poses(tmp_path / "poses.csv", mid)
+    same(read_poses(tmp_path), mid)  # the trailing run of triples only: no summary needed
+    last = track(["lumbar", "cervical_x", "cervical_y", "cervical_z"], ["head", "pelvis"])
+    write_poses(tmp_path / "poses.csv", last)
+    assert read_poses(tmp_path).keypoint_names == ["cervical", "head", "pelvis"]  # ambiguous without names
+    same(read_poses(tmp_path / "poses.csv", joint_names=last.joint_names), last)
+    same(read_poses(tmp_path, keypoint_names=["head", "pelvis"]), last)
+    write_json(tmp_path / "summary.json", {"joint_names": last.joint_names, "keypoint_names": ["head", "pelvis"]})
+    same(read_poses(tmp_path), last)
+    write_json(tmp_path / "summary.json", {"joint_names": ["lumbar", "neck"]})
+    with pytest.raises(ClipError, match=r"column 4 is 'cervical_x', expected 'neck' .*summary.json"):
+        read_poses(tmp_path)
+
+
+def test_truncated_last_line_keeps_complete_rows(tmp_path):
+    tr = track(["a", "b"], ["head"])
+    write_poses(tmp_path / "poses.csv", tr)
+    p = tmp_path / "poses.csv"
+    p.write_bytes(p.read_bytes()[:-15])  # like `head -c -15`: the last line cut mid-row
+    with pytest.warns(HumimWarning, match=r"poses.csv: line 7 is incomplete.*dropped, 5 complete rows kept"):
+        got = read_poses(tmp_path)
+    assert len(got) == 5
+    np.testing.assert_allclose(got.q, tr.q[:5], rtol=1e-8)
+
+
+def test_bom_and_crlf_accepted(tmp_path):
+    tr = track(["a"], ["head"])
+    write_poses(tmp_path / "poses.csv", tr)
+    p = tmp_path / "poses.csv"
+    p.write_bytes(b"\xef\xbb\xbf" + p.read_bytes())  # Excel's "CSV UTF-8"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        same(read_poses(tmp_path), tr)
+
+
+@pytest.mark.parametrize(("cell", "message"), [("", "empty cell"), ("abc", "'abc' is not a number")])
+def test_bad_cell_named_by_line_and_column(tmp_path, cell, message):
+    write_poses(tmp_path / "poses.csv", track(["a", "b"], ["head"]))
+    p = tmp_path / "poses.csv"
+    lines = p.read_text().splitlines()
+    cells = lines[3].split(",")
+    cells[3] = cell  # column 'b' of frame 2, line 4
+    lines[3] = ",".join(cells)
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ClipError, match=rf"poses.csv: line 4, column 'b': {message}"):
+        read_poses(tmp_path)
+
+
+def test_duplicate_frames_refused_and_order_restored(tmp_path):
+    tr = track(["a"], ["head"])
+    write_poses(tmp_path / "poses.csv", tr)
+    p = tmp_path / "poses.csv"
+    header, *rows = p.read_text().splitlines()
+    p.write_text("\n".join([header, *rows, rows[2]]) + "\n")
+    with pytest.raises(ClipError, match=r"frame 2 appears twice \(lines 4 and 8\)"):
+        read_poses(tmp_path)
+    p.write_text("\n".join([header, *rows[::-1]]) + "\n")
+    with pytest.warns(HumimWarning, match=r"not in frame order \(line 3: frame 4 after frame 5\): sorted by frame"):
+        same(read_poses(tmp_path), tr)
+    p.write_text("\n".join([header, rows[0].replace("0,", "1.5,", 1)]) + "\n")
+    with pytest.raises(ClipError, match=r"line 2, column 'frame': '1.5' is not a frame index"):
+        read_poses(tmp_path)
+
+
+def test_semicolon_file_is_named(tmp_path: Path):
+    (tmp_path / "poses.csv").write_text("frame;time;a\n0;0;1\n")
+    with pytest.raises(ClipError, match="separated by commas"):
+        read_poses(tmp_path)
