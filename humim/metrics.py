@@ -24,7 +24,6 @@ keypoints and joints matched by name):
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -34,7 +33,7 @@ import numpy as np
 
 from .camera import Camera
 from .exceptions import ClipError, InvalidParameter
-from .export import POSES_CSV, SUMMARY_JSON, PoseTrack, read_poses
+from .export import POSES_CSV, SUMMARY_JSON, PoseTrack, read_poses, read_summary
 from .io import Truth
 from .io import load_truth as _io_load_truth
 
@@ -81,17 +80,6 @@ def _load_camera(clip_dir: Path) -> Camera:
     if not scene.is_file():
         raise ClipError(f"no camera: {scene} does not exist (needed for the 2-D reprojection error)")
     return Camera.from_json(scene)
-
-
-def _read_summary(result_dir: Path) -> dict[str, Any]:
-    path = result_dir / SUMMARY_JSON
-    if not path.is_file():
-        return {}
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise ClipError(f"cannot read {path}: {e}") from e
-    return data if isinstance(data, dict) else {}
 
 
 def _find_number(d: dict[str, Any], keys: tuple[str, ...]) -> float | None:
@@ -296,7 +284,7 @@ def evaluate_tracks(
     if truth.joint_names and not joints:
         notes.append("no joint name of poses.csv matches truth.npz: no joint-angle error")
 
-    summary = _read_summary(Path(result_dir)) if result_dir else {}
+    summary = read_summary(Path(result_dir)) if result_dir else {}
     fps, spf = _fps_from_summary(summary)
     return Metrics(
         result_dir=str(result_dir), clip_dir=str(clip_dir), n_frames=len(er), n_frames_result=len(est),
@@ -336,7 +324,7 @@ def evaluate(
     camera = _load_camera(clip_dir)
     m = evaluate_tracks(est, truth, camera, tracked_threshold_mm=tracked_threshold_mm,
                         result_dir=str(result_dir), clip_dir=str(clip_dir))
-    tracked_on = _read_summary(result_dir).get("clip")
+    tracked_on = read_summary(result_dir).get("clip")
     folder = clip_dir if clip_dir.is_dir() else clip_dir.parent
     if isinstance(tracked_on, str) and Path(tracked_on).is_absolute() and Path(tracked_on).is_dir() \
             and Path(tracked_on).resolve() != folder.resolve():

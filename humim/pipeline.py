@@ -50,6 +50,8 @@ class TrackSummary:
     init_refinement: dict[str, Any] | None = None
     keyframes_refined: list[int] = field(default_factory=list)
     background: str = ""
+    joint_names: list[str] = field(default_factory=list)
+    keypoint_names: list[str] = field(default_factory=list)
 
 
 #: an init.json end-effector this far from where the IK could put it is reported [m]
@@ -338,6 +340,8 @@ def track_clip(
             init_refinement=None if refinement is None else refinement.to_dict(),
             keyframes_refined=refined_keys,
             background=background_note,
+            joint_names=list(skeleton.joint_names),  # poses.csv's columns, named (read_poses splits by them)
+            keypoint_names=kp_names,
         )
         write_json(out / SUMMARY_JSON, asdict(summary))
     return summary

@@ -476,7 +476,7 @@ def _tiny_result(tmp_path: Path, sk: Skeleton, n: int = 4) -> tuple[Path, Path, 
     cam = Camera.look_at([2.5, 0.3, 0.7], [0.2, 0.0, 0.4], width=160, height=120)
     write_scene(clip, cam, 10.0)
     for i in range(n):
-        img = np.full((120, 160, 3), 40 * i, np.uint8)
+        img = np.full((120, 160, 3), 40 + 40 * i, np.uint8)  # frame 0 not black (that is warned)
         cv2.imwrite(str(clip / "frames" / f"{i:04d}.png"), img)
     q = np.tile(sk.rest(), (n, 1))
     q[:, sk.joint_index("right_elbow_flexion")] += np.linspace(0, 0.5, n)
