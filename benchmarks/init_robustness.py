@@ -52,6 +52,7 @@ def perturbed_copy(clip: Path, out: Path, sigma: float, draw: int) -> Path:
     init = json.loads((clip / "init.json").read_text())
     rng = np.random.default_rng(1000 + draw)
     init["joints"] = {n: float(v) + sigma * float(rng.standard_normal()) for n, v in init["joints"].items()}
+    init.pop("end_effectors", None)  # else the IK would bring the head and hands back to their true positions
     (out / "init.json").write_text(json.dumps(init))
     return out
 

@@ -50,6 +50,7 @@ class TrackSummary:
     init_refinement: dict[str, Any] | None = None
     keyframes_refined: list[int] = field(default_factory=list)
     background: str = ""
+    mask_note: str = ""
     joint_names: list[str] = field(default_factory=list)
     keypoint_names: list[str] = field(default_factory=list)
 
@@ -113,6 +114,8 @@ def initial_pose(skeleton: Skeleton, init: dict[str, Any], source: str = "init.j
     return skeleton.clamp(q)
 
 
+#: silhouette mismatch 1 - Dice of frame 0 above which the foreground mask is reported as poor
+_POOR_MASK = 0.3
 _PERSON_MARGIN = 0.01  # dilation of the initial silhouette for the background completion [image widths]
 _STILL_FACTOR = 2.5  # median within this many foreground thresholds of frame 0: the person stayed there
 
@@ -257,6 +260,7 @@ def track_clip(
     params = observation_params if observation_params is not None else LikelihoodParams()
     background, background_note = _background(c, skeleton, first, q0, params)
     refinement = silhouette = None
+    mask_note = ""  # a warning about frame 0's foreground mask, for summary.json and the report
     if settings.init_refinement.iterations > 0:
         # init.json's pose refined on the first frame's silhouette before any appearance model is learned
         silhouette = ObservationModel(skeleton, c.camera, first, q0, background=background,
@@ -267,7 +271,17 @@ def track_clip(
         if progress and refinement.applied:
             print(f"  initial pose refined on frame 0: {refinement.gain:.1f} nats better, joints moved "
                   f"{refinement.joint_change_deg:.1f} deg rms", file=sys.stderr, flush=True)
+        elif progress and refinement.reason.startswith("it explains"):
+            print(f"  initial pose not refined: {refinement.reason}", file=sys.stderr, flush=True)
     obs = ObservationModel(skeleton, c.camera, first, q0, background=background, params=params)
+    mismatch = float(obs.distances(obs.prepare(first), q0[None])["silhouette"][0])
+    if mismatch > _POOR_MASK:
+        mask_note = (f"frame 0's foreground mask matches the initial pose's body poorly (1 - Dice = {mismatch:.2f}; "
+                     "about 0.1 on a clean synthetic clip): tracking may fail. Likely causes: "
+                     f"{'no background.png (the median of the video is used); ' if c.background is None else ''}"
+                     "a background.png of another exposure or camera position, a shadow or an object not in it, "
+                     "clothes of the background's colour, a dim scene, or an init.json far off")
+        warnings.warn(f"{c.video}: {mask_note}", HumimWarning, stacklevel=2)
     trk = make_tracker(tracker, skeleton, c.camera, obs, q0, settings)
     kp_names = list(skeleton.keypoints)
     stage: dict[str, float] = {}
@@ -340,6 +354,7 @@ def track_clip(
             init_refinement=None if refinement is None else refinement.to_dict(),
             keyframes_refined=refined_keys,
             background=background_note,
+            mask_note=mask_note,
             joint_names=list(skeleton.joint_names),  # poses.csv's columns, named (read_poses splits by them)
             keypoint_names=kp_names,
         )

@@ -446,6 +446,8 @@ def input_notes(summary: dict[str, Any]) -> list[str]:
     if bg.startswith("median"):
         notes.append("The clip had no background.png: the empty scene was estimated from the video "
                      f"({bg}). Expect about twice the 2-D error of a run with a recorded empty scene.")
+    if summary.get("mask_note"):
+        notes.append(f"The tracker warned that {summary['mask_note']}.")
     ref = summary.get("init_refinement") or {}
     if ref.get("applied"):
         notes.append(f"init.json's pose was corrected on the first frame (joints moved "

@@ -65,10 +65,21 @@ class InitRefinement:
     arm, the other joints; all joints at once for a skeleton without those end-effectors),
     ``candidates`` perturbations of the group's joints with a step decreasing geometrically from
     ``step`` to ``final_step`` [rad], keeping the best. The result replaces init.json's pose only
-    when it lowers E by more than ``min_gain`` nats: on an exact init the search finds 0.1-2.4 nats
-    on the synthetic clips checked (the silhouette model is not the rendered body); on the benchmark
-    clip with 0.1-0.2 rad of noise on every joint of init.json 34-92 nats (its head, hands and elbows
-    then start 50-100 mm instead of 80-230 mm from the truth; 4 draws).
+    when it lowers E by more than ``min_gain`` nats and, for an observation model that reports its
+    silhouette mismatch d_S = 1 - Dice (:meth:`~humim.observation.ObservationModel.distances`),
+    lowers d_S by at least the fraction ``min_mismatch_reduction``.
+
+    Measured on the first frames of synthetic clips: an exact init gains 0.1-2.4 nats (the
+    silhouette model is not the rendered body); 0.05-0.2 rad of noise on every joint of init.json
+    gains 12-88 nats, taking d_S from 0.16-0.40 to 0.09-0.12 (a reduction of 30-77 %). A foreground
+    mask that does not show the person alone also "gains" 2.6-7.4 nats, by pulling limbs onto what
+    it shows: an object beside the arm missing from background.png, the person's shadow on the wall,
+    a background.png from a camera moved by 6 px or 2.5x darker than the video, a dim scene or
+    clothes of the background's colour. d_S stays at 0.18-0.82 there and falls by 2-15 % only, so
+    the second test refuses these, which the tracker would otherwise carry through the clip (the
+    appearance models are learned at the pose found: 100-370 mm instead of 60-150 mm). Without
+    background.png (a completed median) the mask is imperfect too: d_S falls by 6-16 % on an
+    exact init and by 14-29 % on a 0.1 rad one, which is then refined only on some clips.
 
     Attributes:
         iterations: search iterations (0 disables the refinement).
@@ -76,6 +87,8 @@ class InitRefinement:
         step, final_step: first and last perturbation size [rad].
         prior_sigma: how far init.json may be off, per joint [rad].
         min_gain: least improvement of E [nats] for the refined pose to be used.
+        min_mismatch_reduction: least relative decrease of the silhouette mismatch d_S for it to be
+            used (0 disables this test).
     """
 
     iterations: int = 20
@@ -84,6 +97,7 @@ class InitRefinement:
     final_step: float = 0.02
     prior_sigma: float = 0.2
     min_gain: float = 3.0
+    min_mismatch_reduction: float = 0.2
 
     def __post_init__(self) -> None:
         for name in ("iterations", "candidates"):
@@ -97,21 +111,31 @@ class InitRefinement:
                 raise InvalidParameter(f"InitRefinement.{name} must be finite and > 0 [rad], got {v!r}")
         if not (np.isfinite(self.min_gain) and self.min_gain >= 0):
             raise InvalidParameter(f"InitRefinement.min_gain must be finite and >= 0 [nats], got {self.min_gain!r}")
+        if not 0 <= self.min_mismatch_reduction < 1:
+            raise InvalidParameter("InitRefinement.min_mismatch_reduction must be in [0, 1), got "
+                                   f"{self.min_mismatch_reduction!r}")
 
 
 @dataclass(frozen=True)
 class InitRefinementResult:
     """What :func:`refine_initial_pose` did: the pose to start from (nq,) [rad], whether it differs
-    from init.json's, the energy decrease found [nats] and the joints' rms change [deg]."""
+    from init.json's, the energy decrease found [nats], the joints' rms change [deg], the silhouette
+    mismatch d_S = 1 - Dice at init.json's pose and at the pose found (NaN when the observation
+    model does not report it), and why the pose found was not used ("" when it was)."""
 
     q: np.ndarray
     applied: bool
     gain: float
     joint_change_deg: float
+    mismatch_before: float = float("nan")
+    mismatch_after: float = float("nan")
+    reason: str = ""
 
-    def to_dict(self) -> dict[str, float | bool]:
+    def to_dict(self) -> dict[str, float | bool | str]:
         """JSON-friendly summary (for summary.json)."""
-        return {"applied": self.applied, "gain_nats": self.gain, "joint_change_rms_deg": self.joint_change_deg}
+        return {"applied": self.applied, "gain_nats": self.gain, "joint_change_rms_deg": self.joint_change_deg,
+                "silhouette_mismatch_before": self.mismatch_before, "silhouette_mismatch_after": self.mismatch_after,
+                "not_applied_because": self.reason}
 
 
 def body_chains(skeleton: Skeleton, head_frame: int, hand_frames: Sequence[int]) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -170,9 +194,22 @@ def refine_initial_pose(skeleton: Skeleton, silhouette: Observation, image: np.n
             if E[j] < e:
                 q, e = C[j], float(E[j])
     gain = e0 - e
+    d_before = d_after = float("nan")
+    if hasattr(silhouette, "distances"):
+        d = silhouette.distances(prepared, np.stack([q0, q]))["silhouette"]
+        d_before, d_after = float(d[0]), float(d[1])
     if not gain > settings.min_gain:
-        return InitRefinementResult(q0, False, gain, 0.0)
-    return InitRefinementResult(q, True, gain, float(np.degrees(np.sqrt(np.mean((q - q0) ** 2)))))
+        return InitRefinementResult(q0, False, gain, 0.0, d_before, d_after,
+                                    f"gain {gain:.1f} nats <= {settings.min_gain:g}")
+    reduction = 1.0 - d_after / d_before if d_before > 0 else 0.0
+    if np.isfinite(d_before) and reduction < settings.min_mismatch_reduction:
+        return InitRefinementResult(
+            q0, False, gain, 0.0, d_before, d_after,
+            f"it explains the foreground mask only {100 * reduction:.0f} % better (1 - Dice {d_before:.2f} -> "
+            f"{d_after:.2f}): a mask that does not show the person alone (shadow, object not in background.png, "
+            "exposure, camera moved) is likelier than an init.json that is off")
+    return InitRefinementResult(q, True, gain, float(np.degrees(np.sqrt(np.mean((q - q0) ** 2)))), d_before,
+                                d_after)
 
 
 @dataclass(frozen=True)

@@ -544,6 +544,45 @@ def test_refine_initial_pose_corrects_a_noisy_init(clip: Path) -> None:
     np.testing.assert_array_equal(r.q, r2.q)
 
 
+def test_refine_initial_pose_refuses_to_chase_foreground_that_is_not_the_person(clip: Path) -> None:
+    """An object beside the hand that background.png lacks: pulling the arm onto it "gains" more than
+    min_gain, but explains the mask only a little better (1 - Dice falls by less than 20 %, against
+    30-77 % for an init.json that is off), so init.json's exact pose is kept, and the reason said."""
+    import cv2
+
+    from humim.trackers import InitRefinement, refine_initial_pose
+
+    c = load_clip(clip)
+    sk, cam = c.skeleton(), c.camera
+    q0 = initial_pose(sk, c.init)
+    sil, first = _silhouette_model(clip, q0)
+    u, v = cam.project(sk.frame_positions(q0, [sk.keypoints["right_hand"]]))[0].astype(int)
+    img = first.copy()
+    cv2.rectangle(img, (u - 18, v - 25), (u - 6, v + 10), (40, 160, 40), -1)  # a green box by the right hand
+    r = refine_initial_pose(sk, sil, img, q0, InitRefinement(), np.random.default_rng(0))
+    assert r.gain > InitRefinement().min_gain and not r.applied
+    assert 0.8 * r.mismatch_before < r.mismatch_after < r.mismatch_before and "foreground mask" in r.reason
+    np.testing.assert_array_equal(r.q, q0)
+    r = refine_initial_pose(sk, sil, img, q0, InitRefinement(min_mismatch_reduction=0.0), np.random.default_rng(0))
+    assert r.applied  # what the test guards against
+
+
+def test_a_poor_first_frame_mask_is_warned_and_reported(clip: Path, tmp_path: Path) -> None:
+    from humim.exceptions import HumimWarning
+    from humim.report import input_notes
+
+    bad = _copy_clip(clip, tmp_path / "bad")
+    bg = cv2.imread(str(bad / "background.png"))
+    cv2.imwrite(str(bad / "background.png"), (0.4 * bg).astype(np.uint8))  # the empty scene 2.5x darker
+    with pytest.warns(HumimWarning, match=r"foreground mask matches the initial pose's body poorly"):
+        track_clip(bad, tmp_path / "out", max_frames=2, progress=False)
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert "1 - Dice" in summary["mask_note"]
+    assert any("foreground mask" in n for n in input_notes(summary))
+    track_clip(clip, tmp_path / "good", max_frames=2, progress=False)
+    assert json.loads((tmp_path / "good" / "summary.json").read_text())["mask_note"] == ""
+
+
 def test_refine_initial_pose_keeps_an_exact_init(clip: Path) -> None:
     """On the exact first-frame pose the search finds less than min_gain (the silhouette model's
     mismatch with the rendered body), so the pose is kept; iterations=0 does nothing."""
