@@ -694,7 +694,12 @@ def load_clip(
                 f"'camera' says {camera.width}x{camera.height}"
             )
     truth_path = folder / "truth.npz"
-    truth = load_truth(truth_path) if plain_video is None and truth_path.exists() else None
+    truth = None
+    if plain_video is None and truth_path.exists():
+        try:
+            truth = load_truth(truth_path)
+        except ClipError as e:  # only `humim eval` needs the truth: tracking goes on without it
+            _warn_once(f"{e}; the clip is used without its ground truth", stacklevel=2)
     clip = Clip(
         folder=folder,
         video=video,

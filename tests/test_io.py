@@ -291,7 +291,9 @@ def test_load_clip_errors_name_file_and_field(tmp_path: Path) -> None:
     d = fresh("truth")
     np.savez(d / "truth.npz", q=np.zeros((3, 2)))
     with pytest.raises(ClipError, match=r"truth\.npz: missing array\(s\) \['keypoint_names', 'keypoints'\]"):
-        load_clip(d)
+        load_truth(d / "truth.npz")
+    with pytest.warns(HumimWarning, match=r"truth\.npz: missing array\(s\).*used without its ground truth"):
+        assert load_clip(d).truth is None
     d = fresh("truth_shape")
     np.savez(
         d / "truth.npz",
@@ -430,7 +432,9 @@ def test_corrupt_truth_npz_cannot_be_read_as_npz(tmp_path: Path) -> None:
     folder = _write_clip(tmp_path / "clip")
     (folder / "truth.npz").write_bytes(b"junk\n")
     with pytest.raises(ClipError, match=r"clip/truth\.npz: cannot be read as a \.npz \(not a NumPy zip archive"):
-        load_clip(folder)
+        load_truth(folder / "truth.npz")
+    with pytest.warns(HumimWarning, match=r"cannot be read as a \.npz.*used without its ground truth"):
+        assert load_clip(folder).truth is None  # tracking does not need it
     data = (tmp_path / "good.npz")
     save_truth(data, Truth([], np.zeros((2, 0)), ["head"], np.zeros((2, 1, 3))))
     (folder / "truth.npz").write_bytes(data.read_bytes()[:-40])  # truncated
