@@ -687,3 +687,33 @@ def test_missing_init_json_is_named_as_missing(clip: Path, tmp_path: Path) -> No
     (bad / "init.json").unlink()
     with pytest.raises(ClipError, match=r"init\.json does not exist: tracking needs the pose at the first frame"):
         track_clip(bad, tmp_path / "out", progress=False)
+
+
+def test_image_conditions_benchmark_perturbs_what_it_says(clip: Path, tmp_path: Path) -> None:
+    """The clean copy is the clip (lossless frames); an object missing from background.png changes
+    only pixels behind the person; a darker background.png leaves the video alone."""
+    from helpers import load_benchmark
+
+    from humim.io import find_video, load_truth, open_video
+
+    bench = load_benchmark("image_conditions")
+    with open_video(find_video(clip)) as r:
+        F = r.read_all()
+    S = np.stack([load_truth(clip / "truth.npz").silhouette(i) for i in range(len(F))])
+    bg = cv2.imread(str(clip / "background.png"))
+
+    def frames(name: str) -> tuple[np.ndarray, np.ndarray]:
+        out = bench.perturbed_copy(clip, tmp_path / name.split()[0], name)
+        with open_video(out / "frames") as r:
+            return r.read_all(), cv2.imread(str(out / "background.png"))
+
+    F1, bg1 = frames("clean (lossless copy)")
+    np.testing.assert_array_equal(F1, F)
+    np.testing.assert_array_equal(bg1, bg)
+    F2, bg2 = frames("object beside the arm, not in background.png")
+    changed = np.any(F2 != F, axis=-1)
+    assert changed.any() and not (changed & S).any()
+    np.testing.assert_array_equal(bg2, bg)
+    F3, bg3 = frames("background.png 2.5x darker")
+    np.testing.assert_array_equal(F3, F)
+    assert abs(bg3.mean() - 0.4 * bg.mean()) < 1.0
