@@ -23,7 +23,7 @@ from .exceptions import ClipError, HumimError, HumimWarning, InvalidParameter
 from .export import POSES_CSV, SUMMARY_JSON, PosesWriter, write_json
 from .ik import PositionGoal, PostureGoal, solve_ik
 from .io import Clip, VideoWriter, load_clip, read_json
-from .observation import LikelihoodParams, ObservationModel, complete_background
+from .observation import LikelihoodParams, ObservationModel, align_background, complete_background
 from .skeleton import Skeleton
 from .trackers import TrackerSettings, make_tracker, refine_initial_pose
 
@@ -118,11 +118,26 @@ def initial_pose(skeleton: Skeleton, init: dict[str, Any], source: str = "init.j
 _POOR_MASK = 0.3
 _PERSON_MARGIN = 0.01  # dilation of the initial silhouette for the background completion [image widths]
 _STILL_FACTOR = 2.5  # median within this many foreground thresholds of frame 0: the person stayed there
+_ALIGN_MARGIN = 0.05  # where the person may be while background.png is aligned [image widths]
+
+
+def _person_region(c: Clip, skeleton: Skeleton, first: np.ndarray, q0: np.ndarray, params: LikelihoodParams,
+                   margin: float) -> np.ndarray:
+    """(H, W) bool at the camera's size: the initial pose's silhouette dilated by ``margin`` image widths."""
+    probe = ObservationModel(skeleton, c.camera, first, q0, params=params)  # no background needed here
+    h, w = first.shape[:2]
+    person = cv2.resize(probe.silhouette(q0).astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST)
+    r = max(1, round(margin * w))
+    return cv2.dilate(person, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))) > 0
 
 
 def _background(c: Clip, skeleton: Skeleton, first: np.ndarray, q0: np.ndarray,
                 params: LikelihoodParams) -> tuple[np.ndarray, str]:
     """The clip's background image (BGR, camera size) and a note on where it came from.
+
+    background.png is translated onto the video when the camera has moved by a pixel or more since
+    it was taken (:func:`~humim.observation.align_background`, against the median of the first
+    second of video, the person's region left out: a median so that camera shake does not count).
 
     Without background.png: the median of the video, with the pixels where it still shows the
     person filled in from the scene around them (:func:`~humim.observation.complete_background`):
@@ -132,13 +147,16 @@ def _background(c: Clip, skeleton: Skeleton, first: np.ndarray, q0: np.ndarray,
     synthetic clips without their background.png this halves the 2-D error of the plain median.
     """
     if c.background is not None:
-        return c.background, "background.png"
+        with c.frames() as reader:
+            frames = [img for (i, img), _ in zip(reader, range(max(3, round(c.fps))), strict=False)]
+        ref = np.median(np.stack(frames), axis=0).astype(np.uint8) if len(frames) > 1 else first
+        person = _person_region(c, skeleton, first, q0, params, _ALIGN_MARGIN)
+        background, (dx, dy) = align_background(c.background, ref, person)
+        if dx or dy:
+            return background, f"background.png, translated by ({dx:+.1f}, {dy:+.1f}) px onto the video (camera moved)"
+        return background, "background.png"
     median = c.estimate_background()
-    probe = ObservationModel(skeleton, c.camera, first, q0, params=params)  # no background needed here
-    h, w = median.shape[:2]
-    person = cv2.resize(probe.silhouette(q0).astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST)
-    r = max(1, round(_PERSON_MARGIN * w))
-    person = cv2.dilate(person, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))) > 0
+    person = _person_region(c, skeleton, first, q0, params, _PERSON_MARGIN)
     background, filled = complete_background(median, first, person, _STILL_FACTOR * params.fg_threshold)
     return background, (f"median of the video; {100 * filled:.1f} % of the image (where the person never moved) "
                         f"filled in from the scene around it")

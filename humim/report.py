@@ -446,6 +446,9 @@ def input_notes(summary: dict[str, Any]) -> list[str]:
     if bg.startswith("median"):
         notes.append("The clip had no background.png: the empty scene was estimated from the video "
                      f"({bg}). Expect about twice the 2-D error of a run with a recorded empty scene.")
+    if bg.startswith("background.png, translated"):
+        notes.append(f"The camera moved after background.png was taken: {bg.split(', ', 1)[1]}. Sharp edges of "
+                     "the scene may still show as foreground; record the empty scene again if the camera is moved.")
     if summary.get("mask_note"):
         notes.append(f"The tracker warned that {summary['mask_note']}.")
     ref = summary.get("init_refinement") or {}

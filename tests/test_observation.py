@@ -298,6 +298,11 @@ def test_foreground_mask_and_median() -> None:
     obj[5:10, 5:15] = True
     np.testing.assert_array_equal(foreground_mask(bright, smooth, 25), obj)
     assert foreground_mask(bright, smooth, 25, gain_compensation=False).mean() > 0.5
+    # a background.png taken 2.5x darker than the video (another exposure): compensated as well
+    dark = np.clip(0.4 * smooth.astype(np.float32) + 0.5, 0, 255).astype(np.uint8)
+    scene_only = scene.copy()
+    m = foreground_mask(scene_only, dark, 25)
+    assert m[obj].all() and m[~obj].mean() < 0.02
     frames = [bg.copy() for _ in range(4)] + [img]
     np.testing.assert_array_equal(median_background(frames), bg)
     with pytest.raises(ShapeError):
@@ -523,3 +528,24 @@ def test_complete_background_fills_in_a_person_who_never_moved() -> None:
     assert 40 * 30 / (h * w) <= frac <= person.mean()
     with pytest.raises(ShapeError, match="person mask"):
         complete_background(median, frames[0], person[:-1])
+
+
+def test_align_background_finds_a_moved_camera_and_leaves_a_still_one() -> None:
+    """Phase correlation recovers a translation of background.png against the video to 0.1 px, with
+    a person in the frame left out; below 1 px (a still camera) the background is returned as is."""
+    from humim.observation import align_background
+
+    rng = np.random.default_rng(2)
+    scene = cv2.GaussianBlur(rng.integers(0, 256, (120, 160, 3)).astype(np.uint8), (0, 0), 2)
+    M = np.float32([[1, 0, 5], [0, 1, -3]])
+    moved = cv2.warpAffine(scene, M, (160, 120), borderMode=cv2.BORDER_REFLECT)  # the video's view
+    person = np.zeros((120, 160), bool)
+    person[30:90, 60:100] = True
+    frame = moved.copy()
+    frame[person] = (20, 200, 40)
+    aligned, (dx, dy) = align_background(scene, frame, person)
+    assert abs(dx - 5) < 0.1 and abs(dy + 3) < 0.1
+    inner = np.s_[10:-10, 10:-10]
+    assert cv2.absdiff(aligned, moved)[inner][~person[inner]].max() <= 2
+    same, shift = align_background(moved, frame, person)
+    assert shift == (0.0, 0.0) and same is moved

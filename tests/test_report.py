@@ -206,6 +206,10 @@ def test_input_notes_in_the_report(result_and_clip, tmp_path):
     write_report(out)
     page = (out / "report.html").read_text()
     assert "About the input" in page and "no background.png" in page and "6.0 deg rms" in page
+    moved = input_notes({"background": "background.png, translated by (-6.0, -3.0) px onto the video (camera moved)",
+                         "mask_note": "frame 0's foreground mask matches the body poorly (1 - Dice = 0.54)"})
+    assert "camera moved after background.png" in moved[0] and "(-6.0, -3.0) px" in moved[0]
+    assert "1 - Dice = 0.54" in moved[1]
 
 
 def test_report_for_a_skeleton_without_humims_names(tmp_path, capsys):

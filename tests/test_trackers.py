@@ -717,3 +717,17 @@ def test_image_conditions_benchmark_perturbs_what_it_says(clip: Path, tmp_path: 
     F3, bg3 = frames("background.png 2.5x darker")
     np.testing.assert_array_equal(F3, F)
     assert abs(bg3.mean() - 0.4 * bg.mean()) < 1.0
+
+
+def test_background_png_from_a_moved_camera_is_aligned(clip: Path, tmp_path: Path) -> None:
+    moved = _copy_clip(clip, tmp_path / "moved")
+    bg = cv2.imread(str(moved / "background.png"))
+    M = np.float32([[1, 0, 4], [0, 1, 2]])
+    cv2.imwrite(str(moved / "background.png"), cv2.warpAffine(bg, M, (bg.shape[1], bg.shape[0]),
+                                                              borderMode=cv2.BORDER_REPLICATE))
+    import re
+
+    summary = track_clip(moved, tmp_path / "out", max_frames=2, progress=False)
+    m = re.match(r"background\.png, translated by \(([-+.\d]+), ([-+.\d]+)\) px", summary.background)
+    assert m and abs(float(m[1]) + 4) < 0.3 and abs(float(m[2]) + 2) < 0.3, summary.background
+    assert track_clip(clip, tmp_path / "still", max_frames=1, progress=False).background == "background.png"

@@ -3,6 +3,7 @@
 See :mod:`humim.observation.likelihood` for the model and its equations.
 """
 
+from .background import align_background as align_background
 from .background import complete_background as complete_background
 from .background import foreground_mask as foreground_mask
 from .background import median_background as median_background

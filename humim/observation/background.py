@@ -5,9 +5,11 @@ compression noise). A pixel is foreground when the largest absolute difference o
 BGR channels exceeds ``threshold`` (0-255 levels). With gain compensation (default) the
 background is first scaled per channel by the median ratio frame / background over the image
 (most pixels are background, so this is the global illumination or exposure change; clipped to
-[0.5, 2]), so slow light drift and webcam auto-exposure do not turn the whole frame into
-foreground. When a clip has no ``background.png``, the background is the per-pixel median of
-(a subsample of) the video's frames; where the person does not move during the video (a seated
+GAIN_RANGE, [0.25, 4]), so slow light drift, webcam auto-exposure and a background.png taken at
+another exposure do not turn the whole frame into foreground (``benchmarks/image_conditions.py``:
+with [0.5, 2], a background.png 2.5x darker than the video made 8 body areas of false foreground,
+and 122 instead of 74 mm). When a clip has no ``background.png``, the background is the per-pixel
+median of (a subsample of) the video's frames; where the person does not move during the video (a seated
 patient's trunk and head) that median shows the person, not the scene, and
 :func:`complete_background` fills those pixels in from the scene around them.
 """
@@ -20,6 +22,9 @@ import cv2
 import numpy as np
 
 from ..exceptions import InvalidParameter, ShapeError
+
+#: Range of the per-channel gain frame / background that gain compensation applies [1].
+GAIN_RANGE = (0.25, 4.0)
 
 
 def foreground_mask(image: np.ndarray, background: np.ndarray, threshold: float = 25.0,
@@ -41,7 +46,7 @@ def foreground_mask(image: np.ndarray, background: np.ndarray, threshold: float 
     if gain_compensation:
         af = a.reshape(-1, 3).astype(np.float32)
         bf = b.reshape(-1, 3).astype(np.float32)
-        gain = np.clip(np.median((af + 1.0) / (bf + 1.0), axis=0), 0.5, 2.0)
+        gain = np.clip(np.median((af + 1.0) / (bf + 1.0), axis=0), GAIN_RANGE[0], GAIN_RANGE[1])
         if np.any(np.abs(gain - 1.0) > 1e-3):
             b = np.clip(b.astype(np.float32) * gain + 0.5, 0, 255).astype(np.uint8)
     diff = cv2.absdiff(a, b).max(axis=2)
@@ -92,3 +97,36 @@ def complete_background(median: np.ndarray, first: np.ndarray, person: np.ndarra
     filled = cv2.inpaint(np.ascontiguousarray(m, dtype=np.uint8), unknown.astype(np.uint8), int(radius),
                          cv2.INPAINT_TELEA)
     return filled, float(unknown.mean())
+
+
+#: A background.png shifted by less than this from the video is left as it is [px].
+MIN_ALIGN_SHIFT = 1.0
+
+
+def align_background(background: np.ndarray, first: np.ndarray, person: np.ndarray | None = None,
+                     *, max_shift: float = 0.05) -> tuple[np.ndarray, tuple[float, float]]:
+    """``background`` translated onto ``first`` when the camera moved a little between the two.
+
+    A background.png taken from a camera nudged by a few pixels turns every edge of the scene into
+    foreground (``benchmarks/image_conditions.py``: 6 px gave 98 instead of 70 mm). The shift is
+    found by phase correlation of the two grey images (Hanning-windowed; pixels where ``person``
+    (H, W) bool may be are replaced by the background's own, so that the person does not pull the
+    estimate), and applied when it is at least MIN_ALIGN_SHIFT px and at most ``max_shift`` of the
+    image width. Returns the (possibly translated) background (H, W, 3) uint8 and the shift
+    (dx, dy) [px] applied ((0, 0) when none).
+    """
+    b = np.asarray(background)
+    f = np.asarray(first)
+    if b.shape != f.shape or b.ndim != 3 or b.shape[2] != 3:
+        raise ShapeError(f"background {b.shape} and first frame {f.shape} must be equal (H, W, 3) arrays")
+    gb = cv2.cvtColor(b, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    gf = cv2.cvtColor(f, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    if person is not None:
+        gf = np.where(np.asarray(person, dtype=bool), gb, gf)
+    H, W = gb.shape
+    win = cv2.createHanningWindow((W, H), cv2.CV_32F)
+    (dx, dy), _ = cv2.phaseCorrelate(gb, gf, win)  # gf(x) ~ gb(x - (dx, dy))
+    if not (MIN_ALIGN_SHIFT <= float(np.hypot(dx, dy)) <= max_shift * W):
+        return b, (0.0, 0.0)
+    M = np.float32([[1, 0, dx], [0, 1, dy]])
+    return cv2.warpAffine(b, M, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE), (float(dx), float(dy))
