@@ -573,7 +573,7 @@ def test_a_poor_first_frame_mask_is_warned_and_reported(clip: Path, tmp_path: Pa
 
     bad = _copy_clip(clip, tmp_path / "bad")
     bg = cv2.imread(str(bad / "background.png"))
-    cv2.imwrite(str(bad / "background.png"), (0.4 * bg).astype(np.uint8))  # the empty scene 2.5x darker
+    cv2.imwrite(str(bad / "background.png"), bg[:, ::-1])  # the empty scene of another place (mirrored)
     with pytest.warns(HumimWarning, match=r"foreground mask matches the initial pose's body poorly"):
         track_clip(bad, tmp_path / "out", max_frames=2, progress=False)
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
