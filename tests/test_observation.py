@@ -549,3 +549,18 @@ def test_align_background_finds_a_moved_camera_and_leaves_a_still_one() -> None:
     assert cv2.absdiff(aligned, moved)[inner][~person[inner]].max() <= 2
     same, shift = align_background(moved, frame, person)
     assert shift == (0.0, 0.0) and same is moved
+
+
+def test_align_background_does_not_move_a_plain_wall() -> None:
+    """A textureless scene carries no evidence of a shift: phase correlation peaks at random there
+    (measured: 0.01 against 0.47 on textured rooms), and the background is left alone."""
+    from humim.observation import align_background
+
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        wall = np.full((240, 320, 3), 180.0)
+        bg = np.clip(wall + rng.normal(0, 3, wall.shape), 0, 255).astype(np.uint8)
+        frame = np.clip(wall + rng.normal(0, 3, wall.shape), 0, 255).astype(np.uint8)
+        cv2.rectangle(frame, (130, 50), (190, 235), (60, 80, 120), -1)
+        out, shift = align_background(bg, frame)
+        assert shift == (0.0, 0.0) and out is bg

@@ -101,6 +101,9 @@ def complete_background(median: np.ndarray, first: np.ndarray, person: np.ndarra
 
 #: A background.png shifted by less than this from the video is left as it is [px].
 MIN_ALIGN_SHIFT = 1.0
+#: Least phase-correlation peak for a shift to be trusted: textured synthetic rooms give 0.47-0.49, a
+#: plain noisy wall (no evidence of a shift) 0.01 with a random shift.
+MIN_ALIGN_RESPONSE = 0.1
 
 
 def align_background(background: np.ndarray, first: np.ndarray, person: np.ndarray | None = None,
@@ -112,7 +115,8 @@ def align_background(background: np.ndarray, first: np.ndarray, person: np.ndarr
     found by phase correlation of the two grey images (Hanning-windowed; pixels where ``person``
     (H, W) bool may be are replaced by the background's own, so that the person does not pull the
     estimate), and applied when it is at least MIN_ALIGN_SHIFT px and at most ``max_shift`` of the
-    image width. Returns the (possibly translated) background (H, W, 3) uint8 and the shift
+    image width, and the correlation peak is at least MIN_ALIGN_RESPONSE (a textureless scene
+    shows no shift). Returns the (possibly translated) background (H, W, 3) uint8 and the shift
     (dx, dy) [px] applied ((0, 0) when none).
     """
     b = np.asarray(background)
@@ -125,8 +129,8 @@ def align_background(background: np.ndarray, first: np.ndarray, person: np.ndarr
         gf = np.where(np.asarray(person, dtype=bool), gb, gf)
     H, W = gb.shape
     win = cv2.createHanningWindow((W, H), cv2.CV_32F)
-    (dx, dy), _ = cv2.phaseCorrelate(gb, gf, win)  # gf(x) ~ gb(x - (dx, dy))
-    if not (MIN_ALIGN_SHIFT <= float(np.hypot(dx, dy)) <= max_shift * W):
+    (dx, dy), response = cv2.phaseCorrelate(gb, gf, win)  # gf(x) ~ gb(x - (dx, dy))
+    if response < MIN_ALIGN_RESPONSE or not (MIN_ALIGN_SHIFT <= float(np.hypot(dx, dy)) <= max_shift * W):
         return b, (0.0, 0.0)
     M = np.float32([[1, 0, dx], [0, 1, dy]])
     return cv2.warpAffine(b, M, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE), (float(dx), float(dy))
