@@ -562,5 +562,5 @@ def test_align_background_does_not_move_a_plain_wall() -> None:
         bg = np.clip(wall + rng.normal(0, 3, wall.shape), 0, 255).astype(np.uint8)
         frame = np.clip(wall + rng.normal(0, 3, wall.shape), 0, 255).astype(np.uint8)
         cv2.rectangle(frame, (130, 50), (190, 235), (60, 80, 120), -1)
-        out, shift = align_background(bg, frame)
+        out, shift = align_background(bg, frame, max_shift=0.5)  # only the peak test can refuse
         assert shift == (0.0, 0.0) and out is bg
