@@ -252,12 +252,14 @@ class Camera:
         k1, k2, p1, p2, k3 = self.dist  # type: ignore[misc]
         r2 = x * x + y * y
         u_max = self.fold_radius2
-        scale = np.sqrt(u_max / np.maximum(r2, u_max)) if math.isfinite(u_max) else 1.0  # 1 inside the fold
-        x, y, r2 = x * scale, y * scale, r2 * scale * scale
+        folds = math.isfinite(u_max)  # (on the per-particle projection path: no extra work otherwise)
+        if folds:
+            scale = np.sqrt(u_max / np.maximum(r2, u_max))  # 1 inside the fold
+            x, y, r2 = x * scale, y * scale, r2 * scale * scale
         radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
         xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
         yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        return xd / scale, yd / scale
+        return (xd / scale, yd / scale) if folds else (xd, yd)
 
     def project_camera(self, p_cam: np.ndarray) -> np.ndarray:
         """Camera-frame points (..., 3) -> pixels (..., 2). Depths below MIN_DEPTH are clamped."""
