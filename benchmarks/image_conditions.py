@@ -227,6 +227,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "image_conditions.json")
     a = p.parse_args(argv)
     names = [n for n in CONDITIONS if a.only is None or any(s.strip() in n for s in a.only.split(","))]
+    if not names:
+        p.error(f"--only {a.only!r} matches no condition; conditions: {'; '.join(CONDITIONS)}")
     with tempfile.TemporaryDirectory(prefix="humim-imgcond-") as tmp:
         work = Path(tmp)
         base = make_clip(work / "base", SynthSettings(seconds=a.seconds, seed=1), progress=False)
