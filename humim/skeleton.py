@@ -301,6 +301,9 @@ class Skeleton:
             self.frame_id(fr)
         self.keypoints: dict[str, str] = dict(keypoints)
         self.limbs: list[Limb] = list(limbs)
+        #: q indices of the virtual joints of a free root (pelvis translation and rotation); empty for a
+        #: fixed root. Their ranges are wide (metres, radians): sample them near a given pose, not in their limits.
+        self.root_joints: np.ndarray = np.zeros(0, dtype=int)
         self._rest = self._make_rest(rest or {})
 
     # ------------------------------------------------------------------ loading
