@@ -16,6 +16,7 @@ Conventions
 from __future__ import annotations
 
 import math
+import os
 import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping, Sequence
@@ -46,6 +47,54 @@ DEFAULT_REST: dict[str, float] = {
     "left_elbow_flexion": math.radians(70), "right_elbow_flexion": math.radians(70),
     "left_shoulder_rotation": math.radians(10), "right_shoulder_rotation": math.radians(10),
 }
+
+
+#: Names of the virtual joints of a free root, in chain order: translations of the root link along the
+#: world axes [m], then its rotation about the world up axis (yaw), the lateral axis (pitch) and the
+#: forward axis (roll) [rad] (see :meth:`Skeleton.from_urdf`, ``root="free"``).
+ROOT_JOINTS: tuple[str, ...] = ("root_x", "root_y", "root_z", "root_yaw", "root_pitch", "root_roll")
+#: Limits of the free root's joints relative to the URDF's own placement of the root link.
+ROOT_LIMITS: dict[str, tuple[float, float]] = {
+    "root_x": (-10.0, 10.0), "root_y": (-10.0, 10.0), "root_z": (-10.0, 10.0),
+    "root_yaw": (-2 * math.pi, 2 * math.pi), "root_pitch": (-1.2, 1.2), "root_roll": (-0.8, 0.8),
+}
+ROOT_MODES = ("fixed", "free")
+
+#: Anthropometric capsule radius of a body part as a fraction of its segment length, and its bounds [m],
+#: for links whose geometry cannot be read (Winter 2009 segment girths over lengths, rounded).
+PART_RADIUS: dict[str, tuple[float, float, float]] = {
+    "head": (0.55, 0.08, 0.12), "neck": (0.5, 0.04, 0.07), "trunk": (0.4, 0.06, 0.16),
+    "upper_arm": (0.16, 0.03, 0.06), "forearm": (0.14, 0.025, 0.05), "hand": (0.3, 0.02, 0.045),
+    "thigh": (0.17, 0.05, 0.09), "shank": (0.12, 0.035, 0.065), "foot": (0.2, 0.025, 0.05),
+    "other": (0.12, 0.02, 0.07),
+}
+#: Head radius when a head frame has no geometry [m] (a 1.75 m adult's head, half its breadth).
+HEAD_RADIUS = 0.1
+#: Hand length (wrist -> palm centre) and foot length (ankle -> toes) for leaf links without geometry [m].
+LEAF_LENGTH = {"hand": 0.09, "foot": 0.18}
+
+_PART_WORDS: tuple[tuple[tuple[str, ...], str], ...] = (
+    (("head", "skull", "face", "cranium"), "head"),
+    (("neck", "cervical"), "neck"),
+    (("hand", "palm", "finger", "thumb", "wrist"), "hand"),
+    (("forearm", "lower_arm", "lowerarm", "radius", "ulna", "elbow"), "forearm"),
+    (("upper_arm", "upperarm", "humerus", "shoulder", "arm"), "upper_arm"),
+    (("foot", "toe", "ankle", "heel", "talus", "calcn"), "foot"),
+    (("shank", "shin", "tibia", "calf", "knee", "lower_leg", "lowerleg", "crus"), "shank"),
+    (("thigh", "femur", "upper_leg", "upperleg", "hip", "leg"), "thigh"),
+    (("thorax", "torso", "chest", "spine", "trunk", "abdomen", "lumbar", "clavicle", "back", "waist", "body",
+      "pelvis", "base", "root", "sacrum"), "trunk"),
+)
+
+
+def body_part(name: str) -> str:
+    """Body part of a link or frame from its name: head, neck, trunk, upper_arm, forearm, hand, thigh,
+    shank, foot or other (keyword match, e.g. ``l_humerus`` -> upper_arm)."""
+    n = name.lower()
+    for words, part in _PART_WORDS:
+        if any(w in n for w in words):
+            return part
+    return "other"
 
 
 @dataclass(frozen=True)
@@ -110,12 +159,39 @@ def _capsule_from_shape(shape: str, size: Sequence[float], T: np.ndarray) -> tup
     return c - half, c + half, r
 
 
-def _resolve_mesh(filename: str, urdf_dir: Path) -> Path | None:
-    """Find a mesh file named in a URDF (``package://``, ``file://`` or relative)."""
+def package_dirs_from_env() -> list[Path]:
+    """ROS package search folders from the environment: ``ROS_PACKAGE_PATH`` (ROS 1, folders that hold
+    packages) and ``AMENT_PREFIX_PATH`` (ROS 2, install prefixes whose ``share/`` holds packages)."""
+    out: list[Path] = []
+    for d in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep):
+        if d:
+            out.append(Path(d))
+    for d in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if d:
+            out.append(Path(d) / "share")
+    return out
+
+
+def _resolve_mesh(filename: str, urdf_dir: Path, package_dirs: Sequence[Path] = ()) -> Path | None:
+    """Find a mesh file named in a URDF (``package://pkg/...``, ``file://`` or relative).
+
+    ``package://pkg/rest`` is looked up as ROS does, in each search folder D (``package_dirs``, then
+    :func:`package_dirs_from_env`): ``D/pkg/rest``, and ``D/rest`` when D itself is the package folder
+    ``pkg``; then, as a fallback, relative to the URDF's folder and its parents (a package copied with
+    its URDF).
+    """
     name = filename
-    for prefix in ("package://", "file://"):
-        if name.startswith(prefix):
-            name = name[len(prefix):]
+    pkg = None
+    if name.startswith("package://"):
+        name = name[len("package://"):]
+        pkg, _, rest = name.partition("/")
+        for d in [*package_dirs, *package_dirs_from_env()]:
+            d = Path(d)
+            for cand in (d / pkg / rest, d / rest if d.name == pkg else None):
+                if cand is not None and cand.is_file():
+                    return cand
+    elif name.startswith("file://"):
+        name = name[len("file://"):]
     p = Path(name)
     if p.is_absolute() and p.exists():
         return p
@@ -189,8 +265,8 @@ def _urdf_hint(urdf_path: Path) -> str:
     return f"; joint(s) {bare} have no <limit> (URDF requires one for revolute and prismatic joints)" if bare else ""
 
 
-def _parse_geometry(urdf_path: Path, tag: str, missing: list[str] | None = None
-                    ) -> dict[str, list[tuple[str, tuple[float, ...], np.ndarray]]]:
+def _parse_geometry(urdf_path: Path, tag: str, missing: list[str] | None = None,
+                    package_dirs: Sequence[Path] = ()) -> dict[str, list[tuple[str, tuple[float, ...], np.ndarray]]]:
     """Per link: list of (shape, size, T_link_shape) from the URDF's <collision> or <visual>.
 
     A mesh that cannot be found or read is left out (its link and file appended to ``missing``).
@@ -213,7 +289,7 @@ def _parse_geometry(urdf_path: Path, tag: str, missing: list[str] | None = None
                 items.append(("sphere", (float(s.get("radius", 0)),), T))
             elif s.tag == "mesh":
                 scale = np.array([float(v) for v in s.get("scale", "1 1 1").split()])
-                path = _resolve_mesh(s.get("filename", ""), urdf_path.parent)
+                path = _resolve_mesh(s.get("filename", ""), urdf_path.parent, package_dirs)
                 bb = _mesh_extents(path, scale) if path is not None else None
                 if bb is None:
                     if missing is not None:
@@ -227,6 +303,85 @@ def _parse_geometry(urdf_path: Path, tag: str, missing: list[str] | None = None
         if items:
             out[link.get("name", "")] = items
     return out
+
+
+def _axis_index(up: np.ndarray) -> tuple[int, float]:
+    """(index, sign) of the world axis ``up`` (a signed unit axis)."""
+    k = int(np.argmax(np.abs(up)))
+    return k, math.copysign(1.0, float(up[k]))
+
+
+def _model_up(model: pin.Model, top_frames: Sequence[str]) -> np.ndarray:
+    """World up of a model: the signed axis nearest to root -> the first of ``top_frames`` that exists
+    (head, neck, ...), at the neutral configuration; +z when none exists or it sits at the root."""
+    names = [f.name for f in model.frames]
+    top = next((n for n in top_frames if n in names), None)
+    if top is None:
+        top = next((n for n in names if body_part(n) in ("head", "neck")), None)
+    if top is None:
+        return np.array([0.0, 0.0, 1.0])
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, pin.neutral(model))
+    v = data.oMf[model.getFrameId(top)].translation - data.oMi[min(1, model.njoints - 1)].translation
+    if np.linalg.norm(v) < 1e-6:
+        return np.array([0.0, 0.0, 1.0])
+    k = int(np.argmax(np.abs(v)))
+    e = np.zeros(3)
+    e[k] = math.copysign(1.0, v[k])
+    return e
+
+
+def _with_free_root(xml: ET.Element, up: np.ndarray, where: Path) -> str:
+    """URDF text of ``xml`` with six virtual 1-DoF joints (:data:`ROOT_JOINTS`) above its root link.
+
+    The chain translates along the world axes and turns about up (yaw), the lateral axis (pitch) and
+    the forward axis (roll), in that order, about the root link's origin; at q = 0 every body frame is
+    where the URDF puts it. An empty root link (``world``) joined to the body by a fixed joint keeps its
+    place: the chain replaces that fixed joint (its xyz before the chain, its rpy after it).
+    """
+    import copy
+
+    root = copy.deepcopy(xml)
+    links = {el.get("name", ""): el for el in root.findall("link")}
+    joints = root.findall("joint")
+    children = {j.find("child").get("link") for j in joints if j.find("child") is not None}
+    tops = [n for n in links if n not in children]
+    if len(tops) != 1:
+        raise URDFError(f"{where}: a free root needs one root link, found {tops}")
+    clash = [n for n in ROOT_JOINTS if n in {j.get("name") for j in joints} or n in links]
+    if clash:
+        raise URDFError(f"{where}: the URDF already has joints or links named {clash}, the names of humim's free "
+                        "root: rename them")
+    top, base, xyz, rpy = tops[0], tops[0], "0 0 0", "0 0 0"
+    top_el = links[top]
+    kids = [j for j in joints if j.find("parent") is not None and j.find("parent").get("link") == top]
+    parent = "humim_world"
+    if all(top_el.find(t) is None for t in ("visual", "collision", "inertial")) and len(kids) == 1 \
+            and kids[0].get("type") == "fixed":
+        fixed = kids[0]
+        base, parent = fixed.find("child").get("link"), top
+        o = fixed.find("origin")
+        if o is not None:
+            xyz, rpy = o.get("xyz", xyz), o.get("rpy", rpy)
+        root.remove(fixed)
+    else:
+        ET.SubElement(root, "link", name=parent)
+    k, sign = _axis_index(up)
+    axes = [np.eye(3)[0], np.eye(3)[1], np.eye(3)[2], sign * np.eye(3)[k], np.eye(3)[(k + 2) % 3],
+            np.eye(3)[(k + 1) % 3]]
+    for i, name in enumerate(ROOT_JOINTS):
+        child = base if i == len(ROOT_JOINTS) - 1 else f"humim_root_v{i}"
+        if child != base:
+            ET.SubElement(root, "link", name=child)
+        j = ET.SubElement(root, "joint", name=name, type="prismatic" if i < 3 else "revolute")
+        ET.SubElement(j, "parent", link=parent)
+        ET.SubElement(j, "child", link=child)
+        ET.SubElement(j, "origin", xyz=xyz if i == 0 else "0 0 0", rpy=rpy if child == base else "0 0 0")
+        ET.SubElement(j, "axis", xyz=" ".join(f"{a:g}" for a in axes[i]))
+        lo, hi = ROOT_LIMITS[name]
+        ET.SubElement(j, "limit", lower=f"{lo:.9g}", upper=f"{hi:.9g}", effort="1000", velocity="10")
+        parent = child
+    return ET.tostring(root, encoding="unicode")
 
 
 class Skeleton:
@@ -247,7 +402,10 @@ class Skeleton:
         limbs: Sequence[Limb] = (),
         rest: Mapping[str, float] | None = None,
         locked: Mapping[str, float] | None = None,
+        root: str = "fixed",
     ) -> None:
+        if root not in ROOT_MODES:
+            raise InvalidParameter(f"root must be one of {ROOT_MODES}, got {root!r}")
         self.model = model
         self.data = model.createData()
         self.urdf_path = urdf_path
@@ -301,9 +459,13 @@ class Skeleton:
             self.frame_id(fr)
         self.keypoints: dict[str, str] = dict(keypoints)
         self.limbs: list[Limb] = list(limbs)
-        #: q indices of the virtual joints of a free root (pelvis translation and rotation); empty for a
-        #: fixed root. Their ranges are wide (metres, radians): sample them near a given pose, not in their limits.
-        self.root_joints: np.ndarray = np.zeros(0, dtype=int)
+        #: "fixed" (the root link stays where the URDF puts it) or "free" (see :meth:`from_urdf`).
+        self.root: str = root
+        #: q indices of the virtual joints of a free root (:data:`ROOT_JOINTS`: translation [m], yaw, pitch,
+        #: roll [rad]); empty for a fixed root. Their ranges are wide: sample them near a pose, not in their limits.
+        self.root_joints: np.ndarray = np.array(
+            [self._joint_index[n] for n in ROOT_JOINTS if n in self._joint_index] if root == "free" else [],
+            dtype=int)
         self._rest = self._make_rest(rest or {})
 
     # ------------------------------------------------------------------ loading
@@ -316,6 +478,8 @@ class Skeleton:
         locked_joints: Iterable[str] | Mapping[str, float] = (),
         keypoints: Mapping[str, str] | None = None,
         rest: Mapping[str, float] | None = None,
+        root: str = "fixed",
+        package_dirs: Sequence[str | Path] = (),
     ) -> Skeleton:
         """Load a URDF.
 
@@ -327,6 +491,16 @@ class Skeleton:
                 mapping name -> value [rad or m]; they disappear from q.
             keypoints: reported name -> frame name (default: standard names that exist).
             rest: joint name -> value of the rest pose (default: neutral, moved 10 % inside limits).
+            root: ``"fixed"``: the root link stays where the URDF puts it (a seated patient);
+                ``"free"``: six virtual joints (:data:`ROOT_JOINTS`, limits :data:`ROOT_LIMITS`) move it,
+                translation along the world axes [m] and rotation about up, lateral and forward [rad]
+                (a standing or walking person). They lead ``joint_names``; box limits stay per joint.
+            package_dirs: folders searched for ``package://`` meshes (before ``ROS_PACKAGE_PATH`` and
+                ``AMENT_PREFIX_PATH``).
+
+        Links without readable geometry get an anthropometric capsule per link (:data:`PART_RADIUS`),
+        and a head / hand frame without a limb gets a head sphere / hand capsule; one HumimWarning
+        names what was substituted.
 
         Raises:
             URDFError: unreadable file or unsupported joints. InvalidFrame/InvalidJoint for unknown names.
@@ -341,6 +515,14 @@ class Skeleton:
                 full = pin.buildModelFromUrdf(str(path))
         except Exception as e:  # noqa: BLE001 - Pinocchio raises plain ValueError/RuntimeError
             raise URDFError(f"{path}: not a valid URDF ({e}){_urdf_hint(path)}") from e
+        if root not in ROOT_MODES:
+            raise InvalidParameter(f"root must be one of {ROOT_MODES}, got {root!r}")
+        if root == "free":
+            tops = [f for f in (keypoints or {}).values()] + [f for f in (end_effectors or {}).values()]
+            up = _model_up(full, [*[f for f in tops if body_part(f) in ("head", "neck")], "head", "neck"])
+            full = pin.buildModelFromXML(_with_free_root(_urdf_xml(path), up, path))
+            if any(n in ROOT_JOINTS for n in locked_joints):
+                raise URDFError(f"{path}: the free root joints {list(ROOT_JOINTS)} cannot be locked (root='fixed')")
         locked = dict(locked_joints) if isinstance(locked_joints, Mapping) else {n: None for n in locked_joints}
         q_ref = pin.neutral(full)
         lock_ids = []
@@ -368,9 +550,11 @@ class Skeleton:
         if end_effectors is None:
             names = {f.name for f in model.frames}
             end_effectors = {r: f for r, f in DEFAULT_END_EFFECTORS.items() if f in names}
-        limbs = cls._limbs_from_urdf(path, model)
+        dirs = [Path(d) for d in package_dirs]
+        special = {r: f for r, f in {**dict(keypoints or {}), **end_effectors}.items()}
+        limbs = cls._limbs_from_urdf(path, model, dirs, special)
         return cls(model, urdf_path=path, end_effectors=end_effectors, keypoints=keypoints, limbs=limbs,
-                   rest=rest, locked=locked_values)
+                   rest=rest, locked=locked_values, root=root)
 
     @classmethod
     def default(cls) -> Skeleton:
@@ -385,19 +569,16 @@ class Skeleton:
         return other
 
     @staticmethod
-    def _limbs_from_urdf(path: Path, model: pin.Model) -> list[Limb]:
+    def _limbs_from_urdf(path: Path, model: pin.Model, package_dirs: Sequence[Path] = (),
+                         roles: Mapping[str, str] | None = None) -> list[Limb]:
+        """Limbs from the URDF's collision (else visual) geometry, plus anthropometric substitutes
+        (:meth:`_substitute_limbs`) for the body segments and head / hand frames that have none."""
         frame_names = {f.name for f in model.frames}
         missing: list[str] = []
-        geoms = _parse_geometry(path, "collision", missing)
-        visual = _parse_geometry(path, "visual", missing)
+        geoms = _parse_geometry(path, "collision", missing, package_dirs)
+        visual = _parse_geometry(path, "visual", missing, package_dirs)
         for link, items in visual.items():  # links with visuals only (e.g. meshes) still get limbs
             geoms.setdefault(link, items)
-        lost = sorted({m for m in missing if m.split(" (")[0].strip("'") not in geoms})
-        if lost:
-            warnings.warn(f"{path}: no limb for link(s) whose meshes cannot be read: {', '.join(lost[:6])}"
-                          + (f" and {len(lost) - 6} more" if len(lost) > 6 else "")
-                          + " (the observation model does not see them; without any limb it falls back to capsules "
-                          "along the kinematic tree)", HumimWarning, stacklevel=3)
         limbs: list[Limb] = []
         for link, items in geoms.items():
             if link not in frame_names:
@@ -408,34 +589,118 @@ class Skeleton:
                     continue
                 name = link if len(items) == 1 else f"{link}_{i}"
                 limbs.append(Limb(name, link, shape, a, b, r, T, tuple(size)))
-        if limbs:
-            return limbs
-        return Skeleton._default_limbs(model)
+        subs = Skeleton._substitute_limbs(model, limbs, roles or {})
+        if subs:
+            lost = sorted({m for m in missing if m.split(" (")[0].strip("'") not in geoms})
+            why = (f" ({len(lost)} unreadable mesh(es), e.g. {lost[0]}; pass their package folder with "
+                   "--package-path or ROS_PACKAGE_PATH)") if lost else ""
+            names = [lb.name for lb in subs]
+            warnings.warn(f"{path}: anthropometric capsules substituted for {len(subs)} body part(s) without readable "
+                          f"geometry{why}: {', '.join(names[:8])}" + (f" and {len(names) - 8} more" if len(names) > 8
+                                                                       else ""), HumimWarning, stacklevel=3)
+        return limbs + subs
 
     @staticmethod
-    def _default_limbs(model: pin.Model) -> list[Limb]:
-        """Capsules along the kinematic tree when a URDF has no usable geometry."""
-        limbs = []
-        for j in range(1, model.njoints):
-            parent = model.parents[j]
-            seg = model.jointPlacements[j].translation
-            length = float(np.linalg.norm(seg))
-            if length < 1e-3:
+    def _substitute_limbs(model: pin.Model, limbs: Sequence[Limb], roles: Mapping[str, str]) -> list[Limb]:
+        """Capsules for the body segments no limb covers, and a head sphere / hand capsule where needed.
+
+        A joint whose links (body frames) all lack geometry gets, for each child joint more than 1 cm
+        away, a capsule from the joint to that child, of radius ``k * length`` clipped to the bounds of
+        its body part (:data:`PART_RADIUS`, from the link's name). A leaf hand or foot link gets a capsule
+        of :data:`LEAF_LENGTH` continuing its parent segment. A head frame (role ``head``, or a frame named
+        like a head) more than :data:`HEAD_RADIUS` from every limb gets a sphere of that radius, centred
+        on the frame when it lies 5 cm or more beyond its joint, else :data:`HEAD_RADIUS` above it; a
+        hand frame more than 3 cm from every limb gets a hand capsule.
+        """
+        data = model.createData()
+        pin.framesForwardKinematics(model, data, pin.neutral(model))
+        virtual = ("humim_world", "humim_root_v")
+        body = [f for f in model.frames if f.type == pin.FrameType.BODY and not f.name.startswith(virtual)]
+        with_geom = {lb.frame for lb in limbs}
+        covered = {f.parentJoint for f in body if f.name in with_geom}
+        children: dict[int, list[int]] = {}
+        for c in range(1, model.njoints):
+            children.setdefault(model.parents[c], []).append(c)
+        out: list[Limb] = []
+
+        def part_of(*names: str) -> str:
+            return next((p for p in (body_part(n) for n in names) if p != "other"), "other")
+
+        def add(name: str, frame: pin.Frame, a_j: np.ndarray, b_j: np.ndarray, part: str) -> None:
+            """A capsule from a_j to b_j (joint coordinates) attached to ``frame``."""
+            T_f_j = frame.placement.inverse()
+            a, b = T_f_j.act(np.asarray(a_j, float)), T_f_j.act(np.asarray(b_j, float))
+            length = float(np.linalg.norm(b - a))
+            k, lo, hi = PART_RADIUS[part]
+            r = float(np.clip(k * length, lo, hi))
+            out.append(Limb(name, frame.name, "capsule", np.array(a), np.array(b), r, np.eye(4), (r, length)))
+
+        by_joint: dict[int, list[pin.Frame]] = {}
+        for f in body:
+            by_joint.setdefault(f.parentJoint, []).append(f)
+        for j, frames in by_joint.items():
+            if j in covered or j == 0 and not children.get(0):
                 continue
-            frame = next((f.name for f in model.frames if f.parentJoint == parent
-                          and f.type == pin.FrameType.BODY), None)
-            if frame is None:
+            f = frames[0]
+            segs = [c for c in children.get(j, []) if np.linalg.norm(model.jointPlacements[c].translation) > 0.01]
+            for c in segs:
+                part = part_of(f.name, model.names[j], model.names[c])
+                add(f"{f.name}_to_{model.names[c]}", f, np.zeros(3), model.jointPlacements[c].translation, part)
+            ends = [g for g in frames[1:] if np.linalg.norm(g.placement.translation) > 0.01]  # fixed child links
+            for g in ends if not segs else []:
+                add(f"{f.name}_to_{g.name}", f, np.zeros(3), g.placement.translation, part_of(f.name, g.name))
+            if segs or ends or j == 0 or children.get(j):
                 continue
-            # the body frame's placement in its joint
-            fid = model.getFrameId(frame)
-            T_j_f = model.frames[fid].placement
-            T_f_j = T_j_f.inverse()
-            a = T_f_j.translation
-            b = T_f_j.act(seg)
-            r = float(np.clip(0.12 * length, 0.02, 0.07))
-            limbs.append(Limb(f"{frame}_to_{model.names[j]}", frame, "capsule", np.array(a), np.array(b), r,
-                              np.eye(4), (r, length)))
-        return limbs
+            part = part_of(*[fr.name for fr in frames], model.names[j])
+            if part in LEAF_LENGTH:  # a hand or foot at the end of a chain: continue its parent segment
+                d = model.jointPlacements[j].translation
+                d = d / np.linalg.norm(d) if np.linalg.norm(d) > 1e-6 else np.array([0.0, 0.0, -1.0])
+                add(f"{f.name}_substitute", f, np.zeros(3), LEAF_LENGTH[part] * d, part)
+
+        def nearest(p: np.ndarray, pool: Sequence[Limb]) -> float:
+            best = np.inf
+            for lb in pool:
+                M = data.oMf[model.getFrameId(lb.frame)]
+                a, b = M.act(lb.start), M.act(lb.end)
+                ab = b - a
+                t = float(np.clip(np.dot(p - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
+                best = min(best, float(np.linalg.norm(a + t * ab - p)) - lb.radius)
+            return best
+
+        names = {f.name for f in model.frames}
+        head = roles.get("head") or next((n for n in ("head", "skull") if n in names), None)
+        if head in names:
+            fr = model.frames[model.getFrameId(head)]
+            p = data.oMf[model.getFrameId(head)].translation
+            if nearest(p, [*limbs, *out]) > HEAD_RADIUS:
+                j = fr.parentJoint
+                off = fr.placement.translation
+                if np.linalg.norm(off) >= 0.05:
+                    c_f = np.zeros(3)
+                else:  # the frame is at the top of the neck: the head sits above it
+                    up_w = data.oMi[j].translation - data.oMi[model.parents[j]].translation
+                    up_w = up_w / np.linalg.norm(up_w) if np.linalg.norm(up_w) > 1e-6 else np.array([0.0, 0.0, 1.0])
+                    c_f = data.oMf[model.getFrameId(head)].rotation.T @ (HEAD_RADIUS * up_w)
+                out.append(Limb(f"{head}_substitute", head, "sphere", c_f.copy(), c_f.copy(), HEAD_RADIUS,
+                                np.eye(4), (HEAD_RADIUS,)))
+        for role in ("left_hand", "right_hand"):
+            hand = roles.get(role) or (role if role in names else None)
+            if hand not in names:
+                continue
+            fid = model.getFrameId(hand)
+            fr = model.frames[fid]
+            if nearest(data.oMf[fid].translation, [*limbs, *out]) <= 0.03:
+                continue
+            j = fr.parentJoint
+            jf = next((f for f in by_joint.get(j, []) if f.name != hand), fr)
+            off = fr.placement.translation
+            if np.linalg.norm(off) > 0.03:
+                add(f"{hand}_substitute", jf, np.zeros(3), off, "hand")
+            else:
+                d = model.jointPlacements[j].translation
+                d = d / np.linalg.norm(d) if np.linalg.norm(d) > 1e-6 else np.array([0.0, 0.0, -1.0])
+                add(f"{hand}_substitute", jf, off, off + LEAF_LENGTH["hand"] * d, "hand")
+        return out
 
     # ------------------------------------------------------------------ joints
     def _make_rest(self, rest: Mapping[str, float]) -> np.ndarray:

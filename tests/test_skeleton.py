@@ -200,9 +200,12 @@ def test_urdf_details_pinocchio_accepts_are_reported(tmp_path: Path) -> None:
         'length="0.3"/></geometry></collision><visual><origin xyz="0.15 0 0" rpy="0 1.5707963267948966 0"/>'
         '<geometry><cylinder radius="0.03" length="0.3"/></geometry></visual>',
         '<visual><geometry><mesh filename="package://gone/fore.stl"/></geometry></visual>'))
-    with pytest.warns(HumimWarning, match=r"mesh\.urdf: no limb for link\(s\).*'fore'.*gone/fore\.stl.*not found"):
+    with pytest.warns(HumimWarning, match=r"mesh\.urdf: anthropometric capsules substituted for 1 body part.*"
+                      r"'fore'.*gone/fore\.stl.*not found.*--package-path.*fore_to_tip"):
         sk = Skeleton.from_urdf(mesh)
-    assert [lb.frame for lb in sk.limbs] == ["upper"]
+    assert [lb.frame for lb in sk.limbs] == ["upper", "fore"]
+    sub = sk.limbs[1]  # the forearm's capsule runs from the elbow to the tip, 0.3 m
+    assert sub.length == pytest.approx(0.3) and sub.radius == pytest.approx(float(np.clip(0.12 * 0.3, 0.02, 0.07)))
 
 
 def test_urdf_that_is_not_plain_xml_or_lacks_limits_is_named(tmp_path: Path) -> None:
