@@ -467,6 +467,9 @@ class Skeleton:
             [self._joint_index[n] for n in ROOT_JOINTS if n in self._joint_index] if root == "free" else [],
             dtype=int)
         self._rest = self._make_rest(rest or {})
+        #: the :class:`~humim.body.BodyShape` this skeleton was scaled to (None: the URDF's own body)
+        self.body: object | None = None
+        self._unscaled: Skeleton | None = None  # the URDF's own skeleton, for a scaled one
 
     # ------------------------------------------------------------------ loading
     @classmethod
@@ -639,8 +642,8 @@ class Skeleton:
         for f in body:
             by_joint.setdefault(f.parentJoint, []).append(f)
         for j, frames in by_joint.items():
-            if j in covered or j == 0 and not children.get(0):
-                continue
+            if j in covered or j == 0 or model.names[j] in ROOT_JOINTS:
+                continue  # the base (a world link: its first joint's offset is where the body stands)
             f = frames[0]
             segs = [c for c in children.get(j, []) if np.linalg.norm(model.jointPlacements[c].translation) > 0.01]
             for c in segs:
@@ -649,7 +652,7 @@ class Skeleton:
             ends = [g for g in frames[1:] if np.linalg.norm(g.placement.translation) > 0.01]  # fixed child links
             for g in ends if not segs else []:
                 add(f"{f.name}_to_{g.name}", f, np.zeros(3), g.placement.translation, part_of(f.name, g.name))
-            if segs or ends or j == 0 or children.get(j):
+            if segs or ends or children.get(j):
                 continue
             part = part_of(*[fr.name for fr in frames], model.names[j])
             if part in LEAF_LENGTH:  # a hand or foot at the end of a chain: continue its parent segment
@@ -731,11 +734,17 @@ class Skeleton:
         return np.clip(q, self.lower, self.upper)
 
     def random(self, rng: np.random.Generator, n: int | None = None) -> np.ndarray:
-        """Uniform configuration(s) within limits (continuous joints in [-pi, pi]); (nq,) or (n, nq)."""
+        """Uniform configuration(s) within limits (continuous joints in [-pi, pi]); (nq,) or (n, nq).
+
+        A free root's joints (:attr:`root_joints`) stay at the rest pose: their limits bound where the
+        person may go, not where a random pose should put them."""
         lo = np.where(np.isfinite(self.lower), self.lower, -math.pi)
         hi = np.where(np.isfinite(self.upper), self.upper, math.pi)
         shape = (self.nq,) if n is None else (n, self.nq)
-        return rng.uniform(lo, hi, size=shape)
+        out = rng.uniform(lo, hi, size=shape)
+        if self.root_joints.size:
+            out[..., self.root_joints] = self._rest[self.root_joints]
+        return out
 
     def within_limits(self, q: np.ndarray, tol: float = 1e-9) -> bool:
         """True when every coordinate of q is within [lower - tol, upper + tol]."""
