@@ -860,6 +860,18 @@ class Skeleton:
         """World positions (k, 3) of ``self.keypoints`` in their dict order."""
         return self.frame_positions(q, list(self.keypoints.values()))
 
+    def root_frame(self) -> str:
+        """The frame that stands for the root: the ``pelvis`` keypoint, else the root link (the body frame
+        moved by a free root's last joint, or the first body frame of a fixed one)."""
+        if "pelvis" in self.keypoints:
+            return self.keypoints["pelvis"]
+        model = self.model
+        last = model.getJointId(self.joint_names[int(self.root_joints[-1])]) if self.root_joints.size else 0
+        for f in model.frames:
+            if f.parentJoint == last and f.type == pin.FrameType.BODY and not f.name.startswith("humim_"):
+                return f.name
+        raise InvalidFrame("pelvis", self.frame_names)
+
     def end_effector_frames(self) -> list[str]:
         """Frame names of the end-effectors in role order."""
         return list(self.end_effectors.values())

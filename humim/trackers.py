@@ -36,6 +36,8 @@ from .motion import SecondOrderMotion
 from .skeleton import Skeleton
 
 EE_ROLES = ("head", "left_hand", "right_hand")
+#: The end-effector tracker's extra role for a free root: the pelvis (the root link) is tracked beside them.
+ROOT_ROLE = "pelvis"
 
 
 class Observation(Protocol):
@@ -45,7 +47,7 @@ class Observation(Protocol):
     :meth:`humim.observation.ObservationModel.colour_blobs`) when the model has it.
     """
 
-    def prepare(self, image: np.ndarray) -> object: ...
+    def prepare(self, image: np.ndarray, keypoints: object | None = None) -> object: ...
 
     def log_likelihood(self, image: object, Q: np.ndarray) -> np.ndarray: ...
 
@@ -322,7 +324,10 @@ class TrackerSettings:
 
 @dataclass(frozen=True)
 class TrackStep:
-    """Result of one frame: estimated q (nq,) [rad], timings [s], filter diagnostics."""
+    """Result of one frame: estimated q (nq,) [rad], its spread over the particles ``sd`` (nq,) [rad
+    or m] (weighted standard deviation of the joint vectors, before resampling), timings [s], filter
+    diagnostics (effective sample size, whether it resampled, the best particle's log-likelihood), and
+    how many model keypoints the frame's 2-D detections gave (0 without a detector)."""
 
     t: int
     q: np.ndarray
@@ -330,6 +335,8 @@ class TrackStep:
     resampled: bool
     max_log_likelihood: float
     seconds: dict[str, float]
+    sd: np.ndarray | None = None
+    keypoints_detected: int = 0
 
 
 class _Tracker:
@@ -354,15 +361,19 @@ class _Tracker:
             rng=self.rng,
         )
 
-    def step(self, image: np.ndarray) -> TrackStep:
+    def step(self, image: np.ndarray, keypoints: object | None = None) -> TrackStep:
         """Track one frame (BGR uint8 image); returns the estimate.
 
+        ``keypoints``: the frame's 2-D detections matched to the model
+        (:meth:`humim.observation.KeypointEvidence.frame`), or None: they enter the likelihood and
+        propose where hands, elbows, head and pelvis are (end-effector tracker).
         The first frame is the one ``q0`` describes (and a frame after :meth:`reset`, the one its pose
         describes): its particles are weighed without a motion step.
         """
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
-        prepared = self.observation.prepare(image)
+        prepared = self.observation.prepare(image, keypoints) if keypoints is not None \
+            else self.observation.prepare(image)
         self._prepared = prepared
         t1 = time.perf_counter()
         timings["prepare"] = t1 - t0
@@ -392,15 +403,19 @@ class _Tracker:
             timings["likelihood"] += time.perf_counter() - t5
         t3 = time.perf_counter()
         ess = self.pf.ess
+        mean = self.pf.weighted_mean(Q)
+        w = self.pf.weights
+        sd = np.sqrt(np.maximum(w @ (Q - mean) ** 2, 0.0))
         if self.settings.estimate == "map":
             q_est = Q[int(np.argmax(self.pf.log_weights))].copy()
         else:
-            q_est = self.skeleton.clamp(self.pf.weighted_mean(Q))
+            q_est = self.skeleton.clamp(mean)
         resampled = self.pf.resample_if_needed()
         timings["filter"] = time.perf_counter() - t3
         timings["total"] = time.perf_counter() - t0
         self.t += 1
-        return TrackStep(self.t - 1, q_est, float(ess), bool(resampled), float(np.max(logl)), timings)
+        n_kp = int(getattr(getattr(prepared, "keypoints", None), "n_detected", 0) or 0)
+        return TrackStep(self.t - 1, q_est, float(ess), bool(resampled), float(np.max(logl)), timings, sd, n_kp)
 
     def reset(self, q: np.ndarray, q_prev: np.ndarray | None = None) -> None:
         """Re-initialise every particle at a known pose of the next frame given to :meth:`step`.
@@ -445,6 +460,8 @@ class FullPoseTracker(_Tracker):
                  settings: TrackerSettings = TrackerSettings(n_particles=1000)) -> None:
         super().__init__(skeleton, camera, observation, q0, settings)
         sigma = np.full(skeleton.nq, settings.joint_sigma)
+        if skeleton.root_joints.size:  # a free root: translations move like the end-effectors [m]
+            sigma[skeleton.root_joints[:3]] = settings.ee_sigma
         for name, f in settings.joint_sigma_scale.items():
             sigma[skeleton.joint_index(name)] *= f
         self.motion = SecondOrderMotion(sigma, lower=skeleton.lower, upper=skeleton.upper,
@@ -479,6 +496,10 @@ class EndEffectorTracker(_Tracker):
                  settings: TrackerSettings = TrackerSettings()) -> None:
         super().__init__(skeleton, camera, observation, q0, settings)
         self.frames = skeleton.require_end_effectors(EE_ROLES)
+        self.roles: list[str] = list(EE_ROLES)
+        if skeleton.root_joints.size:  # a free root: the pelvis is tracked beside head and hands
+            self.frames.append(skeleton.root_frame())
+            self.roles.append(ROOT_ROLE)
         if settings.partitioned:
             self.layers = max(settings.layers, len(self.frames))
         self._fids = skeleton.frame_ids(self.frames)
@@ -509,6 +530,19 @@ class EndEffectorTracker(_Tracker):
                         and hasattr(observation, "colour_blobs"))
         self._blob_cache: tuple[int, tuple[np.ndarray, np.ndarray] | None] = (-1, None)
         self.detection_jumps = 0
+        # 2-D detections: which model keypoints (KeypointEvidence.model_names) give each role and each elbow
+        evidence = getattr(observation, "keypoints", None)
+        names = list(getattr(evidence, "model_names", []))
+        kp = {name: i for i, name in enumerate(names)}
+        self._det_index = {k: kp[role] for k, role in enumerate(self.roles) if role in kp}
+        self._elbow_frame: dict[int, str] = {}
+        self._elbow_index: dict[int, int] = {}
+        for k in self._hand_k:
+            side = self.roles[k].split("_")[0]
+            if f"{side}_elbow" in kp and f"{side}_elbow" in skeleton.keypoints:
+                self._elbow_index[k] = kp[f"{side}_elbow"]
+                self._elbow_frame[k] = skeleton.keypoints[f"{side}_elbow"]
+        self.keypoint_jumps = 0
 
     def _initialize(self, q: np.ndarray, q_prev: np.ndarray) -> None:
         N = self.settings.n_particles
@@ -531,14 +565,15 @@ class EndEffectorTracker(_Tracker):
         """(3E,) camera-frame state -> (E, 3) world positions."""
         return (state.reshape(-1, 3) - self.camera.t) @ self.camera.R
 
-    def _solve(self, state: np.ndarray, q_prev: np.ndarray, lift: dict[int, np.ndarray] | None = None
-               ) -> tuple[np.ndarray, np.ndarray]:
+    def _solve(self, state: np.ndarray, q_prev: np.ndarray, lift: dict[int, np.ndarray] | None = None,
+               elbows: dict[int, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """IK of one particle: end-effectors to ``state`` (camera frame), warm start and posture ``q_prev``.
 
         ``lift`` (hand index -> world ray direction from the camera centre): those hands go onto
         their ray at whatever depth the IK reaches, their arm's joints starting from, and pulled
-        toward, the rest pose instead of ``q_prev`` (a re-lift of the arm from the image). Returns
-        the joint vector and the reached state.
+        toward, the rest pose instead of ``q_prev`` (a re-lift of the arm from the image); ``elbows``
+        (hand index -> world ray direction): that arm's elbow goes onto its detected ray as well.
+        Returns the joint vector and the reached state.
         """
         targets = self._to_world(state)
         q_ref = q_prev
@@ -549,6 +584,8 @@ class EndEffectorTracker(_Tracker):
         goals: list[object] = [
             LineGoal(f, self.camera.center, lift[k]) if lift and k in lift else PositionGoal(f, targets[k], self._W)
             for k, f in enumerate(self.frames)]
+        for k, d in (elbows or {}).items():
+            goals.append(LineGoal(self._elbow_frame[k], self.camera.center, d))
         goals.append(PostureGoal(q_ref, self.settings.posture_weight))
         if self._rest_goal is not None:
             goals.append(self._rest_goal)
@@ -621,7 +658,10 @@ class EndEffectorTracker(_Tracker):
         """
         N = len(proposal)
         jumps: dict[int, dict[int, np.ndarray]] = {}
-        hands = [k for k in moved if k in self._hand_k] if self._detect and self._prepared is not None else []
+        elbows: dict[int, dict[int, np.ndarray]] = {}
+        detected = self._keypoint_jumps(rng, proposal, moved, jumps, elbows)
+        hands = [k for k in moved if k in self._hand_k and k not in detected] \
+            if self._detect and self._prepared is not None else []
         if hands:
             uv, score = self._blobs()
             m = int(round(self.settings.detection_fraction * N))
@@ -637,7 +677,10 @@ class EndEffectorTracker(_Tracker):
         f_rest = self.settings.jump_from_rest
         for i in range(N):
             if i in jumps and f_rest > 0 and rng.random() < f_rest:
-                Qn[i], Sn[i] = self._solve(proposal[i], Qp[i], lift=jumps[i])
+                lift = {k: d for k, d in jumps[i].items() if k in self._arm_idx}
+                rays = {k: d for k, d in jumps[i].items() if k not in lift}
+                target = self._onto_rays(proposal[i], rays) if rays else proposal[i]
+                Qn[i], Sn[i] = self._solve(target, Qp[i], lift=lift, elbows=elbows.get(i))
             else:
                 target = self._onto_rays(proposal[i], jumps[i]) if i in jumps else proposal[i]
                 Qn[i], Sn[i] = self._solve(target, Qp[i])
@@ -648,6 +691,57 @@ class EndEffectorTracker(_Tracker):
                 for k in rays:
                     prev[i, 3 * k:3 * k + 3] = Sn[i, 3 * k:3 * k + 3]
         return Qn, Sn, prev
+
+    def _keypoint_jumps(self, rng: np.random.Generator, proposal: np.ndarray, moved: list[int],
+                        jumps: dict[int, dict[int, np.ndarray]], elbows: dict[int, dict[int, np.ndarray]]) -> set[int]:
+        """Data-driven moves from the frame's 2-D detections, for the end-effectors in ``moved``.
+
+        ``detection_fraction`` of the particles jump end-effector k onto the camera ray of its detected
+        keypoint (or, with a quarter of the weight, of the mirrored one: detectors swap left and right),
+        chosen per particle with probability ~ weight * exp(-d² / (2 s²)), d = distance to the
+        particle's own projection, s = a quarter of the image width; a hand jump also takes that side's
+        detected elbow ray, used when the jump re-lifts the arm. Fills ``jumps`` / ``elbows`` (particle
+        -> k -> world ray direction) and returns the end-effectors that had detections (the colour blobs
+        are the fallback for the others).
+        """
+        det = getattr(self._prepared, "keypoints", None)
+        m = int(round(self.settings.detection_fraction * len(proposal)))
+        if det is None or m <= 0 or not self._det_index:
+            return set()
+        cam = self.camera
+        done: set[int] = set()
+        s2 = 2.0 * (0.25 * cam.width) ** 2
+        for k in moved:
+            j = self._det_index.get(k)
+            if j is None:
+                continue
+            cands = [(det.uv[j], float(det.weight[j]), False), (det.uv_swapped[j], 0.25 * float(det.weight_swapped[j]),
+                                                              True)]
+            cands = [c for c in cands if c[1] > 0]
+            if not cands:
+                continue
+            done.add(k)
+            uv = np.array([c[0] for c in cands])
+            w = np.array([c[1] for c in cands])
+            _, dirs = cam.ray(uv)
+            e = self._elbow_index.get(k)
+            e_dirs: list[np.ndarray | None] = [None] * len(cands)
+            if e is not None:
+                for c, (_, _, swapped) in enumerate(cands):
+                    ew = det.weight_swapped[e] if swapped else det.weight[e]
+                    if ew > 0:
+                        e_dirs[c] = cam.ray((det.uv_swapped[e] if swapped else det.uv[e])[None])[1][0]
+            for i in rng.choice(len(proposal), size=min(m, len(proposal)), replace=False):
+                px = cam.project_camera(proposal[i, 3 * k:3 * k + 3][None])[0]
+                p = w * np.exp(-np.sum((uv - px) ** 2, axis=1) / s2)
+                if not p.sum() > 0:
+                    continue
+                c = int(rng.choice(len(p), p=p / p.sum()))
+                jumps.setdefault(int(i), {})[k] = dirs[c]
+                if e_dirs[c] is not None:
+                    elbows.setdefault(int(i), {})[k] = e_dirs[c]
+                self.keypoint_jumps += 1
+        return done
 
     def sample(self, rng: np.random.Generator, particles: Particles) -> Particles:
         """Eq. 7 in end-effector space, then IK per particle from its own joint vector."""

@@ -343,7 +343,7 @@ def test_terms_sum_and_prepare_reuse(scene: dict, skeleton: Skeleton) -> None:
     ll = m.log_likelihood(prepared, Q)
     np.testing.assert_allclose(ll, m.log_likelihood(scene["img1"], Q), rtol=0, atol=1e-12)
     t = m.terms(prepared, Q)
-    assert set(t) == {"colour", "texture", "background"}
+    assert set(t) == {"colour", "texture", "background", "keypoints"}
     np.testing.assert_allclose(t["colour"] + t["texture"] + t["background"], ll, atol=1e-9)
     # batch results equal one-at-a-time results
     np.testing.assert_allclose([m.log_likelihood(prepared, q)[0] for q in Q[:5]], ll[:5], atol=1e-12)

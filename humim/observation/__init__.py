@@ -15,6 +15,10 @@ from .emd import polar_marginal_emd as polar_marginal_emd
 from .features import COLOUR_GRID as COLOUR_GRID
 from .features import TEXTURE_GRID as TEXTURE_GRID
 from .features import PolarGrid as PolarGrid
+from .keypoints import DETECTION_MAP as DETECTION_MAP
+from .keypoints import FrameKeypoints as FrameKeypoints
+from .keypoints import KeypointEvidence as KeypointEvidence
+from .keypoints import KeypointParams as KeypointParams
 from .likelihood import LikelihoodParams as LikelihoodParams
 from .likelihood import ObservationModel as ObservationModel
 from .likelihood import PreparedFrame as PreparedFrame

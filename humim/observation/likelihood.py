@@ -87,6 +87,7 @@ from ..skeleton import Skeleton
 from .background import foreground_mask
 from .emd import SlicedEMD, emd_exact, polar_marginal_emd
 from .features import COLOUR_GRID, TEXTURE_GRID, PolarGrid, colour_codes, rotate_sectors, texture_codes
+from .keypoints import FrameKeypoints, KeypointEvidence
 from .projection import LimbProjector, pad_polygons
 
 TERMS = ("colour", "texture", "background")
@@ -201,12 +202,14 @@ class PreparedFrame:
             foreground flag + n_colour + n_texture (so one bincount gives all histograms).
         foreground: (h, w) bool foreground mask (all False without a background).
         n_foreground: number of foreground pixels.
+        keypoints: the frame's 2-D detections matched to the model (None: no detections).
     """
 
     image: np.ndarray = field(repr=False)
     codes: np.ndarray = field(repr=False)
     foreground: np.ndarray = field(repr=False)
     n_foreground: int
+    keypoints: FrameKeypoints | None = field(default=None, repr=False)
 
 
 @dataclass
@@ -219,6 +222,7 @@ class _Observed:
     n: np.ndarray  # (N, L) pixels in the limb region
     area: np.ndarray  # (N, L) expected pixels of the limb without occlusion
     outside: np.ndarray  # (N, L) outline fraction outside the image
+    keypoints: np.ndarray | None = None  # (N, M, 3) world positions of the detected model keypoints
 
 
 class ObservationModel:
@@ -231,6 +235,8 @@ class ObservationModel:
         reference_q: (nq,) joint vector of the reference frame.
         background: (H, W, 3) uint8 BGR empty-scene image, or None (then the background terms are 0).
         params: :class:`LikelihoodParams`.
+        keypoints: 2-D detections matched to the skeleton (:class:`~humim.observation.keypoints.KeypointEvidence`),
+            scored in frames prepared with their detections (:meth:`prepare`); None: no keypoint term.
 
     Attributes:
         timings: seconds spent per stage ("kinematics", "projection", "histograms", "distances")
@@ -239,8 +245,9 @@ class ObservationModel:
 
     def __init__(self, skeleton: Skeleton, camera: Camera, reference_image: np.ndarray,
                  reference_q: np.ndarray, *, background: np.ndarray | None = None,
-                 params: LikelihoodParams | None = None) -> None:
+                 params: LikelihoodParams | None = None, keypoints: KeypointEvidence | None = None) -> None:
         self.params = params = params if params is not None else LikelihoodParams()
+        self.keypoints = keypoints
         self.skeleton = skeleton.copy()
         if not self.skeleton.limbs:
             raise InvalidParameter(f"skeleton {skeleton!r} has no limbs to score")
@@ -270,6 +277,9 @@ class ObservationModel:
         fids = np.array([sk.frame_id(lb.frame) for lb in limbs], dtype=int)
         uniq, inv = np.unique(fids, return_inverse=True)
         self._fids = [int(u) for u in uniq]
+        self._n_limb_frames = len(self._fids)
+        if self.keypoints is not None:  # one batch of kinematics for the limbs and the detected keypoints
+            self._fids += list(self.keypoints.frame_ids)
         self._limb_frame = inv
         self._start = np.array([lb.start for lb in limbs], dtype=float).reshape(-1, 3)
         self._end = np.array([lb.end for lb in limbs], dtype=float).reshape(-1, 3)
@@ -281,11 +291,15 @@ class ObservationModel:
         self._box_R = np.array([limbs[i].T_frame_shape[:3, :3] for i in box]).reshape(-1, 3, 3)
         self._box_half = 0.5 * np.array([limbs[i].size for i in box], dtype=float).reshape(-1, 3)
 
-    def _outlines(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _outlines(self, Q: np.ndarray, keypoints: list[np.ndarray] | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Batch kinematics and limb outlines: uv (N, L, P, 2), depth, valid, axis angle (N, L),
-        seconds spent in kinematics."""
+        seconds spent in kinematics. The detected keypoints' world positions (N, M, 3) are appended to
+        ``keypoints`` when given."""
         t0 = time.perf_counter()
         R, t = self.skeleton.frame_placements_batch(Q, self._fids)
+        if keypoints is not None:
+            keypoints.append(t[:, self._n_limb_frames:])
         Rl, tl = R[:, self._limb_frame], t[:, self._limb_frame]
         A = np.einsum("nlij,lj->nli", Rl, self._start) + tl
         B = np.einsum("nlij,lj->nli", Rl, self._end) + tl
@@ -341,8 +355,10 @@ class ObservationModel:
             return np.ascontiguousarray(a)
         return cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA)
 
-    def prepare(self, image: np.ndarray | PreparedFrame) -> PreparedFrame:
-        """Preprocess a frame once: downscale, colour and texture codes, foreground mask."""
+    def prepare(self, image: np.ndarray | PreparedFrame, keypoints: FrameKeypoints | None = None) -> PreparedFrame:
+        """Preprocess a frame once: downscale, colour and texture codes, foreground mask; ``keypoints``:
+        the frame's detections (:meth:`KeypointEvidence.frame`), scored when the model has a
+        :class:`KeypointEvidence`."""
         if isinstance(image, PreparedFrame):
             wc = self.work_camera
             hp, wp = image.foreground.shape
@@ -361,7 +377,7 @@ class ObservationModel:
             fg = np.zeros(small.shape[:2], dtype=bool)
         codes = np.stack([cc.ravel(), tc.ravel() + self.n_colour,
                           fg.ravel().astype(np.int32) + self.n_colour + self.n_texture]).astype(np.int32)
-        return PreparedFrame(small, codes, fg, int(fg.sum()))
+        return PreparedFrame(small, codes, fg, int(fg.sum()), keypoints)
 
     # ------------------------------------------------------------------ scoring
     def _check_Q(self, Q: np.ndarray) -> np.ndarray:
@@ -391,11 +407,12 @@ class ObservationModel:
         axis = np.empty((N, L))
         chunk = int(self.params.chunk)
         codes = frame.codes.reshape(3, h, w)
+        kps: list[np.ndarray] | None = [] if self.keypoints is not None and frame.keypoints is not None else None
         for s in range(0, N, chunk):
             t0 = time.perf_counter()
             Qc = Q[s:s + chunk]
             n = len(Qc)
-            uv, depth, valid, axis_c, t_kin = self._outlines(Qc)
+            uv, depth, valid, axis_c, t_kin = self._outlines(Qc, kps)
             self.timings["kinematics"] = self.timings.get("kinematics", 0.0) + t_kin
             t0 += t_kin
             area[s:s + n] = np.where(valid, self.projector.expected_pixels(uv), 0.0)
@@ -427,7 +444,8 @@ class ObservationModel:
         texture = rotate_sectors(counts[..., Cc:Cc + Ct], self.params.texture_grid, 2.0 * axis)
         self._tick("histograms", t0)
         return _Observed(counts[..., :Cc], texture, counts[..., Cc + Ct + 1].astype(float),
-                         counts[..., :Cc].sum(axis=-1).astype(float), area, outside)
+                         counts[..., :Cc].sum(axis=-1).astype(float), area, outside,
+                         np.concatenate(kps) if kps else None)
 
     def _model_from(self, obs: _Observed) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n = obs.n[0]
@@ -466,8 +484,9 @@ class ObservationModel:
         """Per-limb distances in [0, 1] of configurations Q (N, nq) (or (nq,)).
 
         Returns dict: "colour", "texture", "background" (N, L) (after the occlusion / border mixing
-        of the module docstring), "missed" d_M (N,), "silhouette" d_S (N,), and the raw "visible"
-        v_l, "outside" o_l (N, L).
+        of the module docstring), "missed" d_M (N,), "silhouette" d_S (N,), the raw "visible"
+        v_l, "outside" o_l (N, L), and "keypoints" (N,): -log p_K of the frame's detections [nats]
+        (:mod:`.keypoints`; 0 without detections).
         """
         frame = self.prepare(image)
         Q = self._check_Q(Q)
@@ -505,13 +524,17 @@ class ObservationModel:
             out["background"] = np.zeros_like(dc)
             out["missed"] = np.zeros(len(Q))
             out["silhouette"] = np.zeros(len(Q))
+        if obs.keypoints is not None:
+            out["keypoints"] = self.keypoints.cost(frame.keypoints, obs.keypoints)  # type: ignore[union-attr]
+        else:
+            out["keypoints"] = np.zeros(len(Q))
         self._tick("distances", t0)
         return out
 
     def terms(self, image: np.ndarray | PreparedFrame, Q: np.ndarray) -> dict[str, np.ndarray]:
         """Each term's log-likelihood contribution (N,): "colour" = -k α_C Σ_l d_C², "texture",
-        "background" = -k (α_B Σ_l d_B² + α_M d_M² + α_S d_S) (k = ``params.scale``). Their sum is
-        :meth:`log_likelihood`."""
+        "background" = -k (α_B Σ_l d_B² + α_M d_M² + α_S d_S), "keypoints" = -k (-log p_K) (k =
+        ``params.scale``). Their sum is :meth:`log_likelihood`."""
         d = self.distances(image, Q)
         p = self.params
         k = p.scale
@@ -520,6 +543,7 @@ class ObservationModel:
             "texture": -k * p.alpha_texture * np.sum(d["texture"] ** 2, axis=1),
             "background": -k * (p.alpha_background * np.sum(d["background"] ** 2, axis=1)
                                 + p.alpha_missed * d["missed"] ** 2 + p.alpha_silhouette * d["silhouette"]),
+            "keypoints": -k * d["keypoints"],
         }
 
     def log_likelihood(self, image: np.ndarray | PreparedFrame, Q: np.ndarray) -> np.ndarray:
@@ -528,7 +552,7 @@ class ObservationModel:
         ``image`` is a BGR frame at the camera's size or a :class:`PreparedFrame` from :meth:`prepare`.
         """
         t = self.terms(image, Q)
-        return t["colour"] + t["texture"] + t["background"]
+        return t["colour"] + t["texture"] + t["background"] + t["keypoints"]
 
     def silhouette(self, q: np.ndarray) -> np.ndarray:
         """(h, w) bool mask, at the working resolution, of the pixels some limb covers at pose q (nq,)."""

@@ -1,0 +1,508 @@
+"""The person from 2-D detections: the first pose, the body's segment lengths, the camera's placement.
+
+Everything here fits the skeleton to detected keypoints (:mod:`humim.observation.keypoints`) by
+robust least squares in pixels: a detected model keypoint m with weight c_m at pixel u_m costs
+
+    c_m log(1 + |π(x_m(q)) - u_m|² / (2 σ²))          (as the tracker's keypoint term)
+
+minimised with scipy's bounded trust-region least squares (joint limits as bounds) under Gaussian
+priors: joints around a start pose, body factors (log) around 1.
+
+* :func:`fit_pose` — one frame's pose from a start pose. :func:`first_pose` adds the depth-ambiguous
+  arm configurations a single view leaves open: for each arm, the elbow on its detected ray at the
+  upper arm's length from the shoulder (two points: in front of and behind the shoulder), and the
+  hand at the forearm's length from the elbow (two again) give four candidate arms, each solved, and a
+  score (the silhouette likelihood, by the caller) picks one per arm.
+* :func:`fit_body` — segment lengths (:class:`~humim.body.BodyShape`) and the poses of several frames
+  at once, so that lengths are seen in several orientations. A monocular view cannot tell a big
+  person far away from a small one near: with a free root the overall scale stays at its prior (the
+  model's height, or the ``height`` given); with a fixed root in a calibrated scene it is fitted.
+* :func:`place_camera` — for a plain video: the world placed at the person (origin at the pelvis at
+  frame 0, axes of the pelvis: z up, x toward the person's front) and the camera's pose in it.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+from scipy.optimize import least_squares
+
+from .body import FACTOR_RANGE, BodyScaler, BodyShape, segment_lengths
+from .camera import Camera
+from .exceptions import HumimWarning, InvalidParameter
+from .observation.keypoints import FrameKeypoints, KeypointEvidence
+from .skeleton import Skeleton
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """Settings of the fits.
+
+    Attributes:
+        pose_sigma: prior on each joint around the start pose [rad] (root translations: ``root_sigma``).
+        root_sigma: prior on a free root's translation around the start [m].
+        torso_sigma: prior on the trunk and neck around the torso's own fit when the arms are fitted
+            (:func:`first_pose`) [rad].
+        flat_sigma: :func:`fit_body`: in the frame where a segment looks longest, the depth difference
+            of its ends is held within this fraction of its length (a segment seen at its longest is
+            likelier across the view than foreshortened; one view cannot tell otherwise).
+        posture_sigma: :func:`fit_body`: prior on the trunk, neck and shoulder girdle joints around the
+            rest pose [rad] (they would otherwise bend to make up for a wrong shoulder width or trunk).
+        fit_sigma_px: :func:`fit_body`: the detections' noise [px] (smaller than the tracker's σ, which
+            also covers the model's own misfit).
+        length_sigma: prior on each segment's log length factor (0.1: +-10 % is one sigma).
+        scale_sigma: prior on the log overall scale when it is fitted (fixed root in a calibrated scene).
+        frames: frames used by :func:`fit_body`.
+        max_nfev: function evaluations per least-squares solve.
+    """
+
+    pose_sigma: float = 0.6
+    root_sigma: float = 2.0
+    torso_sigma: float = 0.1
+    flat_sigma: float = 0.5
+    posture_sigma: float = 0.15
+    fit_sigma_px: float = 3.0
+    length_sigma: float = 0.1
+    scale_sigma: float = 0.15
+    frames: int = 8
+    max_nfev: int = 60
+
+    def __post_init__(self) -> None:
+        for name in ("pose_sigma", "root_sigma", "torso_sigma", "length_sigma", "scale_sigma"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise InvalidParameter(f"FitSettings.{name} must be finite and > 0, got {v!r}")
+        if not isinstance(self.frames, int) or self.frames < 1:
+            raise InvalidParameter(f"FitSettings.frames must be an int >= 1, got {self.frames!r}")
+
+
+def _robust(r: np.ndarray) -> np.ndarray:
+    """Rescale residual pairs (..., 2) so that their squared norm is 2 log(1 + |r|² / 2) (Cauchy)."""
+    e2 = np.sum(r * r, axis=-1, keepdims=True)
+    f = np.where(e2 > 1e-12, np.sqrt(2.0 * np.log1p(0.5 * e2) / np.maximum(e2, 1e-12)), 1.0)
+    return r * f
+
+
+def _pick(targets: FrameKeypoints, swapped: bool) -> tuple[np.ndarray, np.ndarray]:
+    return (targets.uv_swapped, targets.weight_swapped) if swapped else (targets.uv, targets.weight)
+
+
+class _Projector:
+    """Model keypoint pixels of a skeleton (and optionally a body) for many q, fast."""
+
+    def __init__(self, skeleton: Skeleton, camera: Camera, frame_ids: Sequence[int]) -> None:
+        self.skeleton = skeleton
+        self.camera = camera
+        self.ids = list(frame_ids)
+        self.model = skeleton.model
+        self.data = self.model.createData()
+
+    def points(self, q: np.ndarray) -> np.ndarray:
+        pin.framesForwardKinematics(self.model, self.data, self.skeleton.to_pinocchio(q))
+        om = self.data.oMf
+        return np.array([om[i].translation for i in self.ids]).reshape(-1, 3)
+
+    def uv(self, q: np.ndarray) -> np.ndarray:
+        return self.camera.project(self.points(q))
+
+
+def _swap_choice(proj: _Projector, q: np.ndarray, targets: FrameKeypoints, sigma: float) -> bool:
+    """Whether the detections read left/right exchanged fit the pose q better."""
+    uv = proj.uv(q)
+
+    def cost(u: np.ndarray, w: np.ndarray) -> float:
+        return float(np.sum(w * np.log1p(np.sum((uv - u) ** 2, axis=1) / (2 * sigma * sigma))))
+
+    return cost(*_pick(targets, True)) + 1e-9 < cost(*_pick(targets, False))
+
+
+def _prior_sigmas(skeleton: Skeleton, settings: FitSettings) -> np.ndarray:
+    s = np.full(skeleton.nq, settings.pose_sigma)
+    if skeleton.root_joints.size:
+        s[skeleton.root_joints[:3]] = settings.root_sigma
+    return s
+
+
+def _bounds(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray]:
+    lo = np.where(np.isfinite(skeleton.lower), skeleton.lower, -np.inf)
+    hi = np.where(np.isfinite(skeleton.upper), skeleton.upper, np.inf)
+    return lo, hi
+
+
+def _inside(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """q strictly inside the bounds (least_squares requires it)."""
+    span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
+    return np.clip(q, lo + 1e-9 * span, hi - 1e-9 * span)
+
+
+@dataclass(frozen=True)
+class PoseFit:
+    """A pose fitted to one frame's detections: q (nq,), the median reprojection error of the
+    detected keypoints [px], how many were used, and whether they were read left/right exchanged."""
+
+    q: np.ndarray
+    error_px: float
+    n_keypoints: int
+    swapped: bool
+
+
+#: The model keypoints of the torso (fitted first, without the arms: see :func:`first_pose`).
+TORSO = ("head", "left_shoulder", "right_shoulder", "pelvis", "left_hip", "right_hip")
+
+
+def fit_pose(skeleton: Skeleton, camera: Camera, evidence: KeypointEvidence, targets: FrameKeypoints,
+             q_start: np.ndarray, settings: FitSettings | None = None, *, q_prior: np.ndarray | None = None,
+             swapped: bool | None = None, only: Sequence[str] | None = None,
+             sigma: np.ndarray | None = None) -> PoseFit:
+    """The pose nearest ``q_prior`` (default ``q_start``) that explains ``targets`` (one frame), from
+    ``q_start``. ``swapped``: read the detections left/right exchanged (None: whichever fits better);
+    ``only``: use these model keypoints only (e.g. :data:`TORSO`); ``sigma``: the prior per joint
+    (nq,) [rad or m] instead of the settings'."""
+    settings = settings or FitSettings()
+    proj = _Projector(skeleton, camera, evidence.frame_ids)
+    q_start = skeleton.clamp(skeleton.check_q(q_start, "start pose"))
+    q_prior = q_start if q_prior is None else skeleton.check_q(q_prior, "prior pose")
+    if swapped is None:
+        swapped = _swap_choice(proj, q_start, targets, targets.sigma)
+    u, w = _pick(targets, swapped)
+    used = w > 0
+    if only is not None:
+        used &= np.isin(evidence.model_names, list(only))
+    if not used.any():
+        raise InvalidParameter("no detected keypoint matches the skeleton in this frame")
+    sw = np.sqrt(w[used])[:, None] / targets.sigma
+    inv = 1.0 / (_prior_sigmas(skeleton, settings) if sigma is None else np.asarray(sigma, dtype=float))
+
+    def fun(q: np.ndarray) -> np.ndarray:
+        r = (proj.uv(q)[used] - u[used]) * sw
+        return np.concatenate([_robust(r).ravel(), (q - q_prior) * inv])
+
+    lo, hi = _bounds(skeleton)
+    res = least_squares(fun, _inside(q_start, lo, hi), bounds=(lo, hi), method="trf", x_scale="jac",
+                        max_nfev=settings.max_nfev * skeleton.nq)
+    q = skeleton.clamp(res.x)
+    err = np.linalg.norm(proj.uv(q)[used] - u[used], axis=1)
+    return PoseFit(q, float(np.median(err)), int(used.sum()), bool(swapped))
+
+
+# ---------------------------------------------------------------------------------------------- first pose
+def _ray_sphere(c: np.ndarray, d: np.ndarray, centre: np.ndarray, radius: float) -> list[np.ndarray]:
+    """Points c + s d (s > 0) at ``radius`` from ``centre``: 0-2 points; the nearest point of the ray
+    when it misses the sphere (the arm then points along the ray)."""
+    oc = c - centre
+    b = float(d @ oc)
+    disc = b * b - float(oc @ oc) + radius * radius
+    if disc <= 0:
+        return [c + max(-b, 0.05) * d]
+    r = math.sqrt(disc)
+    return [c + s * d for s in (-b - r, -b + r) if s > 0.05]
+
+
+@dataclass(frozen=True)
+class FirstPose:
+    """The first pose found from detections: q (nq,), its fit, and per arm the candidates considered
+    (side -> list of (q, score)) and the index chosen."""
+
+    q: np.ndarray
+    fit: PoseFit
+    candidates: dict[str, list[tuple[np.ndarray, float]]] = field(default_factory=dict)
+    chosen: dict[str, int] = field(default_factory=dict)
+
+
+def first_pose(skeleton: Skeleton, camera: Camera, evidence: KeypointEvidence, targets: FrameKeypoints,
+               q_start: np.ndarray, *, score: Callable[[np.ndarray], np.ndarray] | None = None,
+               settings: FitSettings | None = None) -> FirstPose:
+    """The pose at a frame found from its detections alone, from a rough ``q_start`` (the rest pose).
+
+    First the torso alone (:data:`TORSO`: head, shoulders, hips), then per arm the four depth
+    configurations of the module docstring (elbow, then wrist — else hand — on their rays), each
+    solved with that arm's joints pulled onto the 3-D points; ``score(Q (n, nq)) -> (n,)`` (higher is
+    better, e.g. a silhouette log-likelihood) picks per arm; without ``score`` the candidate nearest
+    ``q_start`` in joint space wins (the natural arm). Last, every keypoint at once, the trunk and neck
+    held within ``settings.torso_sigma`` of the torso's fit (arm keypoints far from the start pose
+    would otherwise lean the trunk toward the camera, which one view cannot tell from upright). Arms
+    without a detected shoulder, elbow and wrist (or hand) are left to that last fit.
+    """
+    settings = settings or FitSettings()
+    torso = [n for n in TORSO if n in evidence.model_names]
+    sigma = _prior_sigmas(skeleton, settings)
+    if len(torso) >= 3:
+        # the torso first, then the arms from their detected rays, then everything with the torso held near
+        # its own fit: arm keypoints far from the start pose otherwise lean the trunk toward the camera
+        # (which one view cannot tell from upright) on the way
+        fit = fit_pose(skeleton, camera, evidence, targets, q_start, settings, only=torso)
+        sigma[_head_chain(skeleton)] = settings.torso_sigma
+    else:
+        fit = fit_pose(skeleton, camera, evidence, targets, q_start, settings)
+    q = fit.q
+    names = evidence.model_names
+    u, w = _pick(targets, fit.swapped)
+    C = camera.center
+    cands: dict[str, list[tuple[np.ndarray, float]]] = {}
+    chosen: dict[str, int] = {}
+    kp = skeleton.keypoints
+    for side in ("left", "right"):
+        sh, el = f"{side}_shoulder", f"{side}_elbow"
+        # the wrist (the forearm is rigid; the hand bends at it) when detected, else the hand
+        hand = next((h for h in (f"{side}_wrist", f"{side}_hand") if h in names and w[names.index(h)] > 0), None)
+        if hand is None or any(n not in names or w[names.index(n)] <= 0 for n in (sh, el)):
+            continue
+        S, E0, H0 = skeleton.frame_positions(q, [kp[sh], kp[el], kp[hand]])
+        L1, L2 = float(np.linalg.norm(E0 - S)), float(np.linalg.norm(H0 - E0))
+        _, dirs = camera.ray(np.stack([u[names.index(el)], u[names.index(hand)]]))
+        arm_q: list[np.ndarray] = []
+        for E in _ray_sphere(C, dirs[0], S, L1):
+            for H in _ray_sphere(C, dirs[1], E, L2):
+                arm_q.append(_pull_arm(skeleton, q, [(kp[el], E), (kp[hand], H)], settings))
+        if not arm_q:
+            continue
+        Q = np.stack(arm_q)
+        if score is not None:
+            s = np.asarray(score(Q), dtype=float)
+        else:
+            s = -np.sum((Q - q_start) ** 2, axis=1)
+        best = int(np.argmax(s))
+        cands[side] = [(Q[i], float(s[i])) for i in range(len(Q))]
+        chosen[side] = best
+        arm = _arm_joints(skeleton, kp[hand])
+        q = q.copy()
+        q[arm] = Q[best][arm]
+    final = fit_pose(skeleton, camera, evidence, targets, q, settings, q_prior=q, swapped=fit.swapped, sigma=sigma)
+    return FirstPose(final.q, final, cands, chosen)
+
+
+def _with_root(q_prior: np.ndarray, q_fit: np.ndarray, skeleton: Skeleton) -> np.ndarray:
+    """``q_prior`` with the root joints of ``q_fit`` (the prior then says nothing about where the person is)."""
+    out = np.array(q_prior, dtype=float)
+    out[skeleton.root_joints] = q_fit[skeleton.root_joints]
+    return out
+
+
+def _head_chain(skeleton: Skeleton) -> np.ndarray:
+    """q indices of the joints from the root to the head frame (trunk and neck; a free root's too)."""
+    head = skeleton.end_effectors.get("head") or skeleton.keypoints.get("head")
+    if head is None:
+        return np.zeros(0, dtype=int)
+    model = skeleton.model
+    j = model.frames[skeleton.frame_id(head)].parentJoint
+    return np.array([skeleton.joint_index(model.names[i]) for i in model.supports[j] if i > 0], dtype=int)
+
+
+def _arm_joints(skeleton: Skeleton, hand_frame: str) -> np.ndarray:
+    """q indices of the joints that move ``hand_frame`` but not the head (the arm)."""
+    model = skeleton.model
+    head = skeleton.end_effectors.get("head") or skeleton.keypoints.get("head")
+    hj = model.frames[skeleton.frame_id(hand_frame)].parentJoint
+    head_support = set(model.supports[model.frames[skeleton.frame_id(head)].parentJoint]) if head else {0}
+    return np.array([skeleton.joint_index(model.names[j]) for j in model.supports[hj]
+                     if j > 0 and j not in head_support], dtype=int)
+
+
+def _pull_arm(skeleton: Skeleton, q: np.ndarray, points: list[tuple[str, np.ndarray]], settings: FitSettings
+              ) -> np.ndarray:
+    """q with the arm moved so that its frames reach the 3-D points (least squares over the arm's joints)."""
+    arm = _arm_joints(skeleton, points[-1][0])
+    ids = skeleton.frame_ids([f for f, _ in points])
+    P = np.array([p for _, p in points])
+    model, data = skeleton.model, skeleton.model.createData()
+    lo, hi = _bounds(skeleton)
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        qq = q.copy()
+        qq[arm] = x
+        pin.framesForwardKinematics(model, data, skeleton.to_pinocchio(qq))
+        r = np.array([data.oMf[i].translation for i in ids]) - P
+        return np.concatenate([r.ravel() / 0.01, (x - q[arm]) / settings.pose_sigma])
+
+    res = least_squares(fun, _inside(q[arm], lo[arm], hi[arm]), bounds=(lo[arm], hi[arm]), method="trf",
+                        max_nfev=settings.max_nfev * len(arm))
+    out = q.copy()
+    out[arm] = res.x
+    return skeleton.clamp(out)
+
+
+# ---------------------------------------------------------------------------------------------- body
+@dataclass(frozen=True)
+class BodyFit:
+    """The body fitted to several frames: ``body``, the frames used and their poses (K, nq), the
+    median reprojection error [px] before and after, the segment lengths [m], and whether the overall
+    scale was fitted (a fixed root in a calibrated scene) or held at its prior."""
+
+    body: BodyShape
+    frames: list[int]
+    q: np.ndarray
+    error_before_px: float
+    error_px: float
+    lengths_m: dict[str, float]
+    scale_fitted: bool
+
+    def to_dict(self, skeleton: Skeleton | None = None) -> dict[str, object]:
+        """JSON-friendly summary (summary.json "body")."""
+        out: dict[str, object] = self.body.to_json()
+        out.update({"fitted": True, "frames": self.frames, "reprojection_px_before": self.error_before_px,
+                    "reprojection_px": self.error_px, "segment_lengths_m": self.lengths_m,
+                    "scale_fitted": self.scale_fitted})
+        return out
+
+
+def fit_body(skeleton: Skeleton, camera: Camera, evidence: KeypointEvidence, frames: Sequence[int],
+             targets: Sequence[FrameKeypoints], q_start: np.ndarray, *, scale: float = 1.0,
+             fit_scale: bool | None = None, settings: FitSettings | None = None) -> BodyFit:
+    """Segment lengths and the poses of ``frames`` (their ``targets``), from pose ``q_start`` (frame
+    ``frames[0]``'s). ``scale``: the overall scale's prior (e.g. a given height / the model's);
+    ``fit_scale``: fit it too (default: only for a fixed root, where the calibrated scene fixes the
+    person's distance)."""
+    settings = settings or FitSettings()
+    if len(frames) != len(targets) or not frames:
+        raise InvalidParameter("fit_body needs one FrameKeypoints per frame, and at least one frame")
+    scaler = BodyScaler(skeleton)
+    base = scaler.base
+    segs = [s for s in scaler.segments if s in scaler.pairs]
+    fit_scale = (base.root_joints.size == 0) if fit_scale is None else fit_scale
+    nb = len(segs) + 1
+    K = len(frames)
+    nq = base.nq
+    # poses frame by frame with the model body (each from the previous), and the left/right reading
+    Q0 = np.empty((K, nq))
+    swaps = []
+    q = base.clamp(base.check_q(q_start, "start pose"))
+    for k, t in enumerate(targets):
+        if t.n_detected == 0:
+            Q0[k] = q
+            swaps.append(False)
+            continue
+        f = fit_pose(base, camera, evidence, t, q, settings, q_prior=q if k else None)
+        q = f.q
+        Q0[k] = q
+        swaps.append(f.swapped)
+    uvs, ws, sig = [], [], []
+    for t, sw in zip(targets, swaps, strict=True):
+        u, w = _pick(t, sw)
+        uvs.append(u)
+        ws.append(w)
+        sig.append(t.sigma)
+    # postural joints (trunk, neck, shoulder girdle) are held near the rest pose, not near Q0: fitted with
+    # the model's lengths, Q0 has them bent to make up for lengths the model has wrong
+    sig_q = _prior_sigmas(base, settings)
+    centre = Q0.copy()
+    postural = np.union1d(_head_chain(base), [i for i, n in enumerate(base.joint_names) if "clav" in n.lower()])
+    postural = np.setdiff1d(postural, base.root_joints).astype(int)
+    sig_q[postural] = settings.posture_sigma
+    centre[:, postural] = base.rest()[postural]
+    inv_q = 1.0 / sig_q
+    log_s0 = math.log(scale)
+    sig = [min(s_, settings.fit_sigma_px) for s_ in sig]
+    U = np.array(uvs)
+    Wt = np.sqrt(np.array(ws))[..., None] / np.array(sig)[:, None, None]
+    # per segment pair, the frame where its detected ends are farthest apart (relative to the torso)
+    index = {f: i for i, f in enumerate(evidence.frame_ids)}
+    flat: list[tuple[int, int, int, float]] = []  # (frame k, index of a, index of b, model length)
+    for seg in segs:
+        for fa, fb in scaler.pairs[seg]:
+            ia, ib = index.get(fa), index.get(fb)
+            if ia is None or ib is None:
+                continue
+            ok = (U.shape[0] > 0) & (np.array(ws)[:, ia] > 0) & (np.array(ws)[:, ib] > 0)
+            if not ok.any():
+                continue
+            rel = np.where(ok, np.linalg.norm(U[:, ib] - U[:, ia], axis=1) / np.array([t.sigma for t in targets]),
+                           -1.0)
+            k = int(np.argmax(rel))
+            L = float(np.linalg.norm(np.subtract(*base.frame_positions(base.clamp(np.zeros(nq)), [fb, fa]))))
+            flat.append((k, ia, ib, max(L, 1e-3)))
+    sig_b = np.array([settings.scale_sigma if fit_scale else 1e-3] + [settings.length_sigma] * len(segs))
+    prior_b = np.array([log_s0] + [0.0] * len(segs))
+    model, data = scaler.model, scaler.data
+    ids = evidence.frame_ids
+
+    def body_of(b: np.ndarray) -> BodyShape:
+        lo, hi = FACTOR_RANGE
+        return BodyShape(float(np.clip(math.exp(b[0]), lo, hi)),
+                         {s: float(np.clip(math.exp(v), lo, hi)) for s, v in zip(segs, b[1:], strict=True)})
+
+    def project_all(b: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        scaler.apply(body_of(b))
+        out = np.empty((K, len(ids), 2))
+        depth = np.empty((K, len(ids)))
+        for k in range(K):
+            pin.framesForwardKinematics(model, data, base.to_pinocchio(Q[k]))
+            P = np.array([data.oMf[i].translation for i in ids]).reshape(-1, 3)
+            out[k] = camera.project(P)
+            depth[k] = camera.depth(P)
+        return out, depth
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        b, Q = x[:nb], x[nb:].reshape(K, nq)
+        uv, z = project_all(b, Q)
+        r = (uv - U) * Wt
+        r_flat = [(z[k, ib] - z[k, ia]) / (settings.flat_sigma * L) for k, ia, ib, L in flat]
+        return np.concatenate([_robust(r).ravel(), (b - prior_b) / sig_b, ((Q - centre) * inv_q).ravel(), r_flat])
+
+    M = len(ids)
+    n_res = K * M * 2 + nb + K * nq + len(flat)
+    sparsity = np.zeros((n_res, nb + K * nq), dtype=bool)
+    for r, (k, _, _, _) in enumerate(flat):
+        sparsity[K * M * 2 + nb + K * nq + r, :nb] = True
+        sparsity[K * M * 2 + nb + K * nq + r, nb + k * nq: nb + (k + 1) * nq] = True
+    for k in range(K):
+        rows = slice(k * M * 2, (k + 1) * M * 2)
+        sparsity[rows, :nb] = True
+        sparsity[rows, nb + k * nq: nb + (k + 1) * nq] = True
+    sparsity[K * M * 2 + np.arange(nb), np.arange(nb)] = True
+    sparsity[K * M * 2 + nb + np.arange(K * nq), nb + np.arange(K * nq)] = True
+    lo_q, hi_q = _bounds(base)
+    lo = np.concatenate([np.full(nb, math.log(FACTOR_RANGE[0])), np.tile(lo_q, K)])
+    hi = np.concatenate([np.full(nb, math.log(FACTOR_RANGE[1])), np.tile(hi_q, K)])
+    x0 = _inside(np.concatenate([prior_b, Q0.ravel()]), lo, hi)
+    used = np.array(ws) > 0
+    before = np.linalg.norm(project_all(prior_b, Q0)[0] - U, axis=-1)[used]
+    res = least_squares(fun, x0, jac_sparsity=sparsity, bounds=(lo, hi), method="trf", x_scale="jac",
+                        max_nfev=settings.max_nfev)
+    b, Q = res.x[:nb], res.x[nb:].reshape(K, nq)
+    after = np.linalg.norm(project_all(b, Q)[0] - U, axis=-1)[used]
+    body = body_of(b)
+    if not res.success and res.status == 0:
+        warnings.warn(f"body fit stopped after {res.nfev} evaluations (median error {np.median(after):.1f} px)",
+                      HumimWarning, stacklevel=2)
+    fitted = scaler.skeleton(body)
+    return BodyFit(body, list(frames), np.array([base.clamp(x) for x in Q]),
+                   float(np.median(before)) if before.size else float("nan"),
+                   float(np.median(after)) if after.size else float("nan"), segment_lengths(fitted), fit_scale)
+
+
+# ---------------------------------------------------------------------------------------------- camera
+def provisional_camera(width: int, height: int, hfov_deg: float, distance: float = 3.0,
+                       height_m: float = 0.0) -> Camera:
+    """A camera of horizontal field of view ``hfov_deg`` [deg] at ``distance`` [m] in front (+x) of the
+    world origin, ``height_m`` above it, level, looking back along -x: where a plain video's person is
+    first placed (the free root then moves them to where the detections say)."""
+    if not 1.0 <= hfov_deg <= 170.0:
+        raise InvalidParameter(f"hfov must be in [1, 170] degrees, got {hfov_deg!r}")
+    f = 0.5 * width / math.tan(math.radians(hfov_deg) / 2)
+    K = np.array([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]])
+    R = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])  # x_cam = +y, y_cam = -z, z_cam = -x
+    c = np.array([distance, 0.0, height_m])
+    return Camera(K, R, -R @ c, width, height)
+
+
+def place_camera(skeleton: Skeleton, camera: Camera, q: np.ndarray) -> tuple[Camera, np.ndarray]:
+    """Re-express ``camera`` and pose ``q`` (nq,) of a free-root skeleton in the world of the person:
+    the root link's frame at ``q`` becomes the world (origin at the pelvis, the pelvis' own axes), so
+    the root joints become 0. Returns (camera in that world, q with zero root)."""
+    if skeleton.root_joints.size == 0:
+        raise InvalidParameter("place_camera needs a skeleton with a free root")
+    q = skeleton.check_q(q, "pose")
+    q_zero = q.copy()
+    q_zero[skeleton.root_joints] = 0.0
+    frame = skeleton.root_frame()
+    T_w_root = skeleton.frame_placement(q, frame)  # the person in the provisional world
+    T_w0_root = skeleton.frame_placement(q_zero, frame)  # where the URDF puts the root link at q = 0
+    T = T_w_root @ np.linalg.inv(T_w0_root)  # new world -> provisional world
+    R_new = camera.R @ T[:3, :3]
+    t_new = camera.R @ T[:3, 3] + camera.t
+    return Camera(camera.K, R_new, t_new, camera.width, camera.height, camera.dist), q_zero
