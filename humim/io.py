@@ -26,6 +26,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from .calib import calibration_scene, is_calibration, select_camera, split_camera_arg
 from .camera import CAMERA_FIELDS, Camera
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidFrame, InvalidParameter
 from .skeleton import DEFAULT_END_EFFECTORS, DEFAULT_REST, DEFAULT_URDF, Skeleton
@@ -443,6 +444,19 @@ def read_json(path: Path) -> dict[str, Any]:
     return data
 
 
+def read_scene(path: Path, camera: str | None = None, video: Path | None = None) -> dict[str, Any]:
+    """scene.json, or a calibration file (OpenCV, Pose2Sim/anipose TOML, Qualisys: :mod:`humim.calib`) turned
+    into one for ``video`` (its frame size fits the camera, its name picks one of several); ``camera`` names the
+    camera to use of a calibration or of a scene.json with ``"cameras"``."""
+    if is_calibration(path):
+        size = None
+        if video is not None:
+            with open_video(video) as reader:
+                size = reader.size
+        return calibration_scene(path, camera, video=video, size=size)
+    return select_camera(read_json(path), camera, path, video)
+
+
 def _str_map(value: Any, path: Path, name: str) -> dict[str, str]:
     if not isinstance(value, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in value.items()):
         raise ClipError(f"{path}: {name!r} must be an object name -> frame name, got {value!r}")
@@ -605,7 +619,8 @@ def load_clip(
     Args:
         folder: the clip folder (video, scene.json, optional background.png, init.json, truth.npz),
             or a video file / folder of frames when ``scene`` is given.
-        scene: scene.json to use instead of the folder's (required for a plain video).
+        scene: scene.json to use instead of the folder's (required for a plain video), or a calibration
+            file (:func:`read_scene`), with ``:NAME`` for one camera of several (``calib.toml:cam01``).
         init: init.json to use instead of the folder's.
         validate: also load the URDF and check end-effectors, keypoints and init.json joint names.
 
@@ -626,13 +641,14 @@ def load_clip(
         and not any((folder / n).exists() for n in VIDEO_NAMES)
     ):
         plain_video = folder  # a folder of frames with an external scene.json
-    scene_path = Path(scene) if scene is not None else folder / "scene.json"
+    scene_path, scene_camera = split_camera_arg(scene) if scene is not None else (folder / "scene.json", None)
     if not scene_path.is_file():
         raise ClipError(f"{folder}: missing scene.json" if scene is None else f"scene file not found: {scene_path}")
     init_path = Path(init) if init is not None else folder / "init.json"
     if init is not None and not init_path.is_file():
         raise ClipError(f"init file not found: {init_path}")
-    scene = read_json(scene_path)
+    video = plain_video if plain_video is not None else find_video(folder)
+    scene = read_scene(scene_path, scene_camera, video)
     warn_unknown_fields(scene, SCENE_FIELDS, str(scene_path))
     if "camera" not in scene:
         raise ClipError(f"{scene_path}: missing field 'camera'")
@@ -642,7 +658,6 @@ def load_clip(
         camera = Camera.from_json(scene["camera"])
     except (ClipError, InvalidParameter) as e:
         raise ClipError(f"{scene_path}: 'camera': {e}") from e
-    video = plain_video if plain_video is not None else find_video(folder)
     reader = open_video(video)
     try:
         if reader.size != (camera.width, camera.height):

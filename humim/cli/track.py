@@ -59,7 +59,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("track", help="track a clip (folder, or a video with --camera and --init)")
     p.add_argument("clip", help="clip folder (DESIGN.md contract) or a video file")
     p.add_argument("--out", required=True, help="result folder (poses.csv, summary.json, overlay.mp4)")
-    p.add_argument("--camera", default=None, help="scene.json for a plain video file")
+    p.add_argument("--camera", default=None, metavar="FILE[:NAME]",
+                   help="for a plain video file: scene.json, or a calibration (OpenCV .yml/.xml, Pose2Sim/anipose "
+                        ".toml, Qualisys .qca.txt; docs/calibration.md); :NAME picks one of several cameras "
+                        "(default: the one named like the video)")
     p.add_argument("--init", default=None, help="init.json for a plain video file")
     p.add_argument("--keyframes", default=None, metavar="JSON",
                    help='known poses, {"frames": {"<frame>": {"joints": {...}}}} (entries as init.json): '
