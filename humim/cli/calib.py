@@ -40,9 +40,12 @@ def _import(args: argparse.Namespace) -> int:
     if not out.parent.is_dir():
         raise InvalidParameter(f"--out {out}: folder {out.parent} does not exist")
     out.write_text(_dumps(scene))
+    cams = [scene["camera"]] if "camera" in scene else list(scene["cameras"].values())
     names = [calib.get(args.camera).name] if "camera" in scene else list(scene["cameras"])
     what = f"camera {names[0]}" if "camera" in scene else f"{len(names)} cameras ({', '.join(names)})"
-    print(f"{out}: {what} from {calib.path} ({calib.kind}); fps comes from the video")
+    sizes = ", ".join(sorted({f"{c['width']}x{c['height']}" for c in cams}))
+    fitted = "fitted to --width/--height" if size else "as calibrated (--width/--height fit them to another video size)"
+    print(f"{out}: {what} from {calib.path} ({calib.kind}); image size {sizes} px {fitted}; fps comes from the video")
     return 0
 
 
