@@ -1,6 +1,6 @@
 # Two commands do all the set-up on a fresh machine with only Python:
 #   make demo   -- create .venv, install humim, run the main job (humim demo)
-#   make test   -- create .venv, install humim with test extras, run the test suite
+#   make test   -- create .venv, install humim with the test and detect extras, run the test suite
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -17,7 +17,7 @@ $(VENV)/.installed: pyproject.toml | $(VENV)/bin/python
 	touch $@
 
 $(VENV)/.installed-test: pyproject.toml | $(VENV)/bin/python
-	$(PIP) install -q -e ".[test]"
+	$(PIP) install -q -e ".[test,detect]"
 	touch $@ $(VENV)/.installed
 
 demo: $(VENV)/.installed
