@@ -487,6 +487,10 @@ def _pose_module() -> Any:
         missing = getattr(e, "name", None) or str(e)
         raise DetectorUnavailable(f"the 2-D keypoint detector (MediaPipe) is not installed ({missing} is missing): "
                                   f"{INSTALL_HINT}") from e
+    except Exception as e:  # noqa: BLE001 - a broken install (e.g. a protobuf it was not built for)
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise DetectorUnavailable(f"MediaPipe is installed but cannot be imported ({first}): reinstall it with "
+                                  f"{INSTALL_HINT}") from e
     return pose
 
 
@@ -520,7 +524,9 @@ class PoseDetector:
         segmentation: also return a person mask, downscaled to SEGMENTATION_WIDTH px wide.
         smooth: MediaPipe's landmark smoothing over frames.
         min_detection_confidence, min_tracking_confidence: MediaPipe's thresholds in [0, 1].
-        quiet: silence MediaPipe's start-up log lines on stderr.
+        quiet: silence MediaPipe's start-up log lines on stderr (file descriptor 2, for the whole
+            process, while the detector starts and until its first detection: another thread's
+            stderr output in that moment is lost too).
     """
 
     def __init__(self, *, world: bool = True, segmentation: bool = False, smooth: bool = True,
@@ -534,14 +540,19 @@ class PoseDetector:
         self.world = world
         self.segmentation = segmentation
         self.description = f"{mediapipe_version() or 'mediapipe'} BlazePose full (model_complexity=1)"
+        self._pose = None
         with _quiet_fd2() if quiet else contextlib.nullcontext():
-            self._pose = pose.Pose(static_image_mode=False, model_complexity=1, smooth_landmarks=smooth,
-                                   enable_segmentation=segmentation, smooth_segmentation=segmentation,
-                                   min_detection_confidence=min_detection_confidence,
-                                   min_tracking_confidence=min_tracking_confidence)
-            graph = getattr(self._pose, "_graph", None)
-            if graph is not None:  # the calculators open (and log) on the graph's threads
-                graph.wait_until_idle()
+            try:
+                self._pose = pose.Pose(static_image_mode=False, model_complexity=1, smooth_landmarks=smooth,
+                                       enable_segmentation=segmentation, smooth_segmentation=segmentation,
+                                       min_detection_confidence=min_detection_confidence,
+                                       min_tracking_confidence=min_tracking_confidence)
+                graph = getattr(self._pose, "_graph", None)
+                if graph is not None:  # the calculators open (and log) on the graph's threads
+                    graph.wait_until_idle()
+            except Exception as e:  # noqa: BLE001 - MediaPipe's graph errors are RuntimeErrors of many lines
+                first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+                raise DetectorUnavailable(f"MediaPipe's pose model cannot start: {first}") from e
         # MediaPipe logs once more at its first detection: silence that call (in this thread) too
         self._quiet_until_found = quiet
 
