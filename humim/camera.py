@@ -166,6 +166,17 @@ class Camera:
         return cls(K, R, -R @ eye, width, height, dist)
 
     @classmethod
+    def from_fov(cls, width: int, height: int, hfov_deg: float, *, eye: np.ndarray = (3.0, 0.0, 0.0),
+                 target: np.ndarray = (0.0, 0.0, 0.0), up: np.ndarray = (0.0, 0.0, 1.0)) -> Camera:
+        """A pinhole camera of horizontal field of view ``hfov_deg`` [deg] (principal point at the image
+        centre, square pixels, no distortion) at ``eye`` looking at ``target`` [m, world]: the camera a
+        plain video is given before its placement is estimated."""
+        if not (isinstance(hfov_deg, int | float) and 1.0 <= hfov_deg <= 170.0):
+            raise InvalidParameter(f"hfov must be in [1, 170] degrees, got {hfov_deg!r}")
+        return cls.look_at(eye, target, up, width=_size(width, "width"), height=_size(height, "height"),
+                           hfov_deg=float(hfov_deg))
+
+    @classmethod
     def from_json(cls, data: dict[str, Any] | str | Path) -> Camera:
         """From the ``camera`` object of a scene.json (or a path to a scene.json / camera json)."""
         src = ""  # a dict: the caller names the file

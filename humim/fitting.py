@@ -476,20 +476,6 @@ def fit_body(skeleton: Skeleton, camera: Camera, evidence: KeypointEvidence, fra
 
 
 # ---------------------------------------------------------------------------------------------- camera
-def provisional_camera(width: int, height: int, hfov_deg: float, distance: float = 3.0,
-                       height_m: float = 0.0) -> Camera:
-    """A camera of horizontal field of view ``hfov_deg`` [deg] at ``distance`` [m] in front (+x) of the
-    world origin, ``height_m`` above it, level, looking back along -x: where a plain video's person is
-    first placed (the free root then moves them to where the detections say)."""
-    if not 1.0 <= hfov_deg <= 170.0:
-        raise InvalidParameter(f"hfov must be in [1, 170] degrees, got {hfov_deg!r}")
-    f = 0.5 * width / math.tan(math.radians(hfov_deg) / 2)
-    K = np.array([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]])
-    R = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])  # x_cam = +y, y_cam = -z, z_cam = -x
-    c = np.array([distance, 0.0, height_m])
-    return Camera(K, R, -R @ c, width, height)
-
-
 def place_camera(skeleton: Skeleton, camera: Camera, q: np.ndarray) -> tuple[Camera, np.ndarray]:
     """Re-express ``camera`` and pose ``q`` (nq,) of a free-root skeleton in the world of the person:
     the root link's frame at ``q`` becomes the world (origin at the pelvis, the pelvis' own axes), so

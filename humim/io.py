@@ -29,7 +29,7 @@ import numpy as np
 from .calib import calibration_scene, is_calibration, select_camera, split_camera_arg
 from .camera import CAMERA_FIELDS, Camera
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidFrame, InvalidParameter
-from .skeleton import DEFAULT_END_EFFECTORS, DEFAULT_REST, DEFAULT_URDF, Skeleton
+from .skeleton import DEFAULT_END_EFFECTORS, DEFAULT_REST, DEFAULT_URDF, ROOT_JOINTS, Skeleton
 
 #: File suffixes read from a folder of frames.
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
@@ -38,7 +38,12 @@ VIDEO_NAMES = ("video.mp4", "video.avi", "video.mov", "video.mkv", "frames")
 #: Codec per video suffix for :class:`VideoWriter`.
 FOURCC = {".mp4": "mp4v", ".avi": "MJPG", ".mov": "mp4v", ".mkv": "MJPG"}
 #: Top-level fields of scene.json (DESIGN.md, "Files a clip is made of"); others are warned about.
-SCENE_FIELDS = ("camera", "fps", "urdf", "end_effectors", "locked_joints", "keypoints")
+SCENE_FIELDS = ("camera", "fps", "urdf", "end_effectors", "locked_joints", "keypoints", "root", "package_path")
+#: Horizontal field of view [deg] a plain video's camera is given when nothing says otherwise: a laptop or
+#: USB webcam's (typically 55-78 deg) and a phone's main camera in landscape (63-70 deg) are near it.
+DEFAULT_HFOV = 60.0
+#: The 2-D detections a clip folder may hold (docs/clip-format.md).
+KEYPOINTS2D = "keypoints2d.npz"
 #: A first frame whose brightest value is below this [grey level, 0-255] is warned about (too dark to track).
 DARK_MAX = 32
 
@@ -492,7 +497,12 @@ class Clip:
         background: empty-scene image (BGR uint8, camera size) or None when background.png is absent.
         truth: ground truth (synthetic clips) or None.
         n_frames: frame count reported by the video (best effort).
-        scene_path, init_path: the scene.json and init.json read (init.json may not exist).
+        scene_path, init_path: the scene.json and init.json read (init.json may not exist); scene_path
+            is None for a plain video without one.
+        root: scene.json ``root`` ("fixed" or "free"), or None when it does not say.
+        camera_estimated: the camera is not calibrated: a plain video's camera of :data:`DEFAULT_HFOV`
+            (or the field of view given), to be placed by the tracker.
+        package_path: scene.json ``package_path``: folders searched for the URDF's ``package://`` meshes.
     """
 
     folder: Path
@@ -509,13 +519,23 @@ class Clip:
     n_frames: int = 0
     scene_path: Path | None = None
     init_path: Path | None = None
-    _skeleton: Skeleton | None = field(default=None, repr=False, compare=False)
+    root: str | None = None
+    camera_estimated: bool = False
+    package_path: list[str] = field(default_factory=list)
+    _skeletons: dict[str, Skeleton] = field(default_factory=dict, repr=False, compare=False)
 
-    def skeleton(self) -> Skeleton:
-        """A fresh Skeleton of the clip's URDF with its end-effectors, locked joints and keypoints."""
-        if self._skeleton is None:
-            self._skeleton = _build_skeleton(self)
-        return self._skeleton.copy()
+    def skeleton(self, root: str = "fixed") -> Skeleton:
+        """A fresh Skeleton of the clip's URDF with its end-effectors, locked joints and keypoints;
+        ``root``: "fixed" or "free" (:meth:`humim.skeleton.Skeleton.from_urdf`)."""
+        if root not in self._skeletons:
+            self._skeletons[root] = _build_skeleton(self, root)
+        return self._skeletons[root].copy()
+
+    @property
+    def keypoints2d(self) -> Path | None:
+        """The clip's 2-D detections file (``keypoints2d.npz`` beside the video), or None."""
+        p = self.folder / KEYPOINTS2D
+        return p if p.is_file() else None
 
     def frames(self) -> VideoReader:
         """A reader over the clip's video frames."""
@@ -549,7 +569,7 @@ class Clip:
         return self.background if self.background is not None else self.estimate_background(max_frames)
 
 
-def _build_skeleton(clip: Clip) -> Skeleton:
+def _build_skeleton(clip: Clip, root: str = "fixed") -> Skeleton:
     scene = clip.scene_path or clip.folder / "scene.json"
     init_path = clip.init_path or clip.folder / "init.json"
     joints = clip.init.get("joints", {})
@@ -562,6 +582,8 @@ def _build_skeleton(clip: Clip) -> Skeleton:
             locked_joints=locked,
             keypoints=clip.keypoints,
             rest=DEFAULT_REST if default else None,
+            root=root,
+            package_dirs=clip.package_path,
         )
     except InvalidFrame as e:
         raise ClipError(f"{scene}: {e}") from e
@@ -613,16 +635,20 @@ def load_clip(
     scene: str | Path | None = None,
     init: str | Path | None = None,
     validate: bool = True,
+    hfov: float | None = None,
 ) -> Clip:
-    """Read and validate a clip folder, or a plain video with its scene.json (and init.json).
+    """Read and validate a clip folder, or a plain video (with a scene.json or calibration, or nothing).
 
     Args:
-        folder: the clip folder (video, scene.json, optional background.png, init.json, truth.npz),
-            or a video file / folder of frames when ``scene`` is given.
-        scene: scene.json to use instead of the folder's (required for a plain video), or a calibration
-            file (:func:`read_scene`), with ``:NAME`` for one camera of several (``calib.toml:cam01``).
+        folder: the clip folder (video, scene.json, optional background.png, init.json, truth.npz,
+            keypoints2d.npz), or a video file / folder of frames.
+        scene: scene.json to use instead of the folder's, or a calibration file (:func:`read_scene`),
+            with ``:NAME`` for one camera of several (``calib.toml:cam01``). A plain video (or a clip
+            folder) without one gets an uncalibrated camera of field of view ``hfov`` (default
+            :data:`DEFAULT_HFOV`), ``camera_estimated`` set: the tracker then places it.
         init: init.json to use instead of the folder's.
         validate: also load the URDF and check end-effectors, keypoints and init.json joint names.
+        hfov: horizontal field of view [deg] of an uncalibrated camera (with a scene: refused).
 
     Raises:
         ClipError: naming the file and field at fault.
@@ -631,8 +657,6 @@ def load_clip(
     plain_video: Path | None = None
     if folder.is_file():
         plain_video, folder = folder, folder.parent
-        if scene is None:
-            raise ClipError(f"{plain_video}: a plain video needs a scene.json (camera) passed with it (--camera)")
     elif not folder.is_dir():
         raise ClipError(f"clip folder not found: {folder}")
     elif (
@@ -642,8 +666,12 @@ def load_clip(
     ):
         plain_video = folder  # a folder of frames with an external scene.json
     scene_path, scene_camera = split_camera_arg(scene) if scene is not None else (folder / "scene.json", None)
+    if scene is None and (plain_video is not None or not scene_path.is_file()):
+        return _uncalibrated_clip(plain_video or find_video(folder), folder, init, hfov, validate)
+    if hfov is not None:
+        raise ClipError(f"{scene_path}: the camera is calibrated; --hfov applies to a video without a scene.json")
     if not scene_path.is_file():
-        raise ClipError(f"{folder}: missing scene.json" if scene is None else f"scene file not found: {scene_path}")
+        raise ClipError(f"scene file not found: {scene_path}")
     init_path = Path(init) if init is not None else folder / "init.json"
     if init is not None and not init_path.is_file():
         raise ClipError(f"init file not found: {init_path}")
@@ -695,6 +723,16 @@ def load_clip(
     if not isinstance(locked, list) or not all(isinstance(n, str) for n in locked):
         raise ClipError(f"{scene_path}: 'locked_joints' must be a list of joint names, got {locked!r}")
     keypoints = _str_map(scene["keypoints"], scene_path, "keypoints") if scene.get("keypoints") is not None else None
+    root = scene.get("root")
+    if root is not None and root not in ("fixed", "free"):
+        raise ClipError(f"{scene_path}: 'root' must be \"fixed\" (a seated patient) or \"free\" (a standing or "
+                        f"moving person), got {root!r}")
+    package_path = scene.get("package_path", [])
+    if isinstance(package_path, str):
+        package_path = [package_path]
+    if not isinstance(package_path, list) or not all(isinstance(d, str) for d in package_path):
+        raise ClipError(f"{scene_path}: 'package_path' must be a folder or a list of folders, got {package_path!r}")
+    package_path = [str(d if Path(d).is_absolute() else scene_path.parent / d) for d in package_path]
     init = _parse_init(init_path)
     background = None
     bg_path = folder / "background.png"
@@ -730,6 +768,8 @@ def load_clip(
         n_frames=n_frames,
         scene_path=scene_path,
         init_path=init_path,
+        root=root,
+        package_path=package_path,
     )
     if validate:
         sk = clip.skeleton()
@@ -744,8 +784,32 @@ def load_clip(
     return clip
 
 
+def _uncalibrated_clip(video: Path, folder: Path, init: str | Path | None, hfov: float | None,
+                       validate: bool) -> Clip:
+    """A video with no scene.json: the default model, a camera of field of view ``hfov`` (to be placed)."""
+    init_path = Path(init) if init is not None else folder / "init.json"
+    if init is not None and not init_path.is_file():
+        raise ClipError(f"init file not found: {init_path}")
+    with open_video(video) as reader:
+        (w, h), n_frames, fps = reader.size, len(reader), reader.fps
+    if not fps:
+        raise ClipError(f"{video}: the video stores no frame rate (a folder of frames?): pass a scene.json with "
+                        "\"fps\", or a video file")
+    try:
+        camera = Camera.from_fov(w, h, DEFAULT_HFOV if hfov is None else hfov)
+    except InvalidParameter as e:
+        raise ClipError(f"--hfov: {e}") from None
+    clip = Clip(folder=folder, video=video, camera=camera, fps=float(fps), urdf=DEFAULT_URDF,
+                end_effectors=dict(DEFAULT_END_EFFECTORS), init=_parse_init(init_path), n_frames=n_frames,
+                scene_path=None, init_path=init_path, camera_estimated=True)
+    if validate:
+        clip.skeleton()
+    return clip
+
+
 def _check_truth(truth: Truth, sk: Skeleton, path: Path) -> None:
-    unknown = [n for n in truth.joint_names if n not in sk.joint_names and n not in sk.locked_joints]
+    unknown = [n for n in truth.joint_names if n not in sk.joint_names and n not in sk.locked_joints
+               and n not in ROOT_JOINTS]
     if unknown:
         raise ClipError(f"{path}: 'joint_names' {unknown} are not joints of {sk.urdf_path}")
 

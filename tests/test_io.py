@@ -12,7 +12,7 @@ import pytest
 
 from humim.camera import Camera
 from humim.exceptions import ClipError, HumimWarning, InvalidParameter
-from humim.io import Clip, Truth, VideoWriter, load_clip, load_truth, open_video, save_truth, write_scene
+from humim.io import DEFAULT_HFOV, Clip, Truth, VideoWriter, load_clip, load_truth, open_video, save_truth, write_scene
 from humim.skeleton import DEFAULT_URDF
 
 W, H, N = 96, 64, 12
@@ -236,8 +236,13 @@ def test_load_clip_errors_name_file_and_field(tmp_path: Path) -> None:
         load_clip(tmp_path / "nothing")
     d = fresh("no_scene")
     (d / "scene.json").unlink()
-    with pytest.raises(ClipError, match="missing scene.json"):
-        load_clip(d)
+    plain = load_clip(d)  # no scene.json: an uncalibrated camera of the default field of view, to be placed
+    assert plain.camera_estimated and plain.scene_path is None and plain.urdf == DEFAULT_URDF
+    assert plain.camera.K[0, 0] == pytest.approx(0.5 * plain.camera.width / np.tan(np.radians(DEFAULT_HFOV) / 2))
+    with pytest.raises(ClipError, match=r"--hfov: hfov must be in \[1, 170\]"):
+        load_clip(d, hfov=300)
+    with pytest.raises(ClipError, match="the camera is calibrated"):
+        load_clip(good, hfov=50)
     d = fresh("bad_json")
     (d / "scene.json").write_text('{"camera": {"K": [1, 2,}')
     with pytest.raises(ClipError, match=r"scene\.json: invalid JSON at line 1"):
@@ -317,8 +322,9 @@ def test_plain_video_with_external_scene_and_init(tmp_path: Path) -> None:
     ext.mkdir()
     (folder / "scene.json").rename(ext / "cam.json")
     (ext / "start.json").write_text(json.dumps({"joints": {"neck_rotation": 0.25}}))
-    with pytest.raises(ClipError, match=r"video\.avi: a plain video needs a scene\.json"):
-        load_clip(folder / "video.avi")
+    alone = load_clip(folder / "video.avi", hfov=70)  # a plain video needs nothing else
+    assert alone.camera_estimated and alone.background is None and alone.truth is None
+    assert alone.camera.K[0, 0] == pytest.approx(0.5 * alone.camera.width / np.tan(np.radians(35)))
     clip = load_clip(folder / "video.avi", scene=ext / "cam.json", init=ext / "start.json")
     assert clip.video == folder / "video.avi" and clip.n_frames == N
     assert clip.init["joints"] == {"neck_rotation": 0.25}

@@ -9,7 +9,7 @@ import pytest
 
 from humim.body import BodyShape, apply_body, segment_lengths
 from humim.camera import Camera
-from humim.fitting import FitSettings, first_pose, fit_body, fit_pose, place_camera, provisional_camera
+from humim.fitting import FitSettings, first_pose, fit_body, fit_pose, place_camera
 from humim.observation import KeypointEvidence, KeypointParams, ObservationModel
 from humim.observation.keypoints import mirror_name
 from humim.skeleton import DEFAULT_END_EFFECTORS, DEFAULT_REST, DEFAULT_URDF, Skeleton
@@ -164,7 +164,7 @@ def test_fit_body_recovers_segment_lengths(sk: Skeleton, rng: np.random.Generato
 
 def test_place_camera_puts_the_world_at_the_pelvis() -> None:
     free = Skeleton.from_urdf(DEFAULT_URDF, end_effectors=DEFAULT_END_EFFECTORS, rest=DEFAULT_REST, root="free")
-    cam = provisional_camera(640, 480, 60.0)
+    cam = Camera.from_fov(640, 480, 60.0)
     q = free.rest()
     q[:6] = [0.4, -0.2, 0.1, 0.5, 0.1, -0.05]
     new_cam, q0 = place_camera(free, cam, q)
@@ -172,11 +172,11 @@ def test_place_camera_puts_the_world_at_the_pelvis() -> None:
     # the person projects the same in both worlds
     pts, pts0 = free.keypoint_positions(q), free.keypoint_positions(q0)
     np.testing.assert_allclose(new_cam.project(pts0), cam.project(pts), atol=1e-9)
-    assert provisional_camera(640, 480, 90.0).K[0, 0] == pytest.approx(319.5 / math.tan(math.radians(45)) * 640 / 639)
+    assert Camera.from_fov(640, 480, 90.0).K[0, 0] == pytest.approx(320.0)
 
 
 def test_fit_settings_are_checked() -> None:
     with pytest.raises(Exception, match="pose_sigma"):
         FitSettings(pose_sigma=0)
     with pytest.raises(Exception, match="hfov"):
-        provisional_camera(640, 480, 200.0)
+        Camera.from_fov(640, 480, 200.0)
