@@ -352,31 +352,44 @@ class BodyFit:
 
 def fit_body(skeleton: Skeleton, camera: Camera, evidence: KeypointEvidence, frames: Sequence[int],
              targets: Sequence[FrameKeypoints], q_start: np.ndarray, *, scale: float = 1.0,
-             fit_scale: bool | None = None, settings: FitSettings | None = None) -> BodyFit:
-    """Segment lengths and the poses of ``frames`` (their ``targets``), from pose ``q_start`` (frame
-    ``frames[0]``'s). ``scale``: the overall scale's prior (e.g. a given height / the model's);
-    ``fit_scale``: fit it too (default: only for a fixed root, where the calibrated scene fixes the
-    person's distance)."""
+             fit_scale: bool | None = None, settings: FitSettings | None = None,
+             anchors: Sequence[tuple[int, int, np.ndarray, float]] = ()) -> BodyFit:
+    """Segment lengths and the poses of ``frames`` (their ``targets``), from pose ``q_start``: frame
+    ``frames[0]``'s (nq,), the others each from the previous one's fit; or one per frame (K, nq), e.g.
+    from :func:`first_pose`. ``scale``: the overall scale's prior (e.g. a given height / the model's);
+    ``fit_scale``: fit it too (default: for a fixed root, where the calibrated scene fixes the person's
+    distance, or with ``anchors``). ``anchors``: (index into ``frames``, index into the evidence's model
+    keypoints, world point [m], sigma [m]): that keypoint's position across the world's up axis is held
+    near the point (e.g. the pelvis above the feet on a known floor: :func:`floor_anchors`), which tells
+    a small person near the camera from a big one far away."""
     settings = settings or FitSettings()
     if len(frames) != len(targets) or not frames:
         raise InvalidParameter("fit_body needs one FrameKeypoints per frame, and at least one frame")
     scaler = BodyScaler(skeleton)
     base = scaler.base
     segs = [s for s in scaler.segments if s in scaler.pairs]
-    fit_scale = (base.root_joints.size == 0) if fit_scale is None else fit_scale
+    fit_scale = (base.root_joints.size == 0 or bool(anchors)) if fit_scale is None else fit_scale
+    up = base.up
+    across = np.eye(3) - np.outer(up, up)
     nb = len(segs) + 1
     K = len(frames)
     nq = base.nq
     # poses frame by frame with the model body (each from the previous), and the left/right reading
     Q0 = np.empty((K, nq))
     swaps = []
-    q = base.clamp(base.check_q(q_start, "start pose"))
+    starts = np.asarray(q_start, dtype=float)
+    per_frame = starts.ndim == 2
+    if per_frame and starts.shape != (K, nq):
+        raise InvalidParameter(f"fit_body: q_start must be (nq,) or ({K}, {nq}), got {starts.shape}")
+    q = base.clamp(base.check_q(starts if not per_frame else starts[0], "start pose"))
     for k, t in enumerate(targets):
+        if per_frame:
+            q = base.clamp(base.check_q(starts[k], f"start pose {k}"))
         if t.n_detected == 0:
             Q0[k] = q
             swaps.append(False)
             continue
-        f = fit_pose(base, camera, evidence, t, q, settings, q_prior=q if k else None)
+        f = fit_pose(base, camera, evidence, t, q, settings, q_prior=q if (k or per_frame) else None)
         q = f.q
         Q0[k] = q
         swaps.append(f.swapped)
@@ -425,15 +438,17 @@ def fit_body(skeleton: Skeleton, camera: Camera, evidence: KeypointEvidence, fra
         return BodyShape(float(np.clip(math.exp(b[0]), lo, hi)),
                          {s: float(np.clip(math.exp(v), lo, hi)) for s, v in zip(segs, b[1:], strict=True)})
 
+    P3 = np.empty((K, len(ids), 3))  # the last evaluation's world points
+
     def project_all(b: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         scaler.apply(body_of(b))
         out = np.empty((K, len(ids), 2))
         depth = np.empty((K, len(ids)))
         for k in range(K):
             pin.framesForwardKinematics(model, data, base.to_pinocchio(Q[k]))
-            P = np.array([data.oMf[i].translation for i in ids]).reshape(-1, 3)
-            out[k] = camera.project(P)
-            depth[k] = camera.depth(P)
+            P3[k] = np.array([data.oMf[i].translation for i in ids]).reshape(-1, 3)
+            out[k] = camera.project(P3[k])
+            depth[k] = camera.depth(P3[k])
         return out, depth
 
     def fun(x: np.ndarray) -> np.ndarray:
@@ -441,14 +456,21 @@ def fit_body(skeleton: Skeleton, camera: Camera, evidence: KeypointEvidence, fra
         uv, z = project_all(b, Q)
         r = (uv - U) * Wt
         r_flat = [(z[k, ib] - z[k, ia]) / (settings.flat_sigma * L) for k, ia, ib, L in flat]
-        return np.concatenate([_robust(r).ravel(), (b - prior_b) / sig_b, ((Q - centre) * inv_q).ravel(), r_flat])
+        r_anchor = [across @ (P3[k, m] - p) / sig for k, m, p, sig in anchors]
+        return np.concatenate([_robust(r).ravel(), (b - prior_b) / sig_b, ((Q - centre) * inv_q).ravel(), r_flat,
+                               np.ravel(r_anchor)])
 
     M = len(ids)
-    n_res = K * M * 2 + nb + K * nq + len(flat)
+    n0 = K * M * 2 + nb + K * nq
+    n_res = n0 + len(flat) + 3 * len(anchors)
     sparsity = np.zeros((n_res, nb + K * nq), dtype=bool)
     for r, (k, _, _, _) in enumerate(flat):
-        sparsity[K * M * 2 + nb + K * nq + r, :nb] = True
-        sparsity[K * M * 2 + nb + K * nq + r, nb + k * nq: nb + (k + 1) * nq] = True
+        sparsity[n0 + r, :nb] = True
+        sparsity[n0 + r, nb + k * nq: nb + (k + 1) * nq] = True
+    for r, (k, _, _, _) in enumerate(anchors):
+        rows = slice(n0 + len(flat) + 3 * r, n0 + len(flat) + 3 * r + 3)
+        sparsity[rows, :nb] = True
+        sparsity[rows, nb + k * nq: nb + (k + 1) * nq] = True
     for k in range(K):
         rows = slice(k * M * 2, (k + 1) * M * 2)
         sparsity[rows, :nb] = True
@@ -492,3 +514,133 @@ def place_camera(skeleton: Skeleton, camera: Camera, q: np.ndarray) -> tuple[Cam
     R_new = camera.R @ T[:3, :3]
     t_new = camera.R @ T[:3, 3] + camera.t
     return Camera(camera.K, R_new, t_new, camera.width, camera.height, camera.dist), q_zero
+
+
+# ---------------------------------------------------------------------------------------------- decisions
+#: The root is free when the hips (or shoulders) move more than this many torso lengths from frame 0
+#: (in the 90th percentile of the frames with a person), or when the person stands.
+ROOT_MOTION = 0.15
+#: A person stands when the ankles are detected this many torso lengths or more below the hips and the
+#: knees :data:`STANDING_KNEES` (a standing adult seen level: ankles about 1.8, knees 0.9; from a camera
+#: above, foreshortened to about 1.5 and 0.75; seated with the feet on the floor: ankles about 0.9, knees
+#: 0.1-0.3), with the legs' confidence at least :data:`LEG_CONFIDENCE` (a detector guessing legs it cannot
+#: see, e.g. below the image's edge, gives less).
+STANDING_ANKLES = 1.2
+STANDING_KNEES = 0.55
+LEG_CONFIDENCE = 0.8
+
+
+def _mid(uv: np.ndarray, conf: np.ndarray, names: Sequence[str], a: str, b: str, min_conf: float
+         ) -> tuple[np.ndarray, np.ndarray]:
+    """Midpoint (T, 2) of two landmarks and whether both were detected (T,)."""
+    if a not in names or b not in names:
+        T = len(uv)
+        return np.full((T, 2), np.nan), np.zeros(T, dtype=bool)
+    i, j = list(names).index(a), list(names).index(b)
+    ok = (conf[:, i] >= min_conf) & (conf[:, j] >= min_conf) & np.isfinite(uv[:, [i, j]]).all(axis=(1, 2))
+    return 0.5 * (uv[:, i] + uv[:, j]), ok
+
+
+def decide_root(names: Sequence[str], uv: np.ndarray, confidence: np.ndarray, *, min_confidence: float = 0.5
+                ) -> tuple[str, str]:
+    """"fixed" or "free" for a clip from its detections (names (k), uv (T, k, 2) [px], confidence (T, k)),
+    and why: free when the person stands (ankles well below the hips) or the hips (else the shoulders)
+    move more than :data:`ROOT_MOTION` torso lengths from where they were at the first frame with a person."""
+    hip, ok_h = _mid(uv, confidence, names, "left_hip", "right_hip", min_confidence)
+    sh, ok_s = _mid(uv, confidence, names, "left_shoulder", "right_shoulder", min_confidence)
+    both = ok_h & ok_s
+    if not both.any():
+        return "fixed", "no shoulders and hips detected: the root is held where the model puts it"
+    torso = float(np.median(np.linalg.norm(sh[both] - hip[both], axis=1)))
+    if not torso > 0:
+        return "fixed", "the detected torso has no length"
+    stand = standing(names, uv, confidence)
+    if stand.sum() >= max(3, 0.3 * both.sum()):
+        return "free", f"the person stands (in {100 * stand.mean():.0f} % of the frames)"
+    track, ok = (hip, ok_h) if ok_h.sum() >= 0.5 * ok_s.sum() else (sh, ok_s)
+    first = int(np.flatnonzero(ok)[0])
+    moved = np.linalg.norm(track[ok] - track[first], axis=1) / torso
+    p90 = float(np.percentile(moved, 90))
+    if p90 > ROOT_MOTION:
+        return "free", f"the person moves: the {'hips' if track is hip else 'shoulders'} go {p90:.2f} torso lengths " \
+                       "from where they start (90th percentile)"
+    return "fixed", f"the person stays in place (hips within {p90:.2f} torso lengths, 90th percentile)"
+
+
+def standing(names: Sequence[str], uv: np.ndarray, confidence: np.ndarray) -> np.ndarray:
+    """(T,) bool: frames where the detections show a standing person (:data:`STANDING_ANKLES`)."""
+    hip, ok_h = _mid(uv, confidence, names, "left_hip", "right_hip", 0.5)
+    sh, ok_s = _mid(uv, confidence, names, "left_shoulder", "right_shoulder", 0.5)
+    ank, ok_a = _mid(uv, confidence, names, "left_ankle", "right_ankle", LEG_CONFIDENCE)
+    kn, ok_k = _mid(uv, confidence, names, "left_knee", "right_knee", LEG_CONFIDENCE)
+    ok = ok_h & ok_s & ok_a & ok_k
+    torso = np.where(ok, np.linalg.norm(sh - hip, axis=1), np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        legs = ((ank[:, 1] - hip[:, 1]) / torso >= STANDING_ANKLES) & ((kn[:, 1] - hip[:, 1]) / torso >= STANDING_KNEES)
+    return ok & legs
+
+
+def body_frames(evidence: KeypointEvidence, targets: Sequence[FrameKeypoints | None], n: int) -> list[int]:
+    """Up to ``n`` frames for :func:`fit_body`: frame 0, for each segment the frame where its detected
+    ends lie farthest apart relative to the torso (where it is seen at its longest), then frames spread
+    evenly among the rest; only frames with detections."""
+    ok = [i for i, t in enumerate(targets) if t is not None and t.n_detected >= 3]
+    if not ok:
+        return []
+    chosen = [ok[0]]
+    names = evidence.model_names
+    from .body import SEGMENTS
+
+    for pairs in SEGMENTS.values():
+        for a, b in pairs:
+            if a not in names or b not in names:
+                continue
+            ia, ib = names.index(a), names.index(b)
+            best, val = None, -1.0
+            for i in ok:
+                t = targets[i]
+                if t.weight[ia] > 0 and t.weight[ib] > 0:
+                    v = float(np.linalg.norm(t.uv[ib] - t.uv[ia])) / t.sigma
+                    if v > val:
+                        best, val = i, v
+            if best is not None and best not in chosen:
+                chosen.append(best)
+    for i in np.linspace(0, len(ok) - 1, max(n, 2)).round().astype(int):
+        if len(chosen) >= n:
+            break
+        if ok[i] not in chosen:
+            chosen.append(ok[i])
+    return sorted(chosen[:max(n, 1)] if len(chosen) > n else chosen)
+
+
+#: Height of the ankle landmarks above the floor [m] (Winter 2009: lateral malleolus at 0.039 H).
+ANKLE_HEIGHT = 0.07
+#: How far a standing person's pelvis may be from above the middle of the ankles across the floor [m].
+PELVIS_OVER_FEET = 0.15
+
+
+def floor_anchors(camera: Camera, names: Sequence[str], uv: np.ndarray, confidence: np.ndarray,
+                  frames: Sequence[int], floor: float, up: np.ndarray, *, min_confidence: float = 0.5
+                  ) -> list[tuple[int, np.ndarray]]:
+    """Where a standing person's feet are, in the frames given: per frame (index into ``frames``) the
+    point of the floor (height ``floor`` along ``up`` [m], plus :data:`ANKLE_HEIGHT`) on the camera ray
+    through the middle of the detected ankles — for frames where the ankles are detected
+    well below the hips (:func:`standing`). The pelvis is about
+    above it (within :data:`PELVIS_OVER_FEET`): one view's only clue to how far away, hence how big, the
+    person is."""
+    ank, _ = _mid(uv, confidence, names, "left_ankle", "right_ankle", min_confidence)
+    stand = standing(names, uv, confidence)
+    up = np.asarray(up, dtype=float)
+    out = []
+    for k, t in enumerate(frames):
+        if not stand[t]:
+            continue
+        c, d = camera.ray(ank[t][None])
+        d = d[0]
+        denom = float(d @ up)
+        if abs(denom) < 1e-6:
+            continue
+        s_ = (floor + ANKLE_HEIGHT - float(c @ up)) / denom
+        if s_ > 0:
+            out.append((k, c + s_ * d))
+    return out

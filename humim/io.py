@@ -38,7 +38,8 @@ VIDEO_NAMES = ("video.mp4", "video.avi", "video.mov", "video.mkv", "frames")
 #: Codec per video suffix for :class:`VideoWriter`.
 FOURCC = {".mp4": "mp4v", ".avi": "MJPG", ".mov": "mp4v", ".mkv": "MJPG"}
 #: Top-level fields of scene.json (DESIGN.md, "Files a clip is made of"); others are warned about.
-SCENE_FIELDS = ("camera", "fps", "urdf", "end_effectors", "locked_joints", "keypoints", "root", "package_path")
+SCENE_FIELDS = ("camera", "fps", "urdf", "end_effectors", "locked_joints", "keypoints", "root", "package_path",
+                "floor")
 #: Horizontal field of view [deg] a plain video's camera is given when nothing says otherwise: a laptop or
 #: USB webcam's (typically 55-78 deg) and a phone's main camera in landscape (63-70 deg) are near it.
 DEFAULT_HFOV = 60.0
@@ -503,6 +504,8 @@ class Clip:
         camera_estimated: the camera is not calibrated: a plain video's camera of :data:`DEFAULT_HFOV`
             (or the field of view given), to be placed by the tracker.
         package_path: scene.json ``package_path``: folders searched for the URDF's ``package://`` meshes.
+        floor: scene.json ``floor``: the height of the ground along the world's up axis [m] (e.g. 0 in a
+            motion-capture lab whose origin is on the floor), or None when unknown.
     """
 
     folder: Path
@@ -520,6 +523,7 @@ class Clip:
     scene_path: Path | None = None
     init_path: Path | None = None
     root: str | None = None
+    floor: float | None = None
     camera_estimated: bool = False
     package_path: list[str] = field(default_factory=list)
     _skeletons: dict[str, Skeleton] = field(default_factory=dict, repr=False, compare=False)
@@ -733,6 +737,11 @@ def load_clip(
     if not isinstance(package_path, list) or not all(isinstance(d, str) for d in package_path):
         raise ClipError(f"{scene_path}: 'package_path' must be a folder or a list of folders, got {package_path!r}")
     package_path = [str(d if Path(d).is_absolute() else scene_path.parent / d) for d in package_path]
+    floor = scene.get("floor")
+    bad_floor = isinstance(floor, bool) or not isinstance(floor, int | float) or not math.isfinite(floor)
+    if floor is not None and bad_floor:
+        raise ClipError(f"{scene_path}: 'floor' must be the ground's height along the world's up axis [m], "
+                        f"got {floor!r}")
     init = _parse_init(init_path)
     background = None
     bg_path = folder / "background.png"
@@ -769,6 +778,7 @@ def load_clip(
         scene_path=scene_path,
         init_path=init_path,
         root=root,
+        floor=None if floor is None else float(floor),
         package_path=package_path,
     )
     if validate:
@@ -823,8 +833,9 @@ def write_scene(
     end_effectors: Mapping[str, str] | None = None,
     locked_joints: list[str] | None = None,
     keypoints: Mapping[str, str] | None = None,
+    name: str = "scene.json",
 ) -> Path:
-    """Write ``scene.json`` (``urdf`` omitted for the default model). Returns its path."""
+    """Write ``scene.json`` (or ``name``; ``urdf`` omitted for the default model). Returns its path."""
     scene: dict[str, Any] = {"camera": camera.to_json(), "fps": float(fps)}
     if urdf is not None:
         scene["urdf"] = str(urdf)
@@ -833,6 +844,6 @@ def write_scene(
         scene["locked_joints"] = list(locked_joints)
     if keypoints is not None:
         scene["keypoints"] = dict(keypoints)
-    path = Path(folder) / "scene.json"
+    path = Path(folder) / name
     path.write_text(json.dumps(scene, indent=2) + "\n")
     return path

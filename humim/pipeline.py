@@ -18,12 +18,30 @@ from typing import Any
 import cv2
 import numpy as np
 
+from .body import BodyShape, apply_body
 from .camera import Camera
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidParameter
 from .export import POSES_CSV, SUMMARY_JSON, PosesWriter, write_json
+from .fitting import (
+    PELVIS_OVER_FEET,
+    FitSettings,
+    body_frames,
+    decide_root,
+    first_pose,
+    fit_body,
+    floor_anchors,
+    place_camera,
+)
 from .ik import PositionGoal, PostureGoal, solve_ik
-from .io import Clip, VideoWriter, load_clip, read_json
-from .observation import LikelihoodParams, ObservationModel, align_background, complete_background
+from .io import Clip, VideoWriter, load_clip, read_json, write_scene
+from .observation import (
+    FrameKeypoints,
+    KeypointEvidence,
+    LikelihoodParams,
+    ObservationModel,
+    align_background,
+    complete_background,
+)
 from .skeleton import Skeleton
 from .trackers import TrackerSettings, make_tracker, refine_initial_pose
 
@@ -53,6 +71,10 @@ class TrackSummary:
     mask_note: str = ""
     joint_names: list[str] = field(default_factory=list)
     keypoint_names: list[str] = field(default_factory=list)
+    root: dict[str, str] = field(default_factory=dict)
+    body: dict[str, Any] = field(default_factory=dict)
+    detections: dict[str, Any] = field(default_factory=dict)
+    estimated: list[str] = field(default_factory=list)
 
 
 #: an init.json end-effector this far from where the IK could put it is reported [m]
@@ -223,6 +245,286 @@ def _remove_stale_outputs(out: Path) -> None:
                       HumimWarning, stacklevel=3)
 
 
+#: The body is fitted on this many frames (:func:`humim.fitting.fit_body`), chosen among the first
+#: :data:`_BODY_SECONDS` seconds.
+_BODY_FRAMES = 8
+_BODY_SECONDS = 10.0
+#: The default model's height [m] (``scripts/make_upper_body_urdf.py``): a plain video's scale prior.
+MODEL_HEIGHT = 1.75
+
+
+@dataclass
+class Person:
+    """What :func:`setup_person` found: the skeleton to track (root mode and body applied), the camera
+    (placed when it was estimated), the first pose (nq,) [rad], the detections (or None) and their
+    per-frame matches, and what summary.json says about each."""
+
+    skeleton: Skeleton
+    camera: Camera
+    q0: np.ndarray
+    evidence: KeypointEvidence | None
+    targets: list[FrameKeypoints | None]
+    detections: Any
+    root: dict[str, str]
+    body: dict[str, Any]
+    detection_note: dict[str, Any]
+    estimated: list[str]
+    init_source: str
+
+
+def load_detections(c: Clip, detections: Any, out: Path | None, *, progress: bool = True,
+                    max_frames: int | None = None) -> tuple[Any, dict[str, Any]]:
+    """The clip's 2-D detections and a note on where they came from.
+
+    ``detections``: a :class:`~humim.detect.Detections`, a keypoints2d.npz path, False (none), or None:
+    the clip's keypoints2d.npz if there is one, else humim's detector when it is installed (written
+    to ``out``/keypoints2d.npz for later runs), else none. Left/right swaps are repaired
+    (:func:`humim.detect.repair_swaps`) unless the file already marks repaired frames.
+    """
+    from . import detect
+
+    note: dict[str, Any] = {}
+    if detections is False:
+        return None, {"source": "none (turned off)"}
+    if detections is None:
+        cached = out / "keypoints2d.npz" if out is not None else None
+        if c.keypoints2d is not None:
+            detections = c.keypoints2d
+        elif cached is not None and cached.is_file() and _same_video(cached, c):
+            detections = cached
+        elif detect.detector_available():
+            if progress:
+                print(f"  detecting 2-D keypoints ({detect.INSTALL_HINT.split()[-1]} detector)", file=sys.stderr,
+                      flush=True)
+            # the person mask too when there is no background.png (FrameMasks uses it as the foreground)
+            with detect.PoseDetector(world=False, segmentation=c.background is None) as det:
+                found = detect.detect_video(c.frames(), detector=det, max_frames=max_frames, progress=progress,
+                                            label="  detect")
+            if out is not None:
+                detect.write_keypoints2d(out / "keypoints2d.npz", found)
+            detections, note["source"] = found, f"humim detect ({found.detector})"
+        else:
+            return None, {"source": f"none (no keypoints2d.npz, and no detector: {detect.INSTALL_HINT})"}
+    if isinstance(detections, str | Path):
+        note["source"] = str(detections)
+        detections = detect.read_keypoints2d(detections)
+    note.setdefault("source", "given")
+    if len(detections) < c.n_frames and (max_frames is None or len(detections) < max_frames):
+        warnings.warn(f"{note['source']}: detections for {len(detections)} frames, the video has {c.n_frames}: "
+                      "the frames after them are tracked without", HumimWarning, stacklevel=2)
+    if detections.swapped is None:
+        detections = detect.repair_swaps(detections)
+        note["swaps_repaired"] = int(detections.swapped.sum())
+    note["frames_with_person"] = int((detections.confidence.max(axis=1) > 0).sum()) if len(detections) else 0
+    note["frames"] = len(detections)
+    note["detector"] = detections.detector
+    return detections, note
+
+
+def _same_video(path: Path, c: Clip) -> bool:
+    """Whether a cached keypoints2d.npz was made from this clip's video (frame count and size)."""
+    from . import detect
+
+    try:
+        d = detect.read_keypoints2d(path)
+    except HumimError:
+        return False
+    return len(d) == c.n_frames and d.image_size in (None, (c.camera.width, c.camera.height))
+
+
+def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detections: Any = None,
+                 out: Path | None = None, root: str | None = None, body: BodyShape | str | None = None,
+                 height: float | None = None, progress: bool = True, max_frames: int | None = None,
+                 fit: FitSettings | None = None) -> Person:
+    """The person before tracking: detections, root mode, first pose, body, and (for a plain video) the
+    camera's placement.
+
+    * root: ``root`` if given, else scene.json's, else decided from the detections
+      (:func:`humim.fitting.decide_root`; "fixed" without detections, as for a seated patient);
+    * first pose: init.json when the clip has one; else found from frame 0's detections
+      (:func:`humim.fitting.first_pose`, arm configurations scored by the silhouette of frame 0 against
+      the median of the video); a plain video's camera is placed then (:func:`humim.fitting.place_camera`:
+      the world at the pelvis);
+    * body: a :class:`~humim.body.BodyShape` as given, ``"model"`` for the URDF's own, or None: fitted to
+      the detections of up to 8 frames of the first 10 s (:func:`humim.fitting.fit_body`; the overall
+      scale from ``height`` [m] when given, else the model's, for a free root or a plain video).
+    """
+    fit = fit or FitSettings()
+    det, det_note = load_detections(c, detections, out, progress=progress, max_frames=max_frames)
+    estimated: list[str] = []
+    if root is not None and root not in ("fixed", "free"):
+        raise InvalidParameter(f"root must be 'fixed' or 'free', got {root!r}")
+    if root is not None:
+        root_note = {"mode": root, "decided_by": "given"}
+    elif c.root is not None:
+        root_note = {"mode": c.root, "decided_by": "scene.json"}
+    elif det is not None:
+        mode, why = decide_root(det.names, det.uv, det.confidence)
+        root_note = {"mode": mode, "decided_by": f"detections: {why}"}
+    else:
+        root_note = {"mode": "fixed", "decided_by": "no detections: the root stays where the model puts it"}
+    mode = root_note["mode"]
+    camera = c.camera
+    skeleton = c.skeleton(mode)
+    evidence = KeypointEvidence(skeleton, camera, det.names, params.keypoints) if det is not None else None
+    n = len(det) if det is not None else 0
+    targets: list[FrameKeypoints | None] = [
+        evidence.frame(det.uv[t], det.confidence[t]) if evidence is not None and t < n else None
+        for t in range(max(n, 1))]
+    init_path = c.init_path or Path(c.folder) / "init.json"
+    if init_path.is_file():
+        q0 = initial_pose(skeleton, c.init, str(init_path))
+        init_source = str(init_path)
+        if c.camera_estimated:
+            raise ClipError(f"{init_path}: an init.json needs the camera it was made for: pass it with --camera "
+                            "(a scene.json or calibration), or leave init.json out to have the first pose found")
+    else:
+        if evidence is None or targets[0] is None or targets[0].n_detected < 4:
+            why = "no 2-D detections" if evidence is None else "no person detected in frame 0"
+            raise ClipError(f"{init_path} does not exist and the first pose cannot be found: {why} "
+                            f"({det_note['source']}). Give init.json ({{\"joints\": {{name: angle}}}}), or install "
+                            "the detector: pip install 'humim[detect]'")
+        # the first pose is found with a free root (where the person is, and how far), then the root kept
+        # or dropped; arm configurations are scored by frame 0's silhouette against the video's median
+        free = skeleton if mode == "free" else c.skeleton("free")
+        median = c.estimate_background(60)
+        silhouette = replace(params, alpha_colour=0.0, alpha_texture=0.0)
+        q_start = free.rest()
+        for _ in range(2 if c.camera_estimated else 1):
+            ev_free = KeypointEvidence(free, camera, det.names, params.keypoints)
+            sil = ObservationModel(free, camera, first, free.rest(), background=median, params=silhouette)
+            prepared = sil.prepare(first)
+            found = first_pose(free, camera, ev_free, ev_free.frame(det.uv[0], det.confidence[0]), q_start,
+                               score=lambda Q, sil=sil, prepared=prepared: sil.log_likelihood(prepared, Q),
+                               settings=fit)
+            q_start = found.q
+            if c.camera_estimated and "first pose" not in estimated:
+                # the world at the person: the camera placed where the free root found them, then again
+                camera, q_start = place_camera(free, camera, found.q)
+                estimated += ["camera placement (the world at the pelvis at frame 0)",
+                              f"camera intrinsics (horizontal field of view {_hfov(camera):.0f} deg)", "first pose"]
+        if c.camera_estimated:
+            evidence = KeypointEvidence(skeleton, camera, det.names, params.keypoints)
+            targets = [evidence.frame(det.uv[t], det.confidence[t]) if t < n else None for t in range(max(n, 1))]
+        else:
+            estimated.append("first pose")
+        q0 = found.q if mode == "free" else np.delete(found.q, free.root_joints)
+        init_source = "found from frame 0's detections"
+    body_note: dict[str, Any]
+    if isinstance(body, BodyShape):
+        skeleton = apply_body(skeleton, body)
+        body_note = {**body.to_json(skeleton), "fitted": False, "source": "given"}
+    elif body == "model" or evidence is None:
+        body_note = {"fitted": False, "source": "the model's own (URDF)" if body == "model" else
+                     "the model's own (URDF): no detections to fit it to"}
+    elif body is None:
+        limit = min(len(targets), int(_BODY_SECONDS * c.fps) if c.fps else len(targets))
+        if max_frames is not None:
+            limit = min(limit, max_frames)
+        frames = body_frames(evidence, targets[:limit], _BODY_FRAMES)
+        if 0 not in frames or len(frames) < 2:
+            body_note = {"fitted": False, "source": "the model's own (URDF): too few frames with detections"}
+        else:
+            scale = 1.0 if height is None else float(height) / MODEL_HEIGHT
+            anchors = []
+            if c.floor is not None and not c.camera_estimated and "pelvis" in evidence.model_names:
+                m = evidence.model_names.index("pelvis")
+                anchors = [(k, m, p, PELVIS_OVER_FEET) for k, p in
+                           floor_anchors(camera, det.names, det.uv, det.confidence, frames, c.floor, skeleton.up)]
+            # a plain video's camera was placed for the model's size: its scale is the prior's, not fitted
+            fitted = fit_body(skeleton, camera, evidence, frames, [targets[i] for i in frames], q0, scale=scale,
+                              fit_scale=False if (height is not None or c.camera_estimated) else None, settings=fit,
+                              anchors=anchors)
+            skeleton = apply_body(skeleton, fitted.body)
+            q0 = fitted.q[frames.index(0)]
+            body_note = {**fitted.to_dict(), "source": "fitted to the detections"}
+            estimated.append("body (segment lengths)")
+    else:
+        raise InvalidParameter(f"body must be a BodyShape, 'model' or None (fit), got {body!r}")
+    return Person(skeleton, camera, skeleton.clamp(q0), evidence, targets, det, root_note, body_note, det_note,
+                  estimated, init_source)
+
+
+#: Landmark chains of the legs, drawn as the foreground a legless (upper-body) model cannot explain.
+_LEG_CHAINS = (("left_hip", "left_knee", "left_ankle", "left_foot_index"),
+               ("right_hip", "right_knee", "right_ankle", "right_foot_index"))
+_LEG_RADIUS = 0.3  # of the thigh's image length [1]
+_PERSON_MARGIN_BOX = 0.3  # the detected person's box is widened by this fraction of its larger side
+
+
+class FrameMasks:
+    """Per frame, what the silhouette terms see besides the foreground mask (from the detections):
+
+    * ``foreground``: the detector's person mask (when it has one and the clip has no background.png:
+      the median of a video of a moving person is a poor background, and a bystander is not the person);
+    * ``ignore``: the legs (hip -> knee -> ankle -> toes, :data:`_LEG_RADIUS` of the thigh's length wide)
+      when the model has none (a standing person tracked with an upper-body URDF);
+    * ``person``: the detected person's box widened by :data:`_PERSON_MARGIN_BOX`: foreground blobs
+      outside it (a bystander, something moving) are left out.
+
+    Returns keyword arguments for :meth:`~humim.observation.ObservationModel.prepare`.
+    """
+
+    def __init__(self, skeleton: Skeleton, work: Camera, camera: Camera, det: Any, *, segmentation: bool) -> None:
+        self.det = det
+        self.work = (work.width, work.height)
+        self.factor = work.width / camera.width
+        names = list(det.names) if det is not None else []
+        legs = ("left_knee", "right_knee", "left_ankle", "right_ankle")
+        self.legless = not any(k in skeleton.keypoints for k in legs)
+        self.chains = [[names.index(n) for n in chain if n in names] for chain in _LEG_CHAINS]
+        self.segmentation = bool(segmentation and det is not None and det.segmentation is not None)
+
+    def __call__(self, t: int) -> dict[str, np.ndarray]:
+        det = self.det
+        if det is None or t >= len(det):
+            return {}
+        out: dict[str, np.ndarray] = {}
+        if self.segmentation:
+            out["foreground"] = det.mask(t, self.work)
+        uv, c = det.uv[t] * self.factor, det.confidence[t]
+        ok = (c >= 0.3) & np.isfinite(uv).all(axis=1)
+        if not ok.any():
+            return out
+        w, h = self.work
+        if self.legless:
+            m = np.zeros((h, w), np.uint8)
+            for chain in self.chains:
+                pts = [uv[i] for i in chain if ok[i]]
+                if len(pts) >= 2:
+                    r = max(2, round(_LEG_RADIUS * float(np.linalg.norm(pts[1] - pts[0]))))
+                    for a, b in zip(pts[:-1], pts[1:], strict=True):
+                        cv2.line(m, tuple(np.round(a).astype(int)), tuple(np.round(b).astype(int)), 1, 2 * r)
+            if m.any():
+                out["ignore"] = m > 0
+        lo, hi = uv[ok].min(axis=0), uv[ok].max(axis=0)
+        pad = _PERSON_MARGIN_BOX * float(max(hi - lo))
+        box = np.zeros((h, w), bool)
+        x0, y0 = np.maximum(np.floor(lo - pad).astype(int), 0)
+        x1, y1 = np.minimum(np.ceil(hi + pad).astype(int) + 1, [w, h])
+        box[y0:y1, x0:x1] = True
+        out["person"] = box
+        return out
+
+
+def _write_estimates(out: Path, c: Clip, person: Person) -> None:
+    """What was estimated rather than given, as files the user can check and pass back: body.json
+    (--body), scene_estimated.json (--camera), init_estimated.json (--init)."""
+    if person.body.get("fitted"):
+        BodyShape.from_json({k: person.body[k] for k in ("scale", "lengths", "girths")}).save(out / "body.json")
+    if c.camera_estimated:
+        write_scene(out, person.camera, c.fps, name="scene_estimated.json")
+    if person.init_source.startswith("found"):
+        sk = person.skeleton
+        q = person.q0
+        joints = {n: float(v) for n, v in zip(sk.joint_names, q, strict=True)}
+        write_json(out / "init_estimated.json", {"joints": joints})
+
+
+def _hfov(camera: Camera) -> float:
+    return float(np.degrees(2 * np.arctan(0.5 * camera.width / camera.K[0, 0])))
+
+
 def track_clip(
     clip: str | Path | Clip,
     out: str | Path,
@@ -235,8 +537,21 @@ def track_clip(
     progress: bool = True,
     observation_params: Any = None,
     keyframes: Mapping[int, np.ndarray] | None = None,
+    detections: Any = None,
+    body: BodyShape | str | None = None,
+    root: str | None = None,
+    height: float | None = None,
 ) -> TrackSummary:
     """Track a clip and write the result folder ``out``. Returns the summary.
+
+    The person is set up first (:func:`setup_person`): ``detections`` (None: the clip's keypoints2d.npz,
+    else humim's detector when installed; False: none; or a Detections / path), ``root`` ("fixed",
+    "free", None: scene.json's or decided), ``body`` (None: fitted to the detections; "model"; or a
+    :class:`~humim.body.BodyShape`), ``height`` [m] (the person's, for a plain video's scale); a clip
+    without init.json gets its first pose from the detections, a video without a calibrated camera its
+    camera placed at the person. summary.json says what was estimated; the fitted body is written to
+    ``body.json``, an estimated camera to ``scene_estimated.json`` and an estimated first pose to
+    ``init_estimated.json`` (reusable as ``--body``, ``--camera``, ``--init``).
 
     ``keyframes`` (frame index -> joint vector (nq,) [rad], in the skeleton's q order): known poses,
     e.g. corrected by hand; before such a frame the tracker is re-initialised at its pose
@@ -256,18 +571,8 @@ def track_clip(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _remove_stale_outputs(out)
-    skeleton = c.skeleton()
-    q0 = initial_pose(skeleton, c.require_init(), str(c.init_path or Path(c.folder) / "init.json"))
-    keys: dict[int, np.ndarray] = {}
-    for t, q in (keyframes or {}).items():
-        if isinstance(t, bool) or not isinstance(t, int | np.integer) or t < 0:
-            raise InvalidParameter(f"keyframe index must be a frame number >= 0, got {t!r}")
-        keys[int(t)] = skeleton.check_q(q, f"keyframe {t}")
     reader = c.frames()
     total = len(reader)
-    late = sorted(t for t in keys if t >= total)
-    if late:
-        raise InvalidParameter(f"keyframe {late[0]} is beyond the video's {total} frames ({c.video})")
     if max_frames is not None:
         total = min(total, int(max_frames))
     it = iter(reader)
@@ -276,14 +581,35 @@ def track_clip(
     except StopIteration:
         raise ClipError(f"{c.video}: the video has no frames") from None
     params = observation_params if observation_params is not None else LikelihoodParams()
+    person = setup_person(c, first, params, detections=detections, out=out, root=root, body=body, height=height,
+                          progress=progress, max_frames=max_frames)
+    c = replace(c, camera=person.camera)  # placed, for a plain video
+    skeleton, q0, evidence, targets = person.skeleton, person.q0, person.evidence, person.targets
+    keys: dict[int, np.ndarray] = {}
+    for t, q in (keyframes or {}).items():
+        if isinstance(t, bool) or not isinstance(t, int | np.integer) or t < 0:
+            raise InvalidParameter(f"keyframe index must be a frame number >= 0, got {t!r}")
+        keys[int(t)] = skeleton.check_q(q, f"keyframe {t}")
+    late = sorted(t for t in keys if t >= len(reader))
+    if late:
+        raise InvalidParameter(f"keyframe {late[0]} is beyond the video's {len(reader)} frames ({c.video})")
+    _write_estimates(out, c, person)
+
+    def frame_keypoints(t: int) -> FrameKeypoints | None:
+        return targets[t] if t < len(targets) else None
+
     background, background_note = _background(c, skeleton, first, q0, params)
+    factor = min(1.0, params.work_width / c.camera.width)
+    masks = FrameMasks(skeleton, c.camera.scaled(factor) if factor < 1 else c.camera, c.camera, person.detections,
+                       segmentation=c.background is None)
     refinement = silhouette = None
     mask_note = ""  # a warning about frame 0's foreground mask, for summary.json and the report
     if settings.init_refinement.iterations > 0:
         # init.json's pose refined on the first frame's silhouette before any appearance model is learned
         silhouette = ObservationModel(skeleton, c.camera, first, q0, background=background,
-                                      params=replace(params, alpha_colour=0.0, alpha_texture=0.0))
-        refinement = refine_initial_pose(skeleton, silhouette, first, q0, settings.init_refinement,
+                                      params=replace(params, alpha_colour=0.0, alpha_texture=0.0), keypoints=evidence)
+        prepared0 = silhouette.prepare(first, frame_keypoints(0), **masks(0))
+        refinement = refine_initial_pose(skeleton, silhouette, prepared0, q0, settings.init_refinement,
                                          np.random.default_rng([settings.seed, 0x1A17]))
         q0 = refinement.q
         if progress and refinement.applied:
@@ -291,8 +617,8 @@ def track_clip(
                   f"{refinement.joint_change_deg:.1f} deg rms", file=sys.stderr, flush=True)
         elif progress and refinement.reason.startswith("it explains"):
             print(f"  initial pose not refined: {refinement.reason}", file=sys.stderr, flush=True)
-    obs = ObservationModel(skeleton, c.camera, first, q0, background=background, params=params)
-    mismatch = float(obs.distances(obs.prepare(first), q0[None])["silhouette"][0])
+    obs = ObservationModel(skeleton, c.camera, first, q0, background=background, params=params, keypoints=evidence)
+    mismatch = float(obs.distances(obs.prepare(first, **masks(0)), q0[None])["silhouette"][0])
     if mismatch > _POOR_MASK:
         mask_note = (f"frame 0's foreground mask matches the initial pose's body poorly (1 - Dice = {mismatch:.2f}; "
                      "about 0.1 on a clean synthetic clip): tracking may fail. Likely causes: "
@@ -327,13 +653,15 @@ def track_clip(
             if index in keys:
                 qk = keys[index]
                 if silhouette is not None:  # a keyframe is refined on its frame like init.json
-                    rk = refine_initial_pose(skeleton, silhouette, image, qk, settings.init_refinement,
+                    rk = refine_initial_pose(skeleton, silhouette,
+                                             silhouette.prepare(image, frame_keypoints(index), **masks(index)), qk,
+                                             settings.init_refinement,
                                              np.random.default_rng([settings.seed, 0x1A17, index]))
                     qk = rk.q
                     if rk.applied:
                         refined_keys.append(index)
                 trk.reset(qk, keys.get(index - 1))
-            st = trk.step(image)
+            st = trk.step(obs.prepare(image, frame_keypoints(index), **masks(index)))
             for k, v in st.seconds.items():
                 stage[k] = stage.get(k, 0.0) + v
             writer.write(index, index / c.fps, st.q, skeleton.keypoint_positions(st.q))
@@ -375,6 +703,10 @@ def track_clip(
             mask_note=mask_note,
             joint_names=list(skeleton.joint_names),  # poses.csv's columns, named (read_poses splits by them)
             keypoint_names=kp_names,
+            root=person.root,
+            body=person.body,
+            detections=person.detection_note,
+            estimated=person.estimated,
         )
         write_json(out / SUMMARY_JSON, asdict(summary))
     return summary

@@ -156,9 +156,10 @@ def body_chains(skeleton: Skeleton, head_frame: int, hand_frames: Sequence[int])
     return idx(head_support), arms
 
 
-def refine_initial_pose(skeleton: Skeleton, silhouette: Observation, image: np.ndarray, q_init: np.ndarray,
+def refine_initial_pose(skeleton: Skeleton, silhouette: Observation, image: object, q_init: np.ndarray,
                         settings: InitRefinement, rng: np.random.Generator) -> InitRefinementResult:
-    """Search the pose near ``q_init`` (nq,) [rad] that best explains ``image``'s silhouette.
+    """Search the pose near ``q_init`` (nq,) [rad] that best explains ``image``'s silhouette (a frame, or
+    one the observation prepared, e.g. with its 2-D detections and masks).
 
     ``silhouette`` is an observation model whose log-likelihood has no appearance terms (the pipeline
     passes an :class:`~humim.observation.ObservationModel` with α_C = α_T = 0), so that the search

@@ -42,22 +42,73 @@ def add_tracking_options(p: argparse.ArgumentParser, *, particles: int = 25) -> 
     p.add_argument("--max-frames", type=int, default=None, help="track only the first N frames")
 
 
+def person_options(args: argparse.Namespace) -> dict[str, object]:
+    """track_clip's person options (detections, root, body, height) from the command line."""
+    from ..body import BodyShape
+
+    body: object = None
+    if args.body == "model":
+        body = "model"
+    elif args.body is not None:
+        body = BodyShape.load(args.body)
+    detections: object = None
+    if args.no_detect:
+        detections = False
+    elif args.detections is not None:
+        detections = args.detections
+    return {"detections": detections, "root": args.root, "body": body, "height": args.height}
+
+
 def _run(args: argparse.Namespace) -> int:
     from ..io import load_clip
 
-    clip = load_clip(args.clip, scene=args.camera, init=args.init)
-    keys = read_keyframes(args.keyframes, clip.skeleton()) if args.keyframes else None
+    clip = load_clip(args.clip, scene=args.camera, init=args.init, hfov=args.hfov)
+    if args.floor is not None:
+        clip.floor = args.floor
+    if args.package_path:
+        clip.package_path = [*args.package_path, *clip.package_path]
     summary = track_clip(clip, args.out, tracker=args.tracker, settings=settings_from_args(args),
-                         overlay=args.overlay, view=args.view, max_frames=args.max_frames, keyframes=keys)
+                         overlay=args.overlay, view=args.view, max_frames=args.max_frames,
+                         keyframes=_keyframes(args, clip), **person_options(args))
     print(f"tracked {summary.frames_done}/{summary.frames_total} frames with {summary.tracker} "
           f"({args.particles} particles) at {summary.frames_per_second:.1f} frames/s -> {args.out}")
     return 0
 
 
+def _keyframes(args: argparse.Namespace, clip: object) -> dict[int, object] | None:
+    if not args.keyframes:
+        return None
+    root = args.root or getattr(clip, "root", None) or "fixed"
+    return read_keyframes(args.keyframes, clip.skeleton(root))  # type: ignore[attr-defined]
+
+
+def add_person_options(p: argparse.ArgumentParser) -> None:
+    """Options that say who is filmed and how: detections, root, body, height, field of view."""
+    p.add_argument("--detections", default=None, metavar="NPZ",
+                   help="2-D keypoints (keypoints2d.npz) to use (default: the clip's, else humim's detector when "
+                        "installed: pip install 'humim[detect]')")
+    p.add_argument("--no-detect", action="store_true", help="track without 2-D keypoint detections")
+    p.add_argument("--root", choices=("fixed", "free"), default=None,
+                   help="the pelvis stays (fixed: a seated patient) or moves (free: standing, stepping); default: "
+                        "scene.json's 'root', else decided from the detections and said in summary.json")
+    p.add_argument("--body", default=None, metavar="JSON|model",
+                   help="the person's body: a body.json written by an earlier run (the same person), or 'model' "
+                        "for the URDF's own; default: fitted to the detections")
+    p.add_argument("--height", type=float, default=None, metavar="M",
+                   help="the person's height [m]: a plain video's scale (default: the model's, 1.75 m)")
+    p.add_argument("--hfov", type=float, default=None, metavar="DEG",
+                   help="horizontal field of view of a video without --camera (default 60 deg)")
+    p.add_argument("--floor", type=float, default=None, metavar="Z",
+                   help="height of the floor along the world's up axis [m] (scene.json 'floor'; e.g. 0 for a "
+                        "motion-capture lab's origin on the floor): a standing person's feet on it fix their size")
+    p.add_argument("--package-path", action="append", default=[], metavar="DIR",
+                   help="a folder holding the URDF's package:// meshes (repeatable; ROS_PACKAGE_PATH is read too)")
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``track`` subcommand."""
-    p = sub.add_parser("track", help="track a clip (folder, or a video with --camera and --init)")
-    p.add_argument("clip", help="clip folder (DESIGN.md contract) or a video file")
+    p = sub.add_parser("track", help="track a clip folder or a plain video file")
+    p.add_argument("clip", help="clip folder (docs/clip-format.md) or a video file (nothing else needed)")
     p.add_argument("--out", required=True, help="result folder (poses.csv, summary.json, overlay.mp4)")
     p.add_argument("--camera", default=None, metavar="FILE[:NAME]",
                    help="for a plain video file: scene.json, or a calibration (OpenCV .yml/.xml, Pose2Sim/anipose "
@@ -68,4 +119,5 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help='known poses, {"frames": {"<frame>": {"joints": {...}}}} (entries as init.json): '
                         "the tracker restarts from each")
     add_tracking_options(p)
+    add_person_options(p)
     p.set_defaults(func=_run)

@@ -74,7 +74,7 @@ counts for the whole chunk; the distances are vectorised over configurations and
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal
 
@@ -87,7 +87,7 @@ from ..skeleton import Skeleton
 from .background import foreground_mask
 from .emd import SlicedEMD, emd_exact, polar_marginal_emd
 from .features import COLOUR_GRID, TEXTURE_GRID, PolarGrid, colour_codes, rotate_sectors, texture_codes
-from .keypoints import FrameKeypoints, KeypointEvidence
+from .keypoints import FrameKeypoints, KeypointEvidence, KeypointParams
 from .projection import LimbProjector, pad_polygons
 
 TERMS = ("colour", "texture", "background")
@@ -136,6 +136,8 @@ class LikelihoodParams:
             body's histogram as its model.
         chunk: configurations rasterised at once (bounds memory: chunk x H x W bytes).
         colour_grid, texture_grid: the polar histogram grids.
+        keypoints: :class:`~humim.observation.keypoints.KeypointParams` of the 2-D detection term (used
+            by the :class:`KeypointEvidence` the pipeline builds).
     """
 
     alpha_colour: float = 100.0
@@ -161,6 +163,7 @@ class LikelihoodParams:
     chunk: int = 64
     colour_grid: PolarGrid = field(default=COLOUR_GRID)
     texture_grid: PolarGrid = field(default=TEXTURE_GRID)
+    keypoints: KeypointParams = field(default_factory=KeypointParams)
 
     def __post_init__(self) -> None:
         for name in ("alpha_colour", "alpha_texture", "alpha_background", "alpha_missed", "alpha_silhouette",
@@ -187,8 +190,12 @@ class LikelihoodParams:
         out: dict[str, Any] = {}
         for f in fields(self):
             v = getattr(self, f.name)
-            out[f.name] = {"n_sectors": v.n_sectors, "ring_edges": list(v.ring_edges)} \
-                if isinstance(v, PolarGrid) else v
+            if isinstance(v, PolarGrid):
+                out[f.name] = {"n_sectors": v.n_sectors, "ring_edges": list(v.ring_edges)}
+            elif isinstance(v, KeypointParams):
+                out[f.name] = asdict(v)
+            else:
+                out[f.name] = v
         return out
 
 
@@ -201,8 +208,12 @@ class PreparedFrame:
         codes: (3, h*w) int32 per-pixel bin codes: colour cell, texture cell + n_colour,
             foreground flag + n_colour + n_texture (so one bincount gives all histograms).
         foreground: (h, w) bool foreground mask (all False without a background).
-        n_foreground: number of foreground pixels.
+        n_foreground: number of foreground pixels (outside ``ignore``).
         keypoints: the frame's 2-D detections matched to the model (None: no detections).
+        has_mask: the frame has a foreground mask (a background, or a person mask given): the
+            silhouette terms are scored.
+        ignore: (h, w) bool pixels the silhouette terms leave out (foreground the model cannot explain:
+            the legs of a person tracked with an upper-body model, a bystander), or None.
     """
 
     image: np.ndarray = field(repr=False)
@@ -210,6 +221,8 @@ class PreparedFrame:
     foreground: np.ndarray = field(repr=False)
     n_foreground: int
     keypoints: FrameKeypoints | None = field(default=None, repr=False)
+    has_mask: bool = True
+    ignore: np.ndarray | None = field(default=None, repr=False)
 
 
 @dataclass
@@ -223,6 +236,7 @@ class _Observed:
     area: np.ndarray  # (N, L) expected pixels of the limb without occlusion
     outside: np.ndarray  # (N, L) outline fraction outside the image
     keypoints: np.ndarray | None = None  # (N, M, 3) world positions of the detected model keypoints
+    ignored: np.ndarray | None = None  # (N, L) pixels of the limb region that the silhouette terms leave out
 
 
 class ObservationModel:
@@ -259,7 +273,7 @@ class ObservationModel:
         self.limb_names = [lb.name for lb in self.skeleton.limbs]
         self.n_colour = params.colour_grid.n_cells
         self.n_texture = params.texture_grid.n_cells
-        self._n_codes = self.n_colour + self.n_texture + 2
+        self._n_codes = self.n_colour + self.n_texture + 3  # foreground code: 0 background, 1 foreground, 2 ignored
         self._sliced_c = SlicedEMD(params.colour_grid.centres, params.n_directions)
         self._sliced_t = SlicedEMD(params.texture_grid.centres, params.n_directions)
         self._bg_small = None if background is None else self._downscale(background, "background")
@@ -355,10 +369,17 @@ class ObservationModel:
             return np.ascontiguousarray(a)
         return cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA)
 
-    def prepare(self, image: np.ndarray | PreparedFrame, keypoints: FrameKeypoints | None = None) -> PreparedFrame:
-        """Preprocess a frame once: downscale, colour and texture codes, foreground mask; ``keypoints``:
-        the frame's detections (:meth:`KeypointEvidence.frame`), scored when the model has a
-        :class:`KeypointEvidence`."""
+    def prepare(self, image: np.ndarray | PreparedFrame, keypoints: FrameKeypoints | None = None, *,
+                foreground: np.ndarray | None = None, ignore: np.ndarray | None = None,
+                person: np.ndarray | None = None) -> PreparedFrame:
+        """Preprocess a frame once: downscale, colour and texture codes, foreground mask.
+
+        ``keypoints``: the frame's detections (:meth:`KeypointEvidence.frame`), scored when the model
+        has a :class:`KeypointEvidence`. ``foreground``: a person mask (bool, any size: resized to the
+        working resolution) used instead of background subtraction; ``ignore``: pixels (bool, any size)
+        the silhouette terms leave out (foreground the model cannot explain); ``person``: where the person
+        may be (bool, any size): foreground blobs that do not reach it (a bystander, a thing moving in the
+        background) are left out too."""
         if isinstance(image, PreparedFrame):
             wc = self.work_camera
             hp, wp = image.foreground.shape
@@ -370,14 +391,39 @@ class ObservationModel:
         small = self._downscale(image, "image")
         cc = colour_codes(small, p.colour_grid, dark_value=p.dark_value)
         tc = texture_codes(small, p.texture_grid, magnitude_scale=p.texture_scale)
-        if self._bg_small is not None:
+        if foreground is not None:
+            fg = self._mask(foreground, "foreground")
+        elif self._bg_small is not None:
             fg = foreground_mask(small, self._bg_small, p.fg_threshold, open_px=p.fg_open_px,
                                  gain_compensation=p.fg_gain_compensation)
         else:
             fg = np.zeros(small.shape[:2], dtype=bool)
+        fg_code = fg.astype(np.int32)
+        ign = None if ignore is None else self._mask(ignore, "ignore")
+        if person is not None and fg.any():
+            n_cc, lab = cv2.connectedComponents(fg.astype(np.uint8), connectivity=8)
+            keep = np.zeros(n_cc, dtype=bool)
+            keep[np.unique(lab[self._mask(person, "person") & fg])] = True
+            keep[0] = False
+            away = fg & ~keep[lab]
+            ign = away if ign is None else ign | away
+        if ign is not None:
+            fg_code[ign] = 2
+            fg = fg & ~ign
         codes = np.stack([cc.ravel(), tc.ravel() + self.n_colour,
-                          fg.ravel().astype(np.int32) + self.n_colour + self.n_texture]).astype(np.int32)
-        return PreparedFrame(small, codes, fg, int(fg.sum()), keypoints)
+                          fg_code.ravel() + self.n_colour + self.n_texture]).astype(np.int32)
+        return PreparedFrame(small, codes, fg, int(fg.sum()), keypoints,
+                             foreground is not None or self._bg_small is not None, ign)
+
+    def _mask(self, mask: np.ndarray, what: str) -> np.ndarray:
+        """A bool mask (any size) at the working resolution."""
+        m = np.asarray(mask)
+        if m.ndim != 2:
+            raise ShapeError(f"{what} mask must be a 2-D (h, w) array, got shape {m.shape}")
+        w, h = self.work_camera.width, self.work_camera.height
+        if m.shape != (h, w):
+            m = cv2.resize(m.astype(np.uint8) * 255, (w, h), interpolation=cv2.INTER_AREA) >= 128
+        return m.astype(bool)
 
     # ------------------------------------------------------------------ scoring
     def _check_Q(self, Q: np.ndarray) -> np.ndarray:
@@ -445,7 +491,7 @@ class ObservationModel:
         self._tick("histograms", t0)
         return _Observed(counts[..., :Cc], texture, counts[..., Cc + Ct + 1].astype(float),
                          counts[..., :Cc].sum(axis=-1).astype(float), area, outside,
-                         np.concatenate(kps) if kps else None)
+                         np.concatenate(kps) if kps else None, counts[..., Cc + Ct + 2].astype(float))
 
     def _model_from(self, obs: _Observed) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n = obs.n[0]
@@ -511,13 +557,14 @@ class ObservationModel:
             "visible": vis,
             "outside": o,
         }
-        if self._bg_small is not None:
-            d_b = np.where(n > 0, 1.0 - obs.fg / np.maximum(n, 1.0), 0.0)
+        if frame.has_mask:
+            n_s = n - obs.ignored if obs.ignored is not None else n  # the limb's pixels the silhouette counts
+            d_b = np.where(n_s > 0, 1.0 - obs.fg / np.maximum(n_s, 1.0), 0.0)
             out["background"] = o + (1 - o) * vis * d_b
             nf = frame.n_foreground
             out["missed"] = np.clip((nf - obs.fg.sum(axis=1)) / max(nf, 1), 0.0, 1.0)
             fg_in = obs.fg.sum(axis=1)
-            model_px = n.sum(axis=1)
+            model_px = n_s.sum(axis=1)
             out["silhouette"] = np.clip((model_px - fg_in + nf - fg_in) / np.maximum(model_px + nf, 1.0),
                                         0.0, 1.0)
         else:
