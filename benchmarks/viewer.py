@@ -129,8 +129,8 @@ FAKE_REMOTE_PAGE = r"""
 import asyncio, json, struct, sys
 from tornado.websocket import websocket_connect
 
-async def main(port):
-    ws = await websocket_connect(f"ws://127.0.0.1:{port}/")
+async def main(port, token):
+    ws = await websocket_connect(f"ws://127.0.0.1:{port}/?token={token}")
     await ws.write_message(json.dumps({"type": "hello"}))
     while True:
         msg = await ws.read_message()
@@ -140,7 +140,7 @@ async def main(port):
             (n,) = struct.unpack("<I", msg[1:5])
             await ws.write_message(json.dumps({"type": "ack", "seq": json.loads(msg[5:5 + n])["seq"]}))
 
-asyncio.run(main(int(sys.argv[1])))
+asyncio.run(main(int(sys.argv[1]), sys.argv[2]))
 """
 
 
@@ -168,7 +168,9 @@ def bench_overhead(pw: object, frames_per_block: int, blocks: int, work: int) ->
             page.goto(local.url)
             local.update(images[0], sk.rest())
             wait_displayed(page, 1, what="the live page")
-            fake = subprocess.Popen([sys.executable, "-c", FAKE_REMOTE_PAGE, str(remote.server.port)])
+            fake = subprocess.Popen(
+                [sys.executable, "-c", FAKE_REMOTE_PAGE, str(remote.server.port), remote.server.token]
+            )
             if not remote.server.wait_clients(1, 20.0):
                 raise RuntimeError("the fake remote page did not connect")
             viewers = {"off": None, "remote": remote, "local": local}

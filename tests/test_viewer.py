@@ -23,12 +23,13 @@ import psutil
 import pytest
 import umsgpack
 from helpers import URDF_DIR
+from viewer_http import api_get, api_post, post_ok, ws_url
 
 from humim.camera import Camera
 from humim.exceptions import InvalidParameter
 from humim.skeleton import Skeleton
 from humim.viewer import LiveViewer, SkeletonScene, ViewerServer
-from humim.viewer.posing import PosingSession, load_skeleton, parse_end_effectors
+from humim.viewer.posing import PosingSession, UrdfChoices, load_skeleton, parse_end_effectors
 from humim.viewer.scene import (
     R_CV_GL,
     image_plane_pose,
@@ -240,7 +241,7 @@ def test_server_binds_loopback_only() -> None:
         if other is not None:
             with pytest.raises(OSError):
                 socket.create_connection((other, srv.port), timeout=2).close()
-        assert srv.url == f"http://127.0.0.1:{srv.port}/viewer/live.html"
+        assert srv.url == f"http://127.0.0.1:{srv.port}/viewer/live.html?token={srv.token}"
 
 
 def test_server_shuts_down_cleanly() -> None:
@@ -274,12 +275,9 @@ def test_http_routes() -> None:
             assert urllib.request.urlopen(base + path, timeout=5).status == 200, path
         r = urllib.request.urlopen(base + "/", timeout=5)  # plain GET of the websocket route
         assert r.url.endswith("/viewer/pose.html")
-        body = json.dumps({"x": [1, 2]}).encode()
-        r = urllib.request.urlopen(urllib.request.Request(base + "/api/echo", data=body), timeout=5)
-        assert json.loads(r.read()) == {"got": {"x": [1, 2]}}
-        with pytest.raises(urllib.error.HTTPError) as e:
-            urllib.request.urlopen(base + "/api/nope", timeout=5)
-        assert e.value.code == 404 and "echo" in json.loads(e.value.read())["error"]
+        assert post_ok(srv, "echo", {"x": [1, 2]}) == {"got": {"x": [1, 2]}}
+        status, out = api_post(srv, "nope", {})
+        assert status == 404 and "echo" in out["error"]
 
 
 def test_bad_port_is_rejected() -> None:
@@ -312,7 +310,7 @@ def test_live_viewer_protocol_and_flow_control(upper_body: Skeleton, camera: Cam
     try:
 
         async def client() -> tuple[list, list]:
-            ws = await websocket_connect(f"ws://127.0.0.1:{viewer.server.port}/")
+            ws = await websocket_connect(ws_url(viewer.server))
             replay = []
             await ws.write_message(json.dumps({"type": "hello"}))
             for _ in range(500):
@@ -382,7 +380,7 @@ def test_live_viewer_update_is_cheap_and_rate_capped(upper_body: Skeleton, camer
         assert lv.stats.sent == 0  # no page connected: nothing encoded or sent
 
         async def watched() -> tuple[list[float], float]:
-            ws = await websocket_connect(f"ws://127.0.0.1:{lv.server.port}/")
+            ws = await websocket_connect(ws_url(lv.server))
 
             async def drain() -> None:
                 while await ws.read_message() is not None:
@@ -412,22 +410,17 @@ def test_live_viewer_rejects_bad_q(upper_body: Skeleton) -> None:
 
 
 # ---------------------------------------------------------------------------- posing session
-def _post(url: str, payload: dict) -> dict:
-    req = urllib.request.Request(url, data=json.dumps(payload).encode(), headers={"Content-Type": "application/json"})
-    return json.loads(urllib.request.urlopen(req, timeout=10).read())
-
-
 def test_posing_moves_the_hand_to_the_goal() -> None:
     with ViewerServer(port=0, home="/viewer/pose.html") as srv:
         session = PosingSession(srv, load_skeleton(None))
-        model = json.loads(urllib.request.urlopen(srv.base_url + "/api/model", timeout=5).read())
+        model = api_get(srv, "model")
         assert [j["name"] for j in model["joints"]] == session.skeleton.joint_names
         assert {g["role"] for g in model["goals"]} == {"head", "left_hand", "right_hand"}
         rh = next(g for g in model["state"]["goals"] if g["role"] == "right_hand")
         q0 = np.array(list(model["state"]["q"].values()))
         target = np.array(rh["target"]) + [0.05, -0.03, 0.06]
         t0 = time.perf_counter()
-        state = _post(srv.base_url + "/api/goals", {"goals": [{"role": "right_hand", "target": target.tolist()}]})
+        state = post_ok(srv, "goals", {"goals": [{"role": "right_hand", "target": target.tolist()}]})
         rtt = time.perf_counter() - t0
         q1 = np.array(list(state["q"].values()))
         assert np.abs(q1 - q0).max() > 0.01  # the arm moved
@@ -439,22 +432,25 @@ def test_posing_moves_the_hand_to_the_goal() -> None:
         assert sk.within_limits(q1)
         assert rtt < POSE_RTT_BOUND
         # a direct joint edit and an unknown role
-        state = _post(srv.base_url + "/api/joint", {"name": "left_elbow_flexion", "value": 0.5})
+        state = post_ok(srv, "joint", {"name": "left_elbow_flexion", "value": 0.5})
         assert state["q"]["left_elbow_flexion"] == pytest.approx(0.5)
-        with pytest.raises(urllib.error.HTTPError) as e:
-            _post(srv.base_url + "/api/goals", {"goals": [{"role": "tail", "target": [0, 0, 0]}]})
-        assert e.value.code == 400 and "tail" in json.loads(e.value.read())["error"]
+        status, out = api_post(srv, "goals", {"goals": [{"role": "tail", "target": [0, 0, 0]}]})
+        assert status == 400 and "tail" in out["error"]
 
 
 def test_posing_swaps_the_urdf() -> None:
+    """The page switches to a URDF of the offered folder by its label, and back to the default model."""
     with ViewerServer(port=0) as srv:
-        session = PosingSession(srv, load_skeleton(None))
+        session = PosingSession(srv, load_skeleton(None), urdfs=UrdfChoices(folder=URDF_DIR))
         urdf = URDF_DIR / "planar_2link.urdf"
-        model = _post(srv.base_url + "/api/load", {"urdf": str(urdf)})
+        assert "planar_2link.urdf" in api_get(srv, "model")["urdfs"]
+        model = post_ok(srv, "load", {"urdf": "planar_2link.urdf"})
         sk = Skeleton.from_urdf(urdf)
         assert [j["name"] for j in model["joints"]] == sk.joint_names
         assert model["goals"], "a URDF without standard end-effectors gets its chain tips as goals"
-        assert session.skeleton.urdf_path == urdf
+        assert session.skeleton.urdf_path == urdf.resolve()
+        model = post_ok(srv, "load", {"urdf": ""})
+        assert session.skeleton.nq == Skeleton.default().nq
 
 
 def test_parse_end_effectors() -> None:
@@ -498,12 +494,11 @@ def test_playback_shows_the_requested_row(tmp_path: Path, upper_body: Skeleton) 
     np.testing.assert_allclose(data.q, q, atol=1e-8)  # poses.csv keeps 9 significant digits
     with ViewerServer(port=0, home="/viewer/play.html") as srv:
         PlaybackSession(srv, data)
-        info = json.loads(urllib.request.urlopen(srv.base_url + "/api/clip", timeout=5).read())
+        info = api_get(srv, "clip")
         assert info["n"] == 4 and info["fps"] == 10.0
-        out = _post(srv.base_url + "/api/frame", {"index": 3})
+        out = post_ok(srv, "frame", {"index": 3})
         np.testing.assert_allclose(out["q"], q[3], atol=1e-8)
-        with pytest.raises(urllib.error.HTTPError):
-            _post(srv.base_url + "/api/frame", {"index": 9})
+        assert api_post(srv, "frame", {"index": 9})[0] == 400
 
 
 def test_cli_view_and_pose_print_their_url(
@@ -514,10 +509,10 @@ def test_cli_view_and_pose_print_their_url(
     res, clip, _ = _tiny_result(tmp_path, upper_body, n=2)
     assert main(["view", str(res), str(clip), "--port", "0", "--seconds", "0.2"]) == 0
     out = capsys.readouterr().out
-    assert re.search(r"^http://127\.0\.0\.1:\d+/viewer/play\.html$", out, re.M), out
+    assert re.search(r"^http://127\.0\.0\.1:\d+/viewer/play\.html\?token=[\w-]{20,}$", out, re.M), out
     assert main(["pose", "--port", "0", "--seconds", "0.2"]) == 0
     out = capsys.readouterr().out
-    assert re.search(r"^http://127\.0\.0\.1:\d+/viewer/pose\.html$", out, re.M), out
+    assert re.search(r"^http://127\.0\.0\.1:\d+/viewer/pose\.html\?token=[\w-]{20,}$", out, re.M), out
 
 
 def test_stock_meshcat_client_gets_plain_commands(upper_body: Skeleton, camera: Camera) -> None:
@@ -528,7 +523,7 @@ def test_stock_meshcat_client_gets_plain_commands(upper_body: Skeleton, camera: 
     try:
 
         async def client() -> list[dict]:
-            ws = await websocket_connect(f"ws://127.0.0.1:{viewer.server.port}/")
+            ws = await websocket_connect(ws_url(viewer.server))
             while viewer.server.n_clients < 1:
                 await asyncio.sleep(0.01)
             viewer.update(np.zeros((480, 640, 3), np.uint8), upper_body.rest())

@@ -23,9 +23,9 @@ from ..camera import Camera
 from ..exceptions import ClipError, InvalidParameter
 from ..export import PoseTrack, read_poses
 from ..skeleton import Skeleton
-from .posing import _serve
+from .posing import serve
 from .scene import SceneStyle, SkeletonScene, encode_jpeg
-from .server import ViewerServer
+from .server import ViewerServer, json_int
 
 
 def map_joints(names: list[str], values: np.ndarray, skeleton: Skeleton) -> np.ndarray:
@@ -116,7 +116,8 @@ def load_playback(
 
 
 class PlaybackSession:
-    """JSON endpoints ``/api/clip`` and ``/api/frame`` of the playback page."""
+    """JSON endpoints of the playback page: ``GET /api/clip`` (the clip's frames and times) and
+    ``POST /api/frame`` ``{"index": row}`` (show that row; 400 for anything but an integer row)."""
 
     def __init__(self, server: ViewerServer, data: PlaybackData, *, style: SceneStyle | None = None) -> None:
         self.server = server
@@ -125,7 +126,7 @@ class PlaybackSession:
         self.index = -1
         self._seq = 0
         server.send(self.scene.setup_commands())
-        server.add_api("clip", self.api_clip)
+        server.add_api("clip", self.api_clip, read_only=True)
         server.add_api("frame", self.api_frame)
         self.show(0)
 
@@ -170,10 +171,7 @@ class PlaybackSession:
         }
 
     def api_frame(self, payload: dict[str, Any]) -> dict[str, Any]:
-        try:
-            index = int(payload.get("index", 0))
-        except (TypeError, ValueError) as e:
-            raise InvalidParameter(f"/api/frame: index must be an integer, got {payload.get('index')!r}") from e
+        index = json_int(payload.get("index", 0), "/api/frame: 'index'", lo=0, hi=len(self) - 1)
         seq = self.show(index)
         return {
             "index": index,
@@ -203,5 +201,5 @@ def serve_playback(
             file=sys.stderr,
             flush=True,
         )
-        _serve(seconds)
+        serve(seconds)
     return 0

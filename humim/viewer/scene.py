@@ -34,6 +34,7 @@ with warnings.catch_warnings():  # pyzmq's deprecation warning on meshcat import
     import meshcat.geometry as mg
 
 from ..camera import Camera
+from ..exceptions import InvalidParameter
 from ..skeleton import Skeleton
 
 #: OpenCV camera axes (x right, y down, z forward) -> OpenGL/three.js camera axes (x right, y up, z back).
@@ -42,6 +43,8 @@ R_CV_GL = np.diag([1.0, -1.0, -1.0])
 R_THREEJS_SCENE = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 
 ROOT = "/meshcat/humim"
+#: Farthest the video plane is put when the scene is seen through the camera [m] (meshcat's camera sees to 100 m).
+THROUGH_CAMERA_MAX_DEPTH = 50.0
 
 
 def scene_to_threejs(p: np.ndarray) -> np.ndarray:
@@ -262,7 +265,10 @@ class SkeletonScene:
     transform is the joint placement ``oMi``; limbs (cylinder + end spheres), joint spheres and
     keypoint spheres are static children, so a pose update is one transform per such joint.
     The video plane stands beside the skeleton, parallel to the camera's image plane and upright
-    as the camera sees it; the camera is drawn as its frustum.
+    as the camera sees it; the camera is drawn as its frustum. With ``through_camera`` the plane
+    is instead the camera's image plane far behind the person (every pixel on its viewing ray), to be
+    seen from the camera's centre (:meth:`camera_view`; ``humim init``): the skeleton then lies over
+    its projection in the image.
 
     Not thread-safe (owns a copy of the skeleton's Pinocchio data).
     """
@@ -274,9 +280,13 @@ class SkeletonScene:
         *,
         style: SceneStyle | None = None,
         root: str = ROOT,
+        through_camera: bool = False,
     ) -> None:
+        if through_camera and camera is None:
+            raise InvalidParameter("SkeletonScene(through_camera=True) needs a camera")
         self.skeleton = skeleton.copy()
         self.camera = camera
+        self.through_camera = through_camera
         self.style = style or SceneStyle()
         self.root = root
         self.image_path = f"{root}/frame/image"
@@ -295,7 +305,14 @@ class SkeletonScene:
         self.plane_w = self.plane_h = 0.0
         self.T_world_plane = np.eye(4)
         content = [P]
-        if camera is not None:
+        if camera is not None and through_camera:
+            # the video frame far behind the person, each pixel on its own viewing ray: seen from the
+            # camera's centre the skeleton's projection lines up with the image
+            depth = float(np.clip(2.0 * camera.depth(P).max() + 1.0, 2.0, THROUGH_CAMERA_MAX_DEPTH))
+            T, w, h = image_plane_pose(camera, depth)
+            self.plane_w, self.plane_h, self.T_world_plane = float(w), float(h), T
+            content.append(T[:3, 3][None])
+        elif camera is not None:
             h = self.style.plane_height or max(extent_up, 0.5)
             w = h * camera.width / camera.height
             self.plane_h, self.plane_w = float(h), float(w)
@@ -370,7 +387,7 @@ class SkeletonScene:
 
     # ------------------------------------------------------------------ setup
     def viewpoint(self) -> np.ndarray:
-        """Where meshcat's orbit camera goes (scene coordinates).
+        """Where meshcat's orbit camera goes (scene coordinates); seen through the camera, its centre.
 
         From the video camera's side, turned ``view_azimuth`` about the up axis and raised by
         ``view_elevation`` so the frustum is seen obliquely, far enough to fit the skeleton, the
@@ -378,6 +395,8 @@ class SkeletonScene:
         """
         fov = math.radians(75.0)  # meshcat's default PerspectiveCamera (vertical field of view)
         R = self.T_scene_world[:3, :3]
+        if self.through_camera and self.camera is not None:  # at the camera's centre (camera_view())
+            return R @ (self.camera.center - self.center)
         dist = self.style.view_margin * self.radius
         if self.camera is not None:
             d = R @ (self.camera.center - self.center)
@@ -419,14 +438,17 @@ class SkeletonScene:
                     cmds.append(set_transform(path, T))
         cmds.append(set_property(f"{self.root}/truth", "visible", False))
         if self.camera is not None:
-            cmds += self._camera_commands()
+            if not self.through_camera:  # (seen from the camera, its frustum is a dot)
+                cmds += self._camera_commands()
             cmds.append(set_transform(f"{self.root}/frame", self.T_world_plane))
             blank = np.full((self.camera.height, self.camera.width, 3), 40, np.uint8)
             cmds.append(self.frame_command(blank))
         # meshcat's grid and axes at the world origin / floor
         cmds.append(set_transform("/Grid", self.T_scene_world))
         cmds.append(set_transform("/Axes", self.T_scene_world))
-        cmds.append(set_property("/Grid", "visible", bool(st.show_grid)))
+        cmds.append(set_property("/Grid", "visible", bool(st.show_grid) and not self.through_camera))
+        if self.through_camera:
+            cmds.append(set_property("/Axes", "visible", False))
         cmds.append(
             set_property(
                 "/Cameras/default/rotated/<object>",
@@ -435,6 +457,35 @@ class SkeletonScene:
             )
         )
         return cmds
+
+    def camera_view(self) -> dict[str, Any]:
+        """How a page looks through the clip's camera (three.js world coordinates, y up).
+
+        ``eye`` is the camera centre, ``target`` the video plane's centre, ``up`` the image's up
+        direction; ``fov_x_deg`` / ``fov_y_deg`` the camera's fields of view; ``plane`` the video
+        plane's scene path and ``plane_size`` its width and height [m]; ``width`` / ``height`` the
+        image size [px]. A pixel (u, v) sits at plane coordinates :func:`pixel_to_plane`.
+        """
+        cam = self.camera
+        if cam is None:
+            raise InvalidParameter("camera_view() needs a scene with a camera")
+        R, t = self.T_scene_world[:3, :3], self.T_scene_world[:3, 3]
+
+        def to3(p: np.ndarray) -> list[float]:
+            return [float(v) for v in scene_to_threejs(R @ p + t)]
+
+        K = cam.K
+        return {
+            "eye": to3(cam.center),
+            "target": to3(self.T_world_plane[:3, 3]),
+            "up": [float(v) for v in scene_to_threejs(R @ -cam.R[1])],
+            "fov_x_deg": math.degrees(2 * math.atan(0.5 * cam.width / K[0, 0])),
+            "fov_y_deg": math.degrees(2 * math.atan(0.5 * cam.height / K[1, 1])),
+            "plane": self.image_path,
+            "plane_size": [self.plane_w, self.plane_h],
+            "width": cam.width,
+            "height": cam.height,
+        }
 
     def _camera_commands(self) -> list[dict[str, Any]]:
         cam = self.camera

@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     ):
         browser = launch(pw)
         page = browser.new_page(viewport={"width": args.width, "height": args.height})
-        page.goto(lv.url + "?bg=1&aa=1")
+        page.goto(lv.server.page_url(lv.server.home, bg=1, aa=1))
         page.wait_for_function("window.humim && humim.connected", timeout=20000)
         lv.update(synthetic_frame(sk, cam, truth), q, goals=goals, truth_q=truth)
         wait_displayed(page, 1, 20000, "the screenshot scene")

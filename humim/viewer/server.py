@@ -17,23 +17,45 @@ every websocket from the server thread. Humim's pages say hello on connect; afte
 the server sends them a small JSON ``frame`` marker and the page answers with an ``ack`` once
 the update is on screen, which gives flow control (:meth:`wait_ack`) and the display lag.
 No child process is started; :meth:`close` stops the thread and frees the port.
+
+The server obeys only its own pages (see ``docs/viewer.md``, "Security"):
+
+* **Host**: every request must name a loopback host (``localhost``, ``127.0.0.1``, ``[::1]``; any
+  port, so ``ssh -L 8000:127.0.0.1:7000`` works) or the address the server was bound to. A DNS
+  rebinding page (``Host: evil.example``) gets 403.
+* **Token**: a per-session secret (``secrets.token_urlsafe``) is part of the printed URL
+  (``?token=...``, as Jupyter does); every API call and the websocket need it, as the ``token``
+  query argument or the ``X-Humim-Token`` header (humim's pages send the header).
+* **State changes** only by ``POST`` with ``Content-Type: application/json`` (a cross-origin page
+  cannot send that without a CORS preflight, which is never granted) and, when the request has an
+  ``Origin`` (browsers always send one on POST and websockets), an Origin equal to
+  ``http://<Host>``. ``GET`` is answered only by read-only endpoints.
+* **Sizes**: request bodies above :data:`MAX_BODY_BYTES` get 413 before they are read; websocket
+  messages from a page are capped at :data:`MAX_WS_MESSAGE_BYTES`.
 """
 
 from __future__ import annotations
 
 import asyncio
+import collections
+import hmac
 import ipaddress
 import json
+import math
+import re
+import secrets
 import socket
 import struct
 import sys
 import threading
 import time
+import urllib.parse
 import warnings
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import tornado.httpserver
 import tornado.netutil
 import tornado.web
@@ -46,6 +68,20 @@ STATIC_DIR = Path(__file__).resolve().parent / "static"
 #: First port tried when no port is given (meshcat's default web port), then upwards.
 DEFAULT_PORT = 7000
 PORT_ATTEMPTS = 100
+#: Largest request body accepted [bytes] (the pages post a few hundred bytes of JSON); larger: 413.
+MAX_BODY_BYTES = 256 * 1024
+#: Largest websocket message accepted from a page [bytes] (hello and ack are tens of bytes).
+MAX_WS_MESSAGE_BYTES = 64 * 1024
+#: Header carrying the session token (the ``token`` query argument works too).
+TOKEN_HEADER = "X-Humim-Token"
+#: Response headers of every page and answer: no sniffing, no referrer (the URL holds the token),
+#: no framing by other sites.
+SECURITY_HEADERS = {
+    "X-Content-Type-Options": "nosniff",
+    "Referrer-Policy": "no-referrer",
+    "X-Frame-Options": "DENY",
+    "Content-Security-Policy": "frame-ancestors 'none'",
+}
 
 ApiHandler = Callable[[dict[str, Any]], Any]
 
@@ -68,6 +104,75 @@ def is_loopback(host: str) -> bool:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
+
+
+def split_host(header: str) -> str | None:
+    """The host name of a ``Host`` header (``name``, ``name:port``, ``[v6]:port``), lower case; None if malformed."""
+    h = header.strip().lower()
+    if not h:
+        return None
+    if h.startswith("["):
+        end = h.find("]")
+        if end < 0 or (h[end + 1 :] and not re.fullmatch(r":\d{1,5}", h[end + 1 :])):
+            return None
+        return h[1:end]
+    name, _, port = h.partition(":")
+    if port and not port.isdigit():
+        return None
+    name = name.rstrip(".")
+    return name if re.fullmatch(r"[a-z0-9.\-_]+", name) else None
+
+
+def _ip(name: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address | None:
+    try:
+        return ipaddress.ip_address(name)
+    except ValueError:
+        return None
+
+
+# ---------------------------------------------------------------------- request validation
+def json_number(value: Any, what: str, *, lo: float = -math.inf, hi: float = math.inf) -> float:
+    """A JSON number (not a bool, finite) within [lo, hi]; InvalidParameter naming ``what`` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise InvalidParameter(f"{what} must be a finite number, got {_short(value)}")
+    if not lo <= value <= hi:
+        raise InvalidParameter(f"{what} must be in [{lo:g}, {hi:g}], got {value:g}")
+    return float(value)
+
+
+def json_int(value: Any, what: str, *, lo: int | None = None, hi: int | None = None) -> int:
+    """A JSON integer (not a bool) within [lo, hi]; InvalidParameter naming ``what`` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise InvalidParameter(f"{what} must be an integer, got {_short(value)}")
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise InvalidParameter(f"{what} must be in {lo}..{hi}, got {value}")
+    return value
+
+
+def json_str(value: Any, what: str, *, max_len: int = 1000) -> str:
+    """A JSON string of at most ``max_len`` characters."""
+    if not isinstance(value, str) or len(value) > max_len:
+        raise InvalidParameter(f"{what} must be a string (at most {max_len} characters), got {_short(value)}")
+    return value
+
+
+def json_bool(value: Any, what: str) -> bool:
+    """A JSON true / false."""
+    if not isinstance(value, bool):
+        raise InvalidParameter(f"{what} must be true or false, got {_short(value)}")
+    return value
+
+
+def json_vector(value: Any, n: int, what: str, *, bound: float) -> np.ndarray:
+    """A list of ``n`` finite JSON numbers, each within +-``bound``, as a float array."""
+    if not isinstance(value, list | tuple) or len(value) != n:
+        raise InvalidParameter(f"{what} must be a list of {n} numbers, got {_short(value)}")
+    return np.array([json_number(v, f"{what}[{i}]", lo=-bound, hi=bound) for i, v in enumerate(value)])
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    r = repr(value)
+    return r if len(r) <= limit else r[: limit - 3] + "..."
 
 
 def bind_port(host: str, port: int | None) -> tuple[list[socket.socket], int]:
@@ -155,14 +260,65 @@ class _SceneTree:
         return out
 
 
-class _WebSocket(tornado.websocket.WebSocketHandler):
+class _Guard:
+    """The checks every handler shares (mixed into tornado handlers; ``self.server`` is the ViewerServer)."""
+
+    server: ViewerServer
+    request: Any
+
+    def _security_headers(self) -> None:
+        for k, v in SECURITY_HEADERS.items():
+            self.set_header(k, v)  # type: ignore[attr-defined]
+
+    def _refusal(self, *, state_change: bool, need_token: bool) -> tuple[int, str] | None:
+        """(HTTP status, one-line reason) when the request is not from this server's own pages, else None."""
+        out = self._check(state_change=state_change, need_token=need_token)
+        if out is not None:
+            self.server._refused(out[0], self.request.method, self.request.path, out[1])
+        return out
+
+    def _check(self, *, state_change: bool, need_token: bool) -> tuple[int, str] | None:
+        srv = self.server
+        host = self.request.headers.get("Host", "")
+        if not srv.host_allowed(host):
+            return 403, f"Host {host!r} is not this server's address (open the URL humim printed)"
+        if need_token and not srv.token_ok(self._token()):
+            return 403, "missing or wrong session token (open the URL humim printed, it carries ?token=...)"
+        if state_change:
+            origin = self.request.headers.get("Origin")
+            if origin is not None and not srv.origin_ok(origin, host):
+                return 403, f"Origin {origin!r} is not this server's page"
+        return None
+
+    def _token(self) -> str:
+        tok = self.request.headers.get(TOKEN_HEADER)
+        if tok is None:
+            vals = self.request.query_arguments.get("token")
+            tok = vals[-1].decode("utf-8", "replace") if vals else ""
+        return tok
+
+
+class _WebSocket(_Guard, tornado.websocket.WebSocketHandler):
     def initialize(self, server: ViewerServer) -> None:
         self.server = server
         self.humim = False
         self.has: set[str] = set()  # object paths this client has (for in-place texture updates)
 
+    def check_origin(self, origin: str) -> bool:
+        # tornado calls this only when the handshake has an Origin (a browser's always has)
+        return self.server.origin_ok(origin, self.request.headers.get("Host", ""))
+
     async def get(self, *args: Any, **kwargs: Any) -> None:
-        if self.request.headers.get("Upgrade", "").lower() != "websocket":
+        upgrade = self.request.headers.get("Upgrade", "").lower() == "websocket"
+        refusal = self._refusal(state_change=upgrade, need_token=upgrade)
+        if refusal is not None:
+            self._security_headers()
+            self.set_status(refusal[0])
+            self.set_header("Content-Type", "application/json")
+            self.finish(json.dumps({"error": refusal[1]}))
+            return
+        if not upgrade:
+            self._security_headers()
             self.redirect(self.server.home)
             return
         await super().get(*args, **kwargs)
@@ -178,8 +334,10 @@ class _WebSocket(tornado.websocket.WebSocketHandler):
         try:
             msg = json.loads(message)
         except (ValueError, TypeError):
+            self.server._bad_message("not JSON")
             return
         if not isinstance(msg, dict):
+            self.server._bad_message("not a JSON object")
             return
         kind = msg.get("type")
         if kind == "hello":
@@ -187,57 +345,143 @@ class _WebSocket(tornado.websocket.WebSocketHandler):
             if self.server._last_mark is not None:  # the scene was replayed on open: mark it
                 self.write_message(self.server._last_mark)
         elif kind == "ack":
-            self.server._on_ack(int(msg.get("seq", -1)), msg)
+            self.server._on_ack(msg.get("seq"), msg.get("t"))
 
     def on_close(self) -> None:
         self.server._clients.discard(self)
 
 
-class _Api(tornado.web.RequestHandler):
+@tornado.web.stream_request_body
+class _Api(_Guard, tornado.web.RequestHandler):
+    """``/api/<name>``: checks (Host, token, method, content type, Origin, size) before the body is read."""
+
     def initialize(self, server: ViewerServer) -> None:
         self.server = server
+        self._chunks: list[bytes] = []
+        self._size = 0
 
-    def _run(self, name: str, payload: dict[str, Any]) -> None:
-        fn = self.server._api.get(name)
+    def set_default_headers(self) -> None:
+        self._security_headers()
         self.set_header("Content-Type", "application/json")
         self.set_header("Cache-Control", "no-store")
-        if fn is None:
-            self.set_status(404)
-            self.finish(json.dumps({"error": f"unknown endpoint {name!r}; have {sorted(self.server._api)}"}))
+
+    def _fail(self, status: int, reason: str) -> None:
+        if status in (404, 405, 413, 415):  # refusals (403s are logged by _refusal; 400 is a bad value)
+            self.server._refused(status, self.request.method, self.request.path, reason)
+        self.set_status(status)
+        self.finish(json.dumps({"error": reason}))
+
+    def prepare(self) -> None:
+        name = self.path_args[0] if self.path_args else ""
+        method = self.request.method
+        refusal = self._refusal(state_change=method != "GET", need_token=True)
+        if refusal is not None:
+            self._fail(*refusal)
             return
+        if name not in self.server._api:
+            self._fail(404, f"unknown endpoint {name!r}; have {sorted(self.server._api)}")
+            return
+        if method == "GET" and name not in self.server._read_only:
+            self._fail(405, f"/api/{name} changes state: POST a JSON body (GET only reads)")
+            return
+        if method == "POST":
+            ctype = self.request.headers.get("Content-Type", "").split(";")[0].strip().lower()
+            if ctype != "application/json":
+                self._fail(415, f"POST /api/{name} needs Content-Type: application/json, got {ctype or 'none'!r}")
+                return
+            try:
+                length = int(self.request.headers.get("Content-Length", "0"))
+            except ValueError:
+                self._fail(400, "Content-Length is not a number")
+                return
+            if length > MAX_BODY_BYTES:
+                self._fail(413, f"request body of {length} bytes is larger than {MAX_BODY_BYTES}")
+                return
+        self.request.connection.set_max_body_size(MAX_BODY_BYTES)
+
+    def data_received(self, chunk: bytes) -> None:
+        self._size += len(chunk)
+        if self._size <= MAX_BODY_BYTES:
+            self._chunks.append(chunk)
+
+    def _run(self, name: str, payload: dict[str, Any]) -> None:
+        fn = self.server._api[name]
         try:
             result = fn(payload)
+            body = json.dumps(result, allow_nan=False, default=_json_default)
         except HumimError as e:
-            self.set_status(400)
-            self.finish(json.dumps({"error": str(e)}))
+            self._fail(400, str(e).splitlines()[0] if str(e) else type(e).__name__)
             return
-        self.finish(json.dumps(result, allow_nan=False, default=_json_default))
+        except Exception as e:  # noqa: BLE001 - a handler bug must not leave a traceback page or a dead session
+            print(f"humim viewer: /api/{name} failed: {type(e).__name__}: {e}", file=sys.stderr)
+            self._fail(500, f"internal error in /api/{name}: {type(e).__name__}")
+            return
+        self.finish(body)
 
     def get(self, name: str) -> None:
-        self._run(name, {k: self.get_argument(k) for k in self.request.arguments})
+        self._run(name, {k: self.get_argument(k) for k in self.request.arguments if k != "token"})
 
     def post(self, name: str) -> None:
+        if self._size > MAX_BODY_BYTES:
+            self._fail(413, f"request body larger than {MAX_BODY_BYTES} bytes")
+            return
+        body = b"".join(self._chunks)
         try:
-            payload = json.loads(self.request.body or b"{}")
+            payload = json.loads(body or b"{}", parse_constant=_no_constant)
         except ValueError as e:
-            self.set_status(400)
-            self.finish(json.dumps({"error": f"body is not JSON: {e}"}))
+            self._fail(400, f"body is not JSON: {e}")
             return
         if not isinstance(payload, dict):
-            self.set_status(400)
-            self.finish(json.dumps({"error": "body must be a JSON object"}))
+            self._fail(400, "body must be a JSON object")
             return
         self._run(name, payload)
 
 
-class _NoCache(tornado.web.StaticFileHandler):
+def _no_constant(name: str) -> Any:
+    """json.loads hook: NaN and Infinity are not JSON (Python's json accepts them by default)."""
+    raise ValueError(f"{name} is not a JSON number")
+
+
+class _NoCache(_Guard, tornado.web.StaticFileHandler):
+    """The pages and meshcat's assets: public files, but only for a request naming this server's host."""
+
+    def initialize(self, server: ViewerServer, **kwargs: Any) -> None:  # type: ignore[override]
+        self.server = server
+        super().initialize(**kwargs)
+
+    def prepare(self) -> None:
+        refusal = self._refusal(state_change=False, need_token=False)
+        if refusal is not None:
+            self.set_status(refusal[0])
+            self.set_header("Content-Type", "application/json")
+            self.finish(json.dumps({"error": refusal[1]}))
+
     def set_extra_headers(self, path: str) -> None:
+        self._security_headers()
         self.set_header("Cache-Control", "no-store, no-cache, must-revalidate, max-age=0")
 
 
-def _json_default(obj: Any) -> Any:
-    import numpy as np
+class _MeshcatIndex(_Guard, tornado.web.RequestHandler):
+    """meshcat's stock page, connecting its websocket with the page's own ``?token=``."""
 
+    def initialize(self, server: ViewerServer) -> None:
+        self.server = server
+
+    def get(self, *args: Any) -> None:
+        self._security_headers()
+        refusal = self._refusal(state_change=False, need_token=False)
+        if refusal is not None:
+            self.set_status(refusal[0])
+            self.finish(json.dumps({"error": refusal[1]}))
+            return
+        html = (meshcat_assets_dir() / "index.html").read_text()
+        html = html.replace("viewer.connect();", "viewer.connect(`ws://${location.host}/${location.search}`);")
+        self.set_header("Content-Type", "text/html; charset=UTF-8")
+        self.set_header("Cache-Control", "no-store")
+        self.finish(html)
+
+
+def _json_default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     if isinstance(obj, np.generic):
@@ -253,7 +497,11 @@ class ViewerServer:
             and prints a warning.
         port: TCP port; None tries 7000, 7001, ... (stable URLs for ``ssh -L``), 0 picks any free port.
         home: path the URL points at (``/`` redirects there), e.g. ``/viewer/live.html``.
-        api: endpoint name -> function(payload dict) -> JSON-able result, run in the server thread.
+        api: endpoint name -> function(payload dict) -> JSON-able result, run in the server thread
+            (state-changing: POST only; see :meth:`add_api` for read-only ones).
+        token: the session secret (default: a fresh random one; see :attr:`token`).
+        allowed_hosts: further host names a ``Host`` header may carry (e.g. a machine name when
+            ``host`` is a network address); loopback names are always accepted.
     """
 
     def __init__(
@@ -263,6 +511,8 @@ class ViewerServer:
         port: int | None = None,
         home: str = "/viewer/live.html",
         api: Mapping[str, ApiHandler] | None = None,
+        token: str | None = None,
+        allowed_hosts: Iterable[str] = (),
     ) -> None:
         if not is_loopback(host):
             print(
@@ -270,14 +520,31 @@ class ViewerServer:
                 "(use the default 127.0.0.1 and ssh -L)",
                 file=sys.stderr,
             )
+        if token is not None and len(token) < 16:
+            raise InvalidParameter("viewer token must have at least 16 characters")
         self.host = host
         self.home = home
+        #: The session secret every API call and the websocket must present (it is in :attr:`url`).
+        self.token: str = token or secrets.token_urlsafe(24)
+        self._allowed_names = {"localhost"} | {h.strip().lower().rstrip(".") for h in allowed_hosts}
+        bound = _ip(host)
+        if bound is None:
+            self._allowed_names.add(host.lower())
+        # a Host that is an IP literal cannot come from DNS rebinding: accept the bound address, and any
+        # address when bound to all interfaces (the user asked for network access with --host)
+        self._bound_ip = bound
         self._api: dict[str, ApiHandler] = dict(api or {})
+        self._read_only: set[str] = set()
         self._tree = _SceneTree()
         self._clients: set[_WebSocket] = set()
         self._ack = threading.Condition()
         self._acked_seq = -1
+        self._sent_seq = -1
         self._ack_log: list[tuple[int, float, dict[str, Any]]] = []
+        #: Websocket messages refused (not JSON, bad ack): counted, never raised.
+        self.bad_messages = 0
+        #: Recent refused requests: (status, method, path, reason), the last 200.
+        self.refusals: collections.deque[tuple[int, str, str, str]] = collections.deque(maxlen=200)
         self._closed = False
         self._last_mark: str | None = None
         self._sockets, self.port = bind_port(host, port)
@@ -305,19 +572,26 @@ class ViewerServer:
         self._stop = asyncio.Event()
         app = tornado.web.Application(
             [
+                (r"/static/(index\.html)?", _MeshcatIndex, {"server": self}),
                 (
                     r"/static/(.*)",
                     _NoCache,
-                    {"path": str(meshcat_assets_dir()), "default_filename": "index.html"},
+                    {"server": self, "path": str(meshcat_assets_dir()), "default_filename": "index.html"},
                 ),
-                (r"/viewer/(.*)", _NoCache, {"path": str(STATIC_DIR), "default_filename": "live.html"}),
+                (
+                    r"/viewer/(.*)",
+                    _NoCache,
+                    {"server": self, "path": str(STATIC_DIR), "default_filename": "live.html"},
+                ),
                 (r"/api/([A-Za-z0-9_]+)", _Api, {"server": self}),
                 (r"/", _WebSocket, {"server": self}),
             ],
-            websocket_max_message_size=64 * 1024 * 1024,
+            websocket_max_message_size=MAX_WS_MESSAGE_BYTES,
             log_function=lambda handler: None,
         )
-        http = tornado.httpserver.HTTPServer(app, max_buffer_size=64 * 1024 * 1024)
+        http = tornado.httpserver.HTTPServer(
+            app, max_buffer_size=4 * MAX_BODY_BYTES, max_body_size=MAX_BODY_BYTES
+        )
         http.add_sockets(self._sockets)
         self._ready.set()
         await self._stop.wait()
@@ -343,6 +617,33 @@ class ViewerServer:
             except RuntimeError:  # loop already closed
                 pass
 
+    # ------------------------------------------------------------------ access
+    def host_allowed(self, host_header: str) -> bool:
+        """True when a ``Host`` header names this server: a loopback name or address (any port),
+        the bound address, or one of ``allowed_hosts``. Other names (DNS rebinding) are refused."""
+        name = split_host(host_header)
+        if name is None:
+            return False
+        if name in self._allowed_names:
+            return True
+        ip = _ip(name)
+        if ip is None:
+            return False
+        if ip.is_loopback:
+            return True
+        b = self._bound_ip
+        return b is not None and (b.is_unspecified or ip == b)
+
+    def origin_ok(self, origin: str, host_header: str) -> bool:
+        """True when ``Origin`` is this server's own page as the browser reached it: ``http://<Host>``."""
+        o = urllib.parse.urlsplit(origin.strip().lower())
+        return o.scheme in ("http", "https") and bool(o.netloc) and o.netloc == host_header.strip().lower() \
+            and not o.path.strip("/") and self.host_allowed(o.netloc)
+
+    def token_ok(self, token: str) -> bool:
+        """Constant-time comparison with the session token."""
+        return hmac.compare_digest(token.encode("utf-8", "replace"), self.token.encode())
+
     # ------------------------------------------------------------------ public
     @property
     def base_url(self) -> str:
@@ -350,14 +651,30 @@ class ViewerServer:
         h = f"[{self.host}]" if ":" in self.host else self.host
         return f"http://{h}:{self.port}"
 
+    def page_url(self, path: str, **query: Any) -> str:
+        """URL of a page with the session token (and further query arguments)."""
+        args = urllib.parse.urlencode({"token": self.token, **{k: str(v) for k, v in query.items()}})
+        return f"{self.base_url}{path}?{args}"
+
     @property
     def url(self) -> str:
-        """URL of the home page."""
-        return self.base_url + self.home
+        """URL of the home page, with the session token (``http://127.0.0.1:PORT/viewer/...?token=...``)."""
+        return self.page_url(self.home)
 
-    def add_api(self, name: str, fn: ApiHandler) -> None:
-        """Register (or replace) the JSON endpoint ``/api/<name>``."""
+    def add_api(self, name: str, fn: ApiHandler, *, read_only: bool = False) -> None:
+        """Register (or replace) the JSON endpoint ``/api/<name>``.
+
+        Every endpoint answers POST (JSON body); ``read_only`` ones (that change nothing) also GET.
+        ``fn`` raises a :class:`~humim.exceptions.HumimError` for bad input (answered 400 with its
+        message); it must validate everything before it changes any state.
+        """
+        if not re.fullmatch(r"[A-Za-z0-9_]+", name):
+            raise InvalidParameter(f"API endpoint name {name!r} must be letters, digits and _")
         self._api[name] = fn
+        if read_only:
+            self._read_only.add(name)
+        else:
+            self._read_only.discard(name)
 
     def send(self, commands: Mapping[str, Any] | Iterable[Mapping[str, Any]]) -> None:
         """Send lowered meshcat command dict(s) to every client (and keep them for late clients)."""
@@ -407,6 +724,9 @@ class ViewerServer:
         set_object) first and the other commands once the image is decoded, so skeleton and frame
         change on the same repaint, and acknowledges once the update is drawn.
         """
+        if isinstance(seq, bool) or not isinstance(seq, int | np.integer) or seq < 0:
+            raise InvalidParameter(f"update seq must be an integer >= 0, got {seq!r}")
+        self._sent_seq = max(self._sent_seq, int(seq))  # acks up to here are valid
         packed = [c if isinstance(c, tuple) else pack(c) for c in commands]
         first: list[tuple[str, str, bytes]] = []
         if image_path is not None and jpeg is None:  # the video frame first
@@ -471,10 +791,21 @@ class ViewerServer:
             except tornado.websocket.WebSocketClosedError:
                 self._clients.discard(ws)
 
-    def _on_ack(self, seq: int, msg: dict[str, Any]) -> None:
+    def _refused(self, status: int, method: str, path: str, reason: str) -> None:
+        self.refusals.append((int(status), str(method), str(path), reason))
+
+    def _bad_message(self, reason: str) -> None:
+        self.bad_messages += 1
+
+    def _on_ack(self, seq: Any, t: Any) -> None:
+        """A page showed update ``seq``: an int not beyond the last one sent (anything else is dropped)."""
+        if isinstance(seq, bool) or not isinstance(seq, int) or not 0 <= seq <= self._sent_seq:
+            self._bad_message(f"ack seq {seq!r}")
+            return
+        t_ok = isinstance(t, int | float) and not isinstance(t, bool) and math.isfinite(t)
         with self._ack:
             self._acked_seq = max(self._acked_seq, seq)
-            self._ack_log.append((seq, time.time(), msg))
+            self._ack_log.append((seq, time.time(), {"type": "ack", "seq": seq, "t": float(t) if t_ok else None}))
             del self._ack_log[:-1000]
             self._ack.notify_all()
 

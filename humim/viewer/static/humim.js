@@ -25,6 +25,19 @@ const humim = {
   },
 };
 window.humim = humim;
+// The session secret humim printed in the URL (?token=...): every API call and the websocket carry
+// it, so that no other web page can drive or read this viewer.
+humim.token = new URLSearchParams(location.search).get("token") || "";
+
+function showBanner(text) {
+  let b = document.getElementById("humim-banner");
+  if (!b) {
+    b = document.createElement("div");
+    b.id = "humim-banner";
+    document.body.appendChild(b);
+  }
+  b.textContent = text;
+}
 
 function splitPath(path) { return path.split("/").filter((s) => s.length > 0); }
 
@@ -181,12 +194,16 @@ function humimConnect(pane) {
   const bg = new URLSearchParams(location.search).get("bg");
   if (bg === "0" || (bg === null && humim.software)) viewer.set_property(["Background"], "visible", false);
   const proto = location.protocol === "https:" ? "wss:" : "ws:";
-  const ws = new WebSocket(`${proto}//${location.host}/`);
+  if (!humim.token) showBanner("This page needs the URL humim printed (it ends in ?token=...).");
+  const ws = new WebSocket(`${proto}//${location.host}/?token=${encodeURIComponent(humim.token)}`);
   ws.binaryType = "arraybuffer";
   viewer.connection = ws;  // meshcat's capture_image replies through it
   humim.ws = ws;
   ws.onopen = () => { humim.connected = true; ws.send(JSON.stringify({ type: "hello", client: "humim" })); };
-  ws.onclose = () => { humim.connected = false; };
+  ws.onclose = () => {
+    if (!humim.connected) showBanner("Not connected: open the URL humim printed (with its ?token=...), while humim runs.");
+    humim.connected = false;
+  };
   ws.onmessage = (msg) => {
     humim.messages += 1;
     if (typeof msg.data === "string") {
@@ -201,9 +218,11 @@ function humimConnect(pane) {
   return viewer;
 }
 
+// GET /api/<name> without a payload (read-only endpoints), else POST it as JSON.
 async function api(name, payload) {
-  const opts = payload === undefined ? {} : { method: "POST", body: JSON.stringify(payload),
-                                             headers: { "Content-Type": "application/json" } };
+  const headers = { "X-Humim-Token": humim.token };
+  const opts = payload === undefined ? { headers } : { method: "POST", body: JSON.stringify(payload),
+                                                    headers: Object.assign(headers, { "Content-Type": "application/json" }) };
   const r = await fetch(`/api/${name}`, opts);
   const body = await r.json();
   if (!r.ok) throw new Error(body.error || r.statusText);
