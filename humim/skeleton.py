@@ -178,6 +178,37 @@ def _check_urdf_xml(urdf_path: Path) -> None:
                       HumimWarning, stacklevel=3)
 
 
+#: Largest URDF file read [bytes] (humanoids with inline geometry are well under 1 MB; meshes are separate files).
+URDF_MAX_BYTES = 10 * 1024 * 1024
+#: Largest estimated size of one Pinocchio ``Data`` [bytes]: it grows as 32 nv^3 (its nv x nv x nv
+#: derivative tensors), 128 MB is about 158 degrees of freedom, and humim keeps several (one per
+#: skeleton copy, IK solver and scene).
+URDF_MAX_DATA_BYTES = 128 * 1024 * 1024
+#: Degrees of freedom of each URDF joint type.
+_JOINT_DOF = {"revolute": 1, "continuous": 1, "prismatic": 1, "planar": 3, "floating": 6, "fixed": 0}
+
+
+def pinocchio_data_bytes(nv: int) -> int:
+    """Estimated memory of one Pinocchio ``Data`` for nv degrees of freedom [bytes] (measured: 32 nv^3 + 2 MB)."""
+    return 32 * nv**3 + 512 * nv**2 + 2 * 1024 * 1024
+
+
+def check_urdf_size(urdf_path: Path) -> int:
+    """Refuse a URDF too big to load before Pinocchio builds it: file size, then the degrees of freedom and the
+    memory their ``Data`` would take. Returns the DoF; URDFError naming the file and the count otherwise."""
+    size = urdf_path.stat().st_size
+    if size > URDF_MAX_BYTES:
+        raise URDFError(f"{urdf_path}: {size / 1e6:.1f} MB, larger than humim reads ({URDF_MAX_BYTES / 1e6:.0f} MB)")
+    joints = list(_urdf_xml(urdf_path).iter("joint"))
+    nv = sum(_JOINT_DOF.get(j.get("type", ""), 0) for j in joints)
+    need = pinocchio_data_bytes(nv)
+    if need > URDF_MAX_DATA_BYTES:
+        most = max(n for n in range(1, 4096) if pinocchio_data_bytes(n) <= URDF_MAX_DATA_BYTES)
+        raise URDFError(f"{urdf_path}: {nv} degrees of freedom in {len(joints)} joints; Pinocchio's data for them "
+                        f"would take about {need / 1e6:.0f} MB per copy (humim accepts at most {most})")
+    return nv
+
+
 def _urdf_hint(urdf_path: Path) -> str:
     """What urdfdom's terse messages leave out: the revolute/prismatic joints that lack a <limit>."""
     try:
@@ -334,6 +365,7 @@ class Skeleton:
         path = Path(path)
         if not path.is_file():
             raise URDFError(f"URDF file not found: {path}")
+        check_urdf_size(path)
         _check_urdf_xml(path)
         try:
             with warnings.catch_warnings():
