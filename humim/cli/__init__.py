@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from ..exceptions import HumimError, HumimWarning
 
 #: Subcommand modules, in the order ``humim --help`` lists them.
-COMMANDS = ("demo", "synth", "track", "eval", "view", "pose", "report", "export", "bench", "ik")
+COMMANDS = ("demo", "synth", "track", "init", "eval", "view", "pose", "report", "export", "bench", "ik")
 
 
 def build_parser() -> argparse.ArgumentParser:

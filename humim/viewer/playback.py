@@ -194,12 +194,6 @@ def serve_playback(
     data = load_playback(result_dir, clip_dir, max_frames=max_frames)
     with ViewerServer(host=host, port=port, home="/viewer/play.html") as server:
         PlaybackSession(server, data)
-        print(server.url, flush=True)
-        print(
-            f"humim view: {len(data.q)} frames at {data.fps:g} frames/s"
-            f"{' with ground truth' if data.truth_q is not None else ''}; Ctrl-C to stop",
-            file=sys.stderr,
-            flush=True,
-        )
-        serve(seconds)
+        truth = " with ground truth" if data.truth_q is not None else ""
+        serve(server, f"humim view: {len(data.q)} frames at {data.fps:g} frames/s{truth}; Ctrl-C to stop", seconds)
     return 0

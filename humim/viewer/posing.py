@@ -652,18 +652,18 @@ def serve_posing(
     sk = load_skeleton(urdf, end_effectors)
     with ViewerServer(host=host, port=port, home="/viewer/pose.html") as server:
         PosingSession(server, sk, urdfs=urdfs)
-        print(server.url, flush=True)
-        print(
-            f"humim pose: {sk.urdf_path} ({sk.nq} joints, goals {sorted(sk.end_effectors)}); Ctrl-C to stop",
-            file=sys.stderr,
-            flush=True,
+        serve(
+            server, f"humim pose: {sk.urdf_path} ({sk.nq} joints, goals {sorted(sk.end_effectors)}); Ctrl-C to stop",
+            seconds,
         )
-        serve(seconds)
     return 0
 
 
-def serve(seconds: float | None) -> None:
-    """Sleep until Ctrl-C (or for ``seconds``)."""
+def serve(server: ViewerServer, banner: str, seconds: float | None) -> None:
+    """Print the page's URL (with its token) on stdout and ``banner`` on stderr, then serve until Ctrl-C
+    (or for ``seconds``)."""
+    print(server.url, flush=True)
+    print(banner, file=sys.stderr, flush=True)
     deadline = None if seconds is None else time.monotonic() + seconds
     try:
         while deadline is None or time.monotonic() < deadline:
