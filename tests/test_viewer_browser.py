@@ -506,3 +506,17 @@ def test_init_page_drag_puts_the_hand_on_the_dropped_pixel(browser: Any, tmp_pat
     data = json.loads(out_path.read_text())
     assert set(data) == {"joints"} and list(data["joints"]) == sk.joint_names
     np.testing.assert_allclose(initial_pose(sk, data), session.q, atol=1e-12)
+
+
+def test_stock_meshcat_page_connects_with_its_token(browser: Any, upper_body: Skeleton) -> None:
+    """meshcat's own page (``/static/?token=...``) still connects and gets the scene; without the token it cannot."""
+    with LiveViewer(upper_body, None, port=0, print_url=False) as lv:
+        page = browser.new_page(viewport=VIEWPORT)
+        try:
+            page.goto(lv.server.page_url("/static/"), timeout=LOAD_TIMEOUT_MS)
+            assert lv.server.wait_clients(1, 20.0, humim=False), "the stock page did not connect"
+            page.wait_for_function("viewer.connection.readyState === WebSocket.OPEN", timeout=LOAD_TIMEOUT_MS)
+            page.goto(lv.server.base_url + "/static/", timeout=LOAD_TIMEOUT_MS)
+            page.wait_for_function("viewer.connection.readyState === WebSocket.CLOSED", timeout=LOAD_TIMEOUT_MS)
+        finally:
+            page.close()

@@ -312,3 +312,20 @@ def test_bad_acks_are_dropped_not_raised() -> None:
         assert bad == 11
         assert srv.acks()[-1][0] == 2 and srv.acks()[-1][2]["t"] is None
         assert srv.wait_ack(3, 0.05) is False  # a huge seq never pretended update 3 was shown
+
+
+def test_host_and_origin_rules() -> None:
+    with ViewerServer(port=0, allowed_hosts=["MyBox.lan"]) as srv:
+        ok = ["127.0.0.1:1", "127.9.9.9:7000", "localhost:7000", "localhost.:7000", "[::1]:7000", "mybox.lan:80"]
+        bad = ["evil.example", "mybox.lan.evil:80", "192.168.1.5:7000", "[::1", "127.0.0.1:x", "a b",
+               "localhost:7000:1"]
+        assert all(srv.host_allowed(h) for h in ok), [h for h in ok if not srv.host_allowed(h)]
+        assert not any(srv.host_allowed(h) for h in bad), [h for h in bad if srv.host_allowed(h)]
+        assert srv.origin_ok("http://127.0.0.1:8000", "127.0.0.1:8000")  # through ssh -L 8000:...
+        assert srv.origin_ok("HTTP://LOCALHOST:7000", "localhost:7000")
+        for origin, host in (("http://127.0.0.1:8000", "127.0.0.1:7000"), ("null", "127.0.0.1:7000"),
+                             ("http://evil.example:7000", "evil.example:7000"), ("file://", "127.0.0.1:7000"),
+                             ("http://127.0.0.1:7000/x", "127.0.0.1:7000")):
+            assert not srv.origin_ok(origin, host), origin
+    with pytest.raises(Exception, match="16 characters"):
+        ViewerServer(port=0, token="short")
