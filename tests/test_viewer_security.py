@@ -265,7 +265,9 @@ def test_malformed_bodies_get_400_and_change_nothing(
     assert all(np.isfinite(g["error_mm"]) for g in state["goals"])
 
 
-@pytest.mark.parametrize("body", [b"{", b"[1, 2]", b'"x"', b'{"value": NaN}', b'{"value": Infinity}', b"\xff\xfe"])
+@pytest.mark.parametrize(
+    "body", [b"{", b"[1, 2]", b'"x"', b'{"value": NaN}', b'{"value": Infinity}', b"\xff\xfe", b"[" * 100_000]
+)
 def test_bodies_that_are_not_json_objects_get_400(posing: tuple[ViewerServer, PosingSession], body: bytes) -> None:
     srv, _ = posing
     status, _, out = raw(srv.port, "POST", "/api/joint", headers=own_headers(srv), body=body)
@@ -296,7 +298,7 @@ def test_bad_acks_are_dropped_not_raised() -> None:
             for text in ('{"type": "ack", "seq": "abc"}', '{"type": "ack", "seq": NaN}', '{"type": "ack", "seq": [1]}',
                          '{"type": "ack", "seq": true}', '{"type": "ack", "seq": -5}', '{"type": "ack", "seq": 4}',
                          '{"type": "ack", "seq": 1e400}', '{"type": "ack", "seq": 99999999999999999999}',
-                         '{"type": "ack"}', "not json", "[1, 2]"):
+                         '{"type": "ack"}', "not json", "[1, 2]", "[" * 50_000):
                 await ws.write_message(text)
             await ws.write_message(json.dumps({"type": "ack", "seq": 2, "t": "x"}))
             for _ in range(200):
@@ -309,7 +311,7 @@ def test_bad_acks_are_dropped_not_raised() -> None:
 
         acked, bad = run_async(client)
         assert acked == 2  # only the valid ack counted
-        assert bad == 11
+        assert bad == 12
         assert srv.acks()[-1][0] == 2 and srv.acks()[-1][2]["t"] is None
         assert srv.wait_ack(3, 0.05) is False  # a huge seq never pretended update 3 was shown
 

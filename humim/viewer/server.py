@@ -333,7 +333,7 @@ class _WebSocket(_Guard, tornado.websocket.WebSocketHandler):
     def on_message(self, message: str | bytes) -> None:
         try:
             msg = json.loads(message)
-        except (ValueError, TypeError):
+        except (ValueError, TypeError, RecursionError):  # (a deeply nested array is not an ack)
             self.server._bad_message("not JSON")
             return
         if not isinstance(msg, dict):
@@ -428,7 +428,7 @@ class _Api(_Guard, tornado.web.RequestHandler):
         body = b"".join(self._chunks)
         try:
             payload = json.loads(body or b"{}", parse_constant=_no_constant)
-        except ValueError as e:
+        except (ValueError, RecursionError) as e:
             self._fail(400, f"body is not JSON: {e}")
             return
         if not isinstance(payload, dict):
