@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import json
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -48,16 +50,19 @@ def test_the_probe_chain_is_refused_fast_and_small(tmp_path: Path) -> None:
 
 
 def test_estimate_matches_pinocchio_memory(tmp_path: Path) -> None:
-    """pinocchio_data_bytes(nv) against the resident memory createData() adds for a 110-DoF chain."""
-    import pinocchio as pin
-
+    """pinocchio_data_bytes(nv) against the resident memory createData() adds for a 110-DoF chain, measured in
+    a fresh process (in a long-lived one the allocator reuses memory already counted as resident)."""
     nv = 110
-    model = pin.buildModelFromUrdf(str(chain_urdf(tmp_path / "c.urdf", nv)))
-    proc = psutil.Process()
-    rss0 = proc.memory_info().rss
-    data = model.createData()
-    grew = proc.memory_info().rss - rss0
-    assert model.nv == nv and data is not None
+    urdf = chain_urdf(tmp_path / "c.urdf", nv)
+    code = (
+        "import sys, psutil, pinocchio as pin\n"
+        "m = pin.buildModelFromUrdf(sys.argv[1]); p = psutil.Process(); r0 = p.memory_info().rss\n"
+        "d = m.createData(); print(m.nv, p.memory_info().rss - r0)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code, str(urdf)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    got_nv, grew = (int(v) for v in out.stdout.split())
+    assert got_nv == nv
     assert abs(pinocchio_data_bytes(nv) - grew) < ESTIMATE_TOL * grew, (pinocchio_data_bytes(nv), grew)
 
 
