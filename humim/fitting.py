@@ -35,7 +35,7 @@ from scipy.optimize import least_squares
 from .body import FACTOR_RANGE, BodyScaler, BodyShape, segment_lengths
 from .camera import Camera
 from .exceptions import HumimWarning, InvalidParameter
-from .observation.keypoints import FrameKeypoints, KeypointEvidence
+from .observation.keypoints import FrameKeypoints, KeypointEvidence, landmark_mid, standing
 from .skeleton import Skeleton
 
 
@@ -330,8 +330,9 @@ def _pull_arm(skeleton: Skeleton, q: np.ndarray, points: list[tuple[str, np.ndar
 @dataclass(frozen=True)
 class BodyFit:
     """The body fitted to several frames: ``body``, the frames used and their poses (K, nq), the
-    median reprojection error [px] before and after, the segment lengths [m], and whether the overall
-    scale was fitted (a fixed root in a calibrated scene) or held at its prior."""
+    median reprojection error [px] before and after, the segment lengths [m], whether the overall
+    scale was fitted (a fixed root in a calibrated scene) or held at its prior, and the poses of the
+    same frames fitted with the model's own body (K, nq) (to compare the two bodies on the images)."""
 
     body: BodyShape
     frames: list[int]
@@ -340,6 +341,7 @@ class BodyFit:
     error_px: float
     lengths_m: dict[str, float]
     scale_fitted: bool
+    q_model: np.ndarray | None = None
 
     def to_dict(self, skeleton: Skeleton | None = None) -> dict[str, object]:
         """JSON-friendly summary (summary.json "body")."""
@@ -353,21 +355,25 @@ class BodyFit:
 def fit_body(skeleton: Skeleton, camera: Camera, evidence: KeypointEvidence, frames: Sequence[int],
              targets: Sequence[FrameKeypoints], q_start: np.ndarray, *, scale: float = 1.0,
              fit_scale: bool | None = None, settings: FitSettings | None = None,
-             anchors: Sequence[tuple[int, int, np.ndarray, float]] = ()) -> BodyFit:
+             prior: BodyShape | None = None) -> BodyFit:
     """Segment lengths and the poses of ``frames`` (their ``targets``), from pose ``q_start``: frame
     ``frames[0]``'s (nq,), the others each from the previous one's fit; or one per frame (K, nq), e.g.
     from :func:`first_pose`. ``scale``: the overall scale's prior (e.g. a given height / the model's);
-    ``fit_scale``: fit it too (default: for a fixed root, where the calibrated scene fixes the person's
-    distance, or with ``anchors``). ``anchors``: (index into ``frames``, index into the evidence's model
-    keypoints, world point [m], sigma [m]): that keypoint's position across the world's up axis is held
-    near the point (e.g. the pelvis above the feet on a known floor: :func:`floor_anchors`), which tells
-    a small person near the camera from a big one far away."""
+    ``prior``: the body's prior (default the model's own; e.g. :func:`detector_body_prior`), whose
+    ``scale`` replaces ``scale`` when given. ``fit_scale``: fit the scale too (default: for a fixed
+    root, where the calibrated scene fixes the person's
+    distance, or when frames show a standing person on a known floor: their pelvis is then held
+    above the point they stand on (:class:`~humim.observation.keypoints.FrameKeypoints` ``floor_point``,
+    within the evidence's ``floor_sigma``), which tells a small person near the camera from a big one
+    far away)."""
     settings = settings or FitSettings()
     if len(frames) != len(targets) or not frames:
         raise InvalidParameter("fit_body needs one FrameKeypoints per frame, and at least one frame")
     scaler = BodyScaler(skeleton)
     base = scaler.base
     segs = [s for s in scaler.segments if s in scaler.pairs]
+    anchors = [(k, evidence.pelvis, t.floor_point, evidence.params.floor_sigma) for k, t in enumerate(targets)
+               if t.floor_point is not None and evidence.pelvis is not None]
     fit_scale = (base.root_joints.size == 0 or bool(anchors)) if fit_scale is None else fit_scale
     up = base.up
     across = np.eye(3) - np.outer(up, up)
@@ -408,7 +414,7 @@ def fit_body(skeleton: Skeleton, camera: Camera, evidence: KeypointEvidence, fra
     sig_q[postural] = settings.posture_sigma
     centre[:, postural] = base.rest()[postural]
     inv_q = 1.0 / sig_q
-    log_s0 = math.log(scale)
+    log_s0 = math.log(prior.scale if prior is not None else scale)
     sig = [min(s_, settings.fit_sigma_px) for s_ in sig]
     U = np.array(uvs)
     Wt = np.sqrt(np.array(ws))[..., None] / np.array(sig)[:, None, None]
@@ -429,7 +435,7 @@ def fit_body(skeleton: Skeleton, camera: Camera, evidence: KeypointEvidence, fra
             L = float(np.linalg.norm(np.subtract(*base.frame_positions(base.clamp(np.zeros(nq)), [fb, fa]))))
             flat.append((k, ia, ib, max(L, 1e-3)))
     sig_b = np.array([settings.scale_sigma if fit_scale else 1e-3] + [settings.length_sigma] * len(segs))
-    prior_b = np.array([log_s0] + [0.0] * len(segs))
+    prior_b = np.array([log_s0] + [math.log(prior.length(sg)) if prior is not None else 0.0 for sg in segs])
     model, data = scaler.model, scaler.data
     ids = evidence.frame_ids
 
@@ -494,7 +500,8 @@ def fit_body(skeleton: Skeleton, camera: Camera, evidence: KeypointEvidence, fra
     fitted = scaler.skeleton(body)
     return BodyFit(body, list(frames), np.array([base.clamp(x) for x in Q]),
                    float(np.median(before)) if before.size else float("nan"),
-                   float(np.median(after)) if after.size else float("nan"), segment_lengths(fitted), fit_scale)
+                   float(np.median(after)) if after.size else float("nan"), segment_lengths(fitted), fit_scale,
+                   Q0.copy())
 
 
 # ---------------------------------------------------------------------------------------------- camera
@@ -520,34 +527,13 @@ def place_camera(skeleton: Skeleton, camera: Camera, q: np.ndarray) -> tuple[Cam
 #: The root is free when the hips (or shoulders) move more than this many torso lengths from frame 0
 #: (in the 90th percentile of the frames with a person), or when the person stands.
 ROOT_MOTION = 0.15
-#: A person stands when the ankles are detected this many torso lengths or more below the hips and the
-#: knees :data:`STANDING_KNEES` (a standing adult seen level: ankles about 1.8, knees 0.9; from a camera
-#: above, foreshortened to about 1.5 and 0.75; seated with the feet on the floor: ankles about 0.9, knees
-#: 0.1-0.3), with the legs' confidence at least :data:`LEG_CONFIDENCE` (a detector guessing legs it cannot
-#: see, e.g. below the image's edge, gives less).
-STANDING_ANKLES = 1.2
-STANDING_KNEES = 0.55
-LEG_CONFIDENCE = 0.8
-
-
-def _mid(uv: np.ndarray, conf: np.ndarray, names: Sequence[str], a: str, b: str, min_conf: float
-         ) -> tuple[np.ndarray, np.ndarray]:
-    """Midpoint (T, 2) of two landmarks and whether both were detected (T,)."""
-    if a not in names or b not in names:
-        T = len(uv)
-        return np.full((T, 2), np.nan), np.zeros(T, dtype=bool)
-    i, j = list(names).index(a), list(names).index(b)
-    ok = (conf[:, i] >= min_conf) & (conf[:, j] >= min_conf) & np.isfinite(uv[:, [i, j]]).all(axis=(1, 2))
-    return 0.5 * (uv[:, i] + uv[:, j]), ok
-
-
 def decide_root(names: Sequence[str], uv: np.ndarray, confidence: np.ndarray, *, min_confidence: float = 0.5
                 ) -> tuple[str, str]:
     """"fixed" or "free" for a clip from its detections (names (k), uv (T, k, 2) [px], confidence (T, k)),
     and why: free when the person stands (ankles well below the hips) or the hips (else the shoulders)
     move more than :data:`ROOT_MOTION` torso lengths from where they were at the first frame with a person."""
-    hip, ok_h = _mid(uv, confidence, names, "left_hip", "right_hip", min_confidence)
-    sh, ok_s = _mid(uv, confidence, names, "left_shoulder", "right_shoulder", min_confidence)
+    hip, ok_h = landmark_mid(uv, confidence, names, "left_hip", "right_hip", min_confidence)
+    sh, ok_s = landmark_mid(uv, confidence, names, "left_shoulder", "right_shoulder", min_confidence)
     both = ok_h & ok_s
     if not both.any():
         return "fixed", "no shoulders and hips detected: the root is held where the model puts it"
@@ -565,19 +551,6 @@ def decide_root(names: Sequence[str], uv: np.ndarray, confidence: np.ndarray, *,
         return "free", f"the person moves: the {'hips' if track is hip else 'shoulders'} go {p90:.2f} torso lengths " \
                        "from where they start (90th percentile)"
     return "fixed", f"the person stays in place (hips within {p90:.2f} torso lengths, 90th percentile)"
-
-
-def standing(names: Sequence[str], uv: np.ndarray, confidence: np.ndarray) -> np.ndarray:
-    """(T,) bool: frames where the detections show a standing person (:data:`STANDING_ANKLES`)."""
-    hip, ok_h = _mid(uv, confidence, names, "left_hip", "right_hip", 0.5)
-    sh, ok_s = _mid(uv, confidence, names, "left_shoulder", "right_shoulder", 0.5)
-    ank, ok_a = _mid(uv, confidence, names, "left_ankle", "right_ankle", LEG_CONFIDENCE)
-    kn, ok_k = _mid(uv, confidence, names, "left_knee", "right_knee", LEG_CONFIDENCE)
-    ok = ok_h & ok_s & ok_a & ok_k
-    torso = np.where(ok, np.linalg.norm(sh - hip, axis=1), np.nan)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        legs = ((ank[:, 1] - hip[:, 1]) / torso >= STANDING_ANKLES) & ((kn[:, 1] - hip[:, 1]) / torso >= STANDING_KNEES)
-    return ok & legs
 
 
 def body_frames(evidence: KeypointEvidence, targets: Sequence[FrameKeypoints | None], n: int) -> list[int]:
@@ -613,34 +586,61 @@ def body_frames(evidence: KeypointEvidence, targets: Sequence[FrameKeypoints | N
     return sorted(chosen[:max(n, 1)] if len(chosen) > n else chosen)
 
 
-#: Height of the ankle landmarks above the floor [m] (Winter 2009: lateral malleolus at 0.039 H).
-ANKLE_HEIGHT = 0.07
-#: How far a standing person's pelvis may be from above the middle of the ankles across the floor [m].
-PELVIS_OVER_FEET = 0.15
+
+#: Segments whose length the detector's metric landmarks give, as (model keypoints, landmarks) pairs
+#: of end points (a pair of names is their midpoint).
+_WORLD_SEGMENTS: dict[str, tuple[tuple[object, object], tuple[object, object]]] = {
+    "shoulder_width": (("left_shoulder", "right_shoulder"), ("left_shoulder", "right_shoulder")),
+    "upper_arm": (("left_shoulder", "left_elbow"), ("left_shoulder", "left_elbow")),
+    "forearm": (("left_elbow", "left_wrist"), ("left_elbow", "left_wrist")),
+    "trunk": (((("left_shoulder", "right_shoulder")), "pelvis"),
+              (("left_shoulder", "right_shoulder"), ("left_hip", "right_hip"))),
+}
 
 
-def floor_anchors(camera: Camera, names: Sequence[str], uv: np.ndarray, confidence: np.ndarray,
-                  frames: Sequence[int], floor: float, up: np.ndarray, *, min_confidence: float = 0.5
-                  ) -> list[tuple[int, np.ndarray]]:
-    """Where a standing person's feet are, in the frames given: per frame (index into ``frames``) the
-    point of the floor (height ``floor`` along ``up`` [m], plus :data:`ANKLE_HEIGHT`) on the camera ray
-    through the middle of the detected ankles — for frames where the ankles are detected
-    well below the hips (:func:`standing`). The pelvis is about
-    above it (within :data:`PELVIS_OVER_FEET`): one view's only clue to how far away, hence how big, the
-    person is."""
-    ank, _ = _mid(uv, confidence, names, "left_ankle", "right_ankle", min_confidence)
-    stand = standing(names, uv, confidence)
-    up = np.asarray(up, dtype=float)
-    out = []
-    for k, t in enumerate(frames):
-        if not stand[t]:
+def detector_body_prior(skeleton: Skeleton, names: Sequence[str], world: np.ndarray, confidence: np.ndarray,
+                        *, min_confidence: float = 0.5) -> tuple[BodyShape, dict[str, float]] | None:
+    """A body prior from a detector's metric 3-D landmarks (MediaPipe's ``world``, (T, k, 3) [m]): per
+    segment of :data:`_WORLD_SEGMENTS`, the median length over frames (both sides for the limbs) over the
+    model's length between the corresponding keypoints; the overall scale is the median of those ratios
+    and each segment's factor its ratio over the scale. The detector learned what people are like, so
+    its sizes are a better prior for an unknown person than one model's (one view alone cannot tell
+    size from distance). Returns (prior, the ratios) or None when too little was detected."""
+    names = list(names)
+    kp = skeleton.keypoints
+    q = skeleton.clamp(np.zeros(skeleton.nq))
+
+    def model_point(spec: object) -> np.ndarray | None:
+        pts = [spec] if isinstance(spec, str) else list(spec)  # type: ignore[arg-type]
+        if any(p not in kp for p in pts):
+            return None
+        return skeleton.frame_positions(q, [kp[p] for p in pts]).mean(axis=0)
+
+    def landmark(spec: object, side: str) -> tuple[np.ndarray, np.ndarray] | None:
+        pts = [spec] if isinstance(spec, str) else list(spec)  # type: ignore[arg-type]
+        pts = [p.replace("left_", f"{side}_") if len(pts) == 1 else p for p in pts]
+        if any(p not in names for p in pts):
+            return None
+        idx = [names.index(p) for p in pts]
+        return world[:, idx].mean(axis=1), confidence[:, idx].min(axis=1)
+
+    ratios: dict[str, float] = {}
+    for seg, (model_ends, marks) in _WORLD_SEGMENTS.items():
+        a, b = model_point(model_ends[0]), model_point(model_ends[1])
+        if a is None or b is None or np.linalg.norm(b - a) < 1e-3:
             continue
-        c, d = camera.ray(ank[t][None])
-        d = d[0]
-        denom = float(d @ up)
-        if abs(denom) < 1e-6:
-            continue
-        s_ = (floor + ANKLE_HEIGHT - float(c @ up)) / denom
-        if s_ > 0:
-            out.append((k, c + s_ * d))
-    return out
+        lengths = []
+        for side in (("left", "right") if seg in ("upper_arm", "forearm") else ("left",)):
+            la, lb = landmark(marks[0], side), landmark(marks[1], side)
+            if la is None or lb is None:
+                continue
+            ok = (la[1] >= min_confidence) & (lb[1] >= min_confidence)
+            d = np.linalg.norm(lb[0][ok] - la[0][ok], axis=1)
+            lengths.extend(d[np.isfinite(d)].tolist())
+        if len(lengths) >= 5:
+            ratios[seg] = float(np.median(lengths) / np.linalg.norm(b - a))
+    if len(ratios) < 2:
+        return None
+    lo, hi = FACTOR_RANGE
+    s = float(np.clip(np.median(list(ratios.values())), lo, hi))
+    return BodyShape(s, {k: float(np.clip(v / s, lo, hi)) for k, v in ratios.items()}), ratios

@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 import time
 import warnings
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -23,13 +23,12 @@ from .camera import Camera
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidParameter
 from .export import POSES_CSV, SUMMARY_JSON, PosesWriter, write_json
 from .fitting import (
-    PELVIS_OVER_FEET,
     FitSettings,
     body_frames,
     decide_root,
+    detector_body_prior,
     first_pose,
     fit_body,
-    floor_anchors,
     place_camera,
 )
 from .ik import PositionGoal, PostureGoal, solve_ik
@@ -297,9 +296,20 @@ def load_detections(c: Clip, detections: Any, out: Path | None, *, progress: boo
                 print(f"  detecting 2-D keypoints ({detect.INSTALL_HINT.split()[-1]} detector)", file=sys.stderr,
                       flush=True)
             # the person mask too when there is no background.png (FrameMasks uses it as the foreground)
-            with detect.PoseDetector(world=False, segmentation=c.background is None) as det:
-                found = detect.detect_video(c.frames(), detector=det, max_frames=max_frames, progress=progress,
+            broken: list[str] = []
+
+            def readable() -> Iterator[tuple[int, np.ndarray]]:
+                """The video's frames up to the first that cannot be decoded (the tracker reports it)."""
+                try:
+                    yield from c.frames()
+                except ClipError as e:
+                    broken.append(str(e))
+
+            with detect.PoseDetector(world=True, segmentation=c.background is None) as det:
+                found = detect.detect_video(readable(), detector=det, max_frames=max_frames, progress=progress,
                                             label="  detect")
+            if broken:
+                note["stopped"] = broken[0]
             if out is not None:
                 detect.write_keypoints2d(out / "keypoints2d.npz", found)
             detections, note["source"] = found, f"humim detect ({found.detector})"
@@ -366,10 +376,12 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
     mode = root_note["mode"]
     camera = c.camera
     skeleton = c.skeleton(mode)
-    evidence = KeypointEvidence(skeleton, camera, det.names, params.keypoints) if det is not None else None
+    floor = None if c.camera_estimated else c.floor
+    evidence = KeypointEvidence(skeleton, camera, det.names, params.keypoints, floor=floor, up=skeleton.up) \
+        if det is not None else None
     n = len(det) if det is not None else 0
     targets: list[FrameKeypoints | None] = [
-        evidence.frame(det.uv[t], det.confidence[t]) if evidence is not None and t < n else None
+        _targets(evidence, det, t) if evidence is not None and t < n else None
         for t in range(max(n, 1))]
     init_path = c.init_path or Path(c.folder) / "init.json"
     if init_path.is_file():
@@ -378,6 +390,12 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
         if c.camera_estimated:
             raise ClipError(f"{init_path}: an init.json needs the camera it was made for: pass it with --camera "
                             "(a scene.json or calibration), or leave init.json out to have the first pose found")
+        if evidence is not None and targets[0] is not None and targets[0].n_detected:
+            # init.json's pose is known: how far the detector is off on this video is measured there
+            bias = evidence.calibrate(targets[0], skeleton.frame_positions(q0, evidence.frame_ids))
+            targets = [_targets(evidence, det, t) if t < n else None for t in range(max(n, 1))]
+            det_note["bias_at_frame0_torso_lengths"] = dict(zip(evidence.model_names, bias.round(3).tolist(),
+                                                                 strict=True))
     else:
         if evidence is None or targets[0] is None or targets[0].n_detected < 4:
             why = "no 2-D detections" if evidence is None else "no person detected in frame 0"
@@ -391,10 +409,12 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
         silhouette = replace(params, alpha_colour=0.0, alpha_texture=0.0)
         q_start = free.rest()
         for _ in range(2 if c.camera_estimated else 1):
-            ev_free = KeypointEvidence(free, camera, det.names, params.keypoints)
-            sil = ObservationModel(free, camera, first, free.rest(), background=median, params=silhouette)
-            prepared = sil.prepare(first)
-            found = first_pose(free, camera, ev_free, ev_free.frame(det.uv[0], det.confidence[0]), q_start,
+            ev_free = KeypointEvidence(free, camera, det.names, params.keypoints, floor=floor, up=free.up)
+            sil = ObservationModel(free, camera, first, free.rest(), background=median, params=silhouette,
+                                   keypoints=ev_free)
+            t0_free = _targets(ev_free, det, 0)
+            prepared = sil.prepare(first, t0_free)
+            found = first_pose(free, camera, ev_free, t0_free, q_start,
                                score=lambda Q, sil=sil, prepared=prepared: sil.log_likelihood(prepared, Q),
                                settings=fit)
             q_start = found.q
@@ -404,8 +424,8 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
                 estimated += ["camera placement (the world at the pelvis at frame 0)",
                               f"camera intrinsics (horizontal field of view {_hfov(camera):.0f} deg)", "first pose"]
         if c.camera_estimated:
-            evidence = KeypointEvidence(skeleton, camera, det.names, params.keypoints)
-            targets = [evidence.frame(det.uv[t], det.confidence[t]) if t < n else None for t in range(max(n, 1))]
+            evidence = KeypointEvidence(skeleton, camera, det.names, params.keypoints, up=skeleton.up)
+            targets = [_targets(evidence, det, t) if t < n else None for t in range(max(n, 1))]
         else:
             estimated.append("first pose")
         q0 = found.q if mode == "free" else np.delete(found.q, free.root_joints)
@@ -426,18 +446,21 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
             body_note = {"fitted": False, "source": "the model's own (URDF): too few frames with detections"}
         else:
             scale = 1.0 if height is None else float(height) / MODEL_HEIGHT
-            anchors = []
-            if c.floor is not None and not c.camera_estimated and "pelvis" in evidence.model_names:
-                m = evidence.model_names.index("pelvis")
-                anchors = [(k, m, p, PELVIS_OVER_FEET) for k, p in
-                           floor_anchors(camera, det.names, det.uv, det.confidence, frames, c.floor, skeleton.up)]
             # a plain video's camera was placed for the model's size: its scale is the prior's, not fitted
+            prior = None
+            if height is None and det.world is not None:  # the detector's metric landmarks: a size prior
+                got = detector_body_prior(skeleton, det.names, det.world, det.confidence)
+                if got is not None:
+                    prior = got[0]
             fitted = fit_body(skeleton, camera, evidence, frames, [targets[i] for i in frames], q0, scale=scale,
                               fit_scale=False if (height is not None or c.camera_estimated) else None, settings=fit,
-                              anchors=anchors)
+                              prior=prior)
             skeleton = apply_body(skeleton, fitted.body)
             q0 = fitted.q[frames.index(0)]
-            body_note = {**fitted.to_dict(), "source": "fitted to the detections"}
+            body_note = {**fitted.to_dict(), "source": "fitted to the detections" + (
+                " (size prior: the detector's metric landmarks)" if prior is not None else "")}
+            if prior is not None:
+                body_note["prior"] = prior.to_json()
             estimated.append("body (segment lengths)")
     else:
         raise InvalidParameter(f"body must be a BodyShape, 'model' or None (fit), got {body!r}")
@@ -519,6 +542,11 @@ def _write_estimates(out: Path, c: Clip, person: Person) -> None:
         q = person.q0
         joints = {n: float(v) for n, v in zip(sk.joint_names, q, strict=True)}
         write_json(out / "init_estimated.json", {"joints": joints})
+
+
+def _targets(evidence: KeypointEvidence, det: Any, t: int) -> FrameKeypoints:
+    """Frame t's detections matched to the model (with the detector's metric landmarks when it has them)."""
+    return evidence.frame(det.uv[t], det.confidence[t], None if det.world is None else det.world[t])
 
 
 def _hfov(camera: Camera) -> float:

@@ -38,6 +38,8 @@ from .skeleton import Skeleton
 EE_ROLES = ("head", "left_hand", "right_hand")
 #: The end-effector tracker's extra role for a free root: the pelvis (the root link) is tracked beside them.
 ROOT_ROLE = "pelvis"
+#: A particle whose end-effector projects within this many σ of its detection does not jump to it.
+_JUMP_GATE = 3.0
 
 
 class Observation(Protocol):
@@ -255,6 +257,9 @@ class TrackerSettings:
             per-clip medians): at 0.2 without the re-lift (``jump_from_rest`` = 0), 2-D error 20.3
             -> 9.0 px and 3-D error 221 -> 168 mm against 0 (4 seeds); with the re-lift, 0.3 against
             0.2 gives 120 vs 123 mm and 6.9 vs 7.1 px (8 seeds; 0.5: 122 mm, 6.7 px on 4 seeds).
+        keypoint_fraction: end-effector tracker: fraction of the particles whose end-effector jumps to the
+            camera ray of its 2-D detection (when the frame has one; the colour blobs are used where it has
+            none; :meth:`EndEffectorTracker._keypoint_jumps`).
         jump_from_rest: end-effector tracker: fraction of those hand jumps that re-lift the arm from
             the image instead of keeping the particle's depth and arm: the hand goes onto the blob's
             camera ray at whatever depth the IK reaches with that arm's joints started from, and
@@ -296,6 +301,7 @@ class TrackerSettings:
     layer_decay: float = 0.5
     depth_weight: float = 1.0
     detection_fraction: float = 0.3
+    keypoint_fraction: float = 0.3
     jump_from_rest: float = 0.5
     estimate: str = "mean"
     resampling: str = "systematic"
@@ -315,6 +321,8 @@ class TrackerSettings:
             raise InvalidParameter(f"layers must be an int >= 1, got {self.layers!r}")
         if not 0.0 <= self.detection_fraction <= 1.0:
             raise InvalidParameter(f"detection_fraction must be in [0, 1], got {self.detection_fraction!r}")
+        if not 0.0 <= self.keypoint_fraction <= 1.0:
+            raise InvalidParameter(f"keypoint_fraction must be in [0, 1], got {self.keypoint_fraction!r}")
         if not 0.0 <= self.jump_from_rest <= 1.0:
             raise InvalidParameter(f"jump_from_rest must be in [0, 1], got {self.jump_from_rest!r}")
         if not 0 < self.layer_decay <= 1:
@@ -660,7 +668,7 @@ class EndEffectorTracker(_Tracker):
         N = len(proposal)
         jumps: dict[int, dict[int, np.ndarray]] = {}
         elbows: dict[int, dict[int, np.ndarray]] = {}
-        detected = self._keypoint_jumps(rng, proposal, moved, jumps, elbows)
+        proposal, detected = self._keypoint_jumps(rng, proposal, moved, jumps, elbows)
         hands = [k for k in moved if k in self._hand_k and k not in detected] \
             if self._detect and self._prepared is not None else []
         if hands:
@@ -694,21 +702,26 @@ class EndEffectorTracker(_Tracker):
         return Qn, Sn, prev
 
     def _keypoint_jumps(self, rng: np.random.Generator, proposal: np.ndarray, moved: list[int],
-                        jumps: dict[int, dict[int, np.ndarray]], elbows: dict[int, dict[int, np.ndarray]]) -> set[int]:
+                        jumps: dict[int, dict[int, np.ndarray]], elbows: dict[int, dict[int, np.ndarray]]
+                        ) -> tuple[np.ndarray, set[int]]:
         """Data-driven moves from the frame's 2-D detections, for the end-effectors in ``moved``.
 
-        ``detection_fraction`` of the particles jump end-effector k onto the camera ray of its detected
+        ``keypoint_fraction`` of the particles jump end-effector k onto the camera ray of its detected
         keypoint (or, with a quarter of the weight, of the mirrored one: detectors swap left and right),
         chosen per particle with probability ~ weight * exp(-d² / (2 s²)), d = distance to the
         particle's own projection, s = a quarter of the image width; a hand jump also takes that side's
-        detected elbow ray, used when the jump re-lifts the arm. Fills ``jumps`` / ``elbows`` (particle
-        -> k -> world ray direction) and returns the end-effectors that had detections (the colour blobs
-        are the fallback for the others).
+        detected elbow ray, used when the jump re-lifts the arm. The pelvis of a person standing on a known
+        floor jumps instead to the point of its ray above where the feet stand (``floor_point``): its
+        depth too. Fills ``jumps`` / ``elbows`` (particle -> k -> world ray direction) and returns the
+        proposal (with the pelvis jumps in it) and the end-effectors that had detections (the colour
+        blobs are the fallback for the others). A particle whose end-effector already projects within
+        :data:`_JUMP_GATE` σ of a detection does not jump (the jumps find what was lost; near the
+        detection the likelihood's keypoint term is the better judge of a detector's few pixels of error).
         """
         det = getattr(self._prepared, "keypoints", None)
-        m = int(round(self.settings.detection_fraction * len(proposal)))
+        m = int(round(self.settings.keypoint_fraction * len(proposal)))
         if det is None or m <= 0 or not self._det_index:
-            return set()
+            return proposal, set()
         cam = self.camera
         done: set[int] = set()
         s2 = 2.0 * (0.25 * cam.width) ** 2
@@ -732,9 +745,28 @@ class EndEffectorTracker(_Tracker):
                     ew = det.weight_swapped[e] if swapped else det.weight[e]
                     if ew > 0:
                         e_dirs[c] = cam.ray((det.uv_swapped[e] if swapped else det.uv[e])[None])[1][0]
+            if self.roles[k] == ROOT_ROLE and det.floor_point is not None and len(cands) and not cands[0][2]:
+                # the pelvis above the feet: the point of the hips' ray nearest the floor point's vertical
+                up = self.skeleton.up
+                o, d = cam.center, dirs[0]
+                f = det.floor_point
+                a = d - (d @ up) * up
+                s_ = float((f - o) @ a / max(float(a @ a), 1e-9))
+                if s_ > 0.1:
+                    target = cam.to_camera((o + s_ * d)[None])[0]
+                    proposal = proposal.copy()
+                    for i in rng.choice(len(proposal), size=min(m, len(proposal)), replace=False):
+                        proposal[i, 3 * k:3 * k + 3] = target
+                        self.keypoint_jumps += 1
+                    continue
+            spread = det.spread[j] if det.spread is not None else 0.0
+            near = (_JUMP_GATE ** 2) * (det.sigma ** 2 + spread ** 2)  # [px²]
             for i in rng.choice(len(proposal), size=min(m, len(proposal)), replace=False):
                 px = cam.project_camera(proposal[i, 3 * k:3 * k + 3][None])[0]
-                p = w * np.exp(-np.sum((uv - px) ** 2, axis=1) / s2)
+                d2 = np.sum((uv - px) ** 2, axis=1)
+                if d2.min() < near:
+                    continue  # the particle already explains a detection: a jump would only add its error
+                p = w * np.exp(-d2 / s2)
                 if not p.sum() > 0:
                     continue
                 c = int(rng.choice(len(p), p=p / p.sum()))
@@ -742,7 +774,7 @@ class EndEffectorTracker(_Tracker):
                 if e_dirs[c] is not None:
                     elbows.setdefault(int(i), {})[k] = e_dirs[c]
                 self.keypoint_jumps += 1
-        return done
+        return proposal, done
 
     def sample(self, rng: np.random.Generator, particles: Particles) -> Particles:
         """Eq. 7 in end-effector space, then IK per particle from its own joint vector."""

@@ -15,6 +15,24 @@ the person's torso in the image (shoulders to hips; a far person gets a tighter 
 in body lengths). Left/right swaps (a detector that takes the person's left for the right, as
 BlazePose does now and then) are tolerated: the cost is the smaller of the landmarks as given and
 left/right exchanged, the exchange paying ``swap_penalty`` nats.
+
+A standing person on a known floor (the scene's ``floor`` height along the world's up axis): in frames
+where the detections show them standing (ankles and knees well below the hips), the camera ray through
+the middle of the ankles meets the floor (raised by the ankles' height) at the point F the person stands
+on, and the pelvis is about above it:
+
+    -log p_F(I | q) = α_F |P⊥ (x_pelvis(q) - F)|² / (2 σ_F²)          (P⊥: across the up axis)
+
+One view cannot tell a small person near the camera from a big one far away; the feet on the floor can.
+
+A detector that also gives metric 3-D landmarks (MediaPipe's ``world``, in axes about the camera's:
+x right, y down, z away) says which way each arm segment points in depth, which one view leaves open
+(an elbow in front of the shoulder or behind it projects alike). Per arm segment s (shoulder -> elbow,
+elbow -> wrist) with that direction d_s (turned into the world by the camera's rotation),
+
+    -log p_D(I | q) = α_D Σ_s c_s (1 - cos ∠(x_b(q) - x_a(q), d_s))
+
+(read with the same left/right assignment as the 2-D term).
 """
 
 from __future__ import annotations
@@ -55,6 +73,43 @@ def mirror_name(name: str) -> str:
     return name
 
 
+#: A person stands when the ankles are detected this many torso lengths or more below the hips and the
+#: knees :data:`STANDING_KNEES` (a standing adult seen level: ankles about 1.8, knees 0.9; from a camera
+#: above, foreshortened to about 1.5 and 0.75; seated with the feet on the floor: ankles about 0.9, knees
+#: 0.1-0.3), with the legs' confidence at least :data:`LEG_CONFIDENCE` (a detector guessing legs it cannot
+#: see, e.g. below the image's edge, gives less).
+STANDING_ANKLES = 1.2
+STANDING_KNEES = 0.55
+LEG_CONFIDENCE = 0.8
+
+
+#: Height of the ankle landmarks above the floor [m] (Winter 2009: lateral malleolus at 0.039 H).
+ANKLE_HEIGHT = 0.07
+def landmark_mid(uv: np.ndarray, conf: np.ndarray, names: Sequence[str], a: str, b: str, min_conf: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Midpoint (T, 2) of two landmarks over frames (uv (T, k, 2), conf (T, k)) and whether both were
+    detected with ``min_conf`` (T,)."""
+    if a not in names or b not in names:
+        T = len(uv)
+        return np.full((T, 2), np.nan), np.zeros(T, dtype=bool)
+    i, j = list(names).index(a), list(names).index(b)
+    ok = (conf[:, i] >= min_conf) & (conf[:, j] >= min_conf) & np.isfinite(uv[:, [i, j]]).all(axis=(1, 2))
+    return 0.5 * (uv[:, i] + uv[:, j]), ok
+
+
+def standing(names: Sequence[str], uv: np.ndarray, confidence: np.ndarray) -> np.ndarray:
+    """(T,) bool: frames where the detections show a standing person (:data:`STANDING_ANKLES`)."""
+    hip, ok_h = landmark_mid(uv, confidence, names, "left_hip", "right_hip", 0.5)
+    sh, ok_s = landmark_mid(uv, confidence, names, "left_shoulder", "right_shoulder", 0.5)
+    ank, ok_a = landmark_mid(uv, confidence, names, "left_ankle", "right_ankle", LEG_CONFIDENCE)
+    kn, ok_k = landmark_mid(uv, confidence, names, "left_knee", "right_knee", LEG_CONFIDENCE)
+    ok = ok_h & ok_s & ok_a & ok_k
+    torso = np.where(ok, np.linalg.norm(sh - hip, axis=1), np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        legs = ((ank[:, 1] - hip[:, 1]) / torso >= STANDING_ANKLES) & ((kn[:, 1] - hip[:, 1]) / torso >= STANDING_KNEES)
+    return ok & legs
+
+
 @dataclass(frozen=True)
 class KeypointParams:
     """Parameters of the keypoint term.
@@ -66,6 +121,9 @@ class KeypointParams:
         sigma_default_px: σ when no torso is detected, per 1000 px of image width [px].
         min_confidence: landmarks below this confidence are left out [0-1].
         swap_penalty: cost of reading the detections with left and right exchanged [nats].
+        alpha_floor: α_F of the floor term [nats]; 0 disables it.
+        floor_sigma: σ_F, how far a standing person's pelvis is from above their feet [m].
+        alpha_direction: α_D of the 3-D direction term [nats]; 0 disables it.
     """
 
     alpha: float = 3.0
@@ -74,26 +132,37 @@ class KeypointParams:
     sigma_default_px: float = 15.0
     min_confidence: float = 0.5
     swap_penalty: float = 2.0
+    alpha_floor: float = 1.0
+    floor_sigma: float = 0.12
+    alpha_direction: float = 2.0
 
     def __post_init__(self) -> None:
-        for name in ("alpha", "sigma_torso", "sigma_min_px", "sigma_default_px", "swap_penalty"):
+        for name in ("alpha", "sigma_torso", "sigma_min_px", "sigma_default_px", "swap_penalty", "alpha_floor",
+                     "alpha_direction"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise InvalidParameter(f"KeypointParams.{name} must be finite and >= 0, got {v!r}")
         if not 0.0 <= self.min_confidence <= 1.0:
             raise InvalidParameter(f"KeypointParams.min_confidence must be in [0, 1], got {self.min_confidence!r}")
+        if not (np.isfinite(self.floor_sigma) and self.floor_sigma > 0):
+            raise InvalidParameter(f"KeypointParams.floor_sigma must be finite and > 0 [m], got {self.floor_sigma!r}")
 
 
 @dataclass(frozen=True)
 class FrameKeypoints:
     """One frame's detections matched to the model: per model keypoint m the target uv (M, 2) [px], the
-    weight c_m (M,) (0 = not detected), σ [px], and the same with left and right exchanged."""
+    weight c_m (M,) (0 = not detected), σ [px], the same with left and right exchanged, and the floor
+    point F a standing person stands on (3,) [m, world], or None."""
 
     uv: np.ndarray
     weight: np.ndarray
     sigma: float
     uv_swapped: np.ndarray
     weight_swapped: np.ndarray
+    floor_point: np.ndarray | None = None
+    spread: np.ndarray | None = None  # (M,) per keypoint, added to σ in quadrature [px] (KeypointEvidence.calibrate)
+    directions: np.ndarray | None = None  # (S, 3) arm segments' directions (world), as read and swapped: (2, S, 3)
+    direction_weight: np.ndarray | None = None  # (2, S)
 
     @property
     def n_detected(self) -> int:
@@ -110,6 +179,8 @@ class KeypointEvidence:
         names: the detector's landmark names (keypoints2d.npz ``names``).
         params: :class:`KeypointParams`.
         mapping: model keypoint -> landmark names (default :data:`DETECTION_MAP`).
+        floor: the floor's height along ``up`` [m, world] (scene.json ``floor``), or None: no floor term.
+        up: the world's up axis (default +z).
 
     Attributes:
         model_names: the model keypoints that can be matched, in order (M).
@@ -117,7 +188,8 @@ class KeypointEvidence:
     """
 
     def __init__(self, skeleton: Skeleton, camera: Camera, names: Sequence[str],
-                 params: KeypointParams | None = None, mapping: Mapping[str, Sequence[str]] | None = None) -> None:
+                 params: KeypointParams | None = None, mapping: Mapping[str, Sequence[str]] | None = None, *,
+                 floor: float | None = None, up: Sequence[float] = (0.0, 0.0, 1.0)) -> None:
         self.params = params if params is not None else KeypointParams()
         self.camera = camera
         index = {str(n): i for i, n in enumerate(names)}
@@ -142,15 +214,31 @@ class KeypointEvidence:
         mirrored = [index.get(mirror_name(str(names[i])), i) for i in range(k)]
         self._idx_swapped = np.array(mirrored, dtype=int)[self._idx] if k else self._idx
         self._torso = [index.get(n) for n in ("left_shoulder", "right_shoulder", "left_hip", "right_hip")]
+        self._legs = [index.get(n) for n in ("left_knee", "right_knee", "left_ankle", "right_ankle")]
         self.n_names = k
+        self.floor = None if floor is None else float(floor)
+        self.up = np.asarray(up, dtype=float)
+        self._across = np.eye(3) - np.outer(self.up, self.up)
+        self.pelvis = self.model_names.index("pelvis") if "pelvis" in self.model_names else None
+        # arm segments seen in 3-D: (model keypoint a, b, landmark a, b) and their mirrored landmarks
+        self._dirs: list[tuple[int, int, int, int, int, int]] = []
+        for side in ("left", "right"):
+            for a, b in ((f"{side}_shoulder", f"{side}_elbow"), (f"{side}_elbow", f"{side}_wrist")):
+                if a in self.model_names and b in self.model_names and a in index and b in index:
+                    ma, mb = mirror_name(a), mirror_name(b)
+                    self._dirs.append((self.model_names.index(a), self.model_names.index(b), index[a], index[b],
+                                       index.get(ma, index[a]), index.get(mb, index[b])))
+        #: per model keypoint, the detector's error at a known pose in torso lengths (:meth:`calibrate`)
+        self.bias = np.zeros(self.n_model)
 
     @property
     def n_model(self) -> int:
         """Number of model keypoints that detections can match (M)."""
         return len(self.model_names)
 
-    def frame(self, uv: np.ndarray, confidence: np.ndarray) -> FrameKeypoints:
-        """Match one frame's detections: uv (k, 2) [px] (NaN where undetected), confidence (k,) in [0, 1]."""
+    def frame(self, uv: np.ndarray, confidence: np.ndarray, world: np.ndarray | None = None) -> FrameKeypoints:
+        """Match one frame's detections: uv (k, 2) [px] (NaN where undetected), confidence (k,) in [0, 1],
+        and optionally the detector's metric landmarks (k, 3) [m, about the camera's axes]."""
         uv = np.asarray(uv, dtype=float).reshape(self.n_names, 2)
         c = np.asarray(confidence, dtype=float).reshape(self.n_names)
         ok = np.isfinite(uv).all(axis=1) & np.isfinite(c) & (c >= self.params.min_confidence)
@@ -163,7 +251,53 @@ class KeypointEvidence:
 
         u, w = gather(self._idx)
         us, ws = gather(self._idx_swapped)
-        return FrameKeypoints(u, w, self._sigma(uv, ok), us, ws)
+        sigma = self._sigma(uv, ok)
+        spread = self.bias * sigma / self.params.sigma_torso if self.bias.any() else None
+        dirs = dw = None
+        if world is not None and self._dirs:
+            W = np.asarray(world, dtype=float).reshape(self.n_names, 3)
+            dirs = np.zeros((2, len(self._dirs), 3))
+            dw = np.zeros((2, len(self._dirs)))
+            for s_, (_, _, la, lb, ma, mb) in enumerate(self._dirs):
+                for r, (i, j) in enumerate(((la, lb), (ma, mb))):
+                    v = W[j] - W[i]
+                    n = float(np.linalg.norm(v))
+                    if np.isfinite(n) and n > 1e-6 and ok[i] and ok[j]:
+                        dirs[r, s_] = self.camera.R.T @ (v / n)  # camera axes -> world
+                        dw[r, s_] = min(c[i], c[j])
+        return FrameKeypoints(u, w, sigma, us, ws, self._floor_point(uv, c), spread, dirs, dw)
+
+    def calibrate(self, targets: FrameKeypoints, points: np.ndarray, *, limit: float = 0.5) -> np.ndarray:
+        """Learn how far the detector is off on this video from a frame whose pose is known (init.json's):
+        per model keypoint, the distance [px] between its detection and the projection of ``points``
+        (M, 3) [m, world], in torso lengths (capped at ``limit``). From then on that keypoint's σ is
+        widened in quadrature by this much (a detector that misplaces a limb on this person, lighting
+        or rendering is trusted less there). Returns the biases [torso lengths]."""
+        uv = self.camera.project(np.asarray(points, dtype=float).reshape(self.n_model, 3))
+        torso = targets.sigma / self.params.sigma_torso
+        res = np.linalg.norm(uv - targets.uv, axis=1) / max(torso, 1e-9)
+        self.bias = np.where(targets.weight > 0, np.minimum(res, limit), 0.0)
+        return self.bias.copy()
+
+    def _floor_point(self, uv: np.ndarray, c: np.ndarray) -> np.ndarray | None:
+        """Where a standing person stands on the floor, from the ankles' ray (None: no floor, not standing)."""
+        if self.floor is None or self.pelvis is None or None in self._torso or None in self._legs:
+            return None
+        ls, rs, lh, rh = self._torso
+        lk, rk, la, ra = self._legs
+        if min(c[[ls, rs, lh, rh]]) < self.params.min_confidence or min(c[[lk, rk, la, ra]]) < LEG_CONFIDENCE:
+            return None
+        hip = 0.5 * (uv[lh] + uv[rh])
+        torso = float(np.linalg.norm(0.5 * (uv[ls] + uv[rs]) - hip))
+        ankle = 0.5 * (uv[la] + uv[ra])
+        knee = 0.5 * (uv[lk] + uv[rk])
+        if not (torso > 0 and (ankle[1] - hip[1]) / torso >= STANDING_ANKLES
+                and (knee[1] - hip[1]) / torso >= STANDING_KNEES):
+            return None
+        o, d = self.camera.ray(ankle)
+        denom = float(d @ self.up)
+        s = (self.floor + ANKLE_HEIGHT - float(o @ self.up)) / denom if abs(denom) > 1e-6 else -1.0
+        return o + s * d if s > 0 else None
 
     def _sigma(self, uv: np.ndarray, ok: np.ndarray) -> float:
         p = self.params
@@ -184,11 +318,26 @@ class KeypointEvidence:
         uv = self.camera.project(points.reshape(-1, 3)).reshape(N, self.n_model, 2)
         behind = self.camera.depth(points.reshape(-1, 3)).reshape(N, self.n_model) <= 0.05
         s2 = 2.0 * targets.sigma ** 2
+        if targets.spread is not None:
+            s2 = s2 + 2.0 * targets.spread ** 2  # (M,)
 
         def one(u: np.ndarray, w: np.ndarray) -> np.ndarray:
             r2 = np.sum((uv - u[None]) ** 2, axis=-1) / s2
             r2 = np.where(behind, 1e6, r2)  # a keypoint behind the camera explains no detection
             return np.sum(w[None] * np.log1p(r2), axis=1)
 
-        return np.minimum(p.alpha * one(targets.uv, targets.weight),
-                          p.alpha * one(targets.uv_swapped, targets.weight_swapped) + p.swap_penalty)
+        plain = p.alpha * one(targets.uv, targets.weight)
+        swapped = p.alpha * one(targets.uv_swapped, targets.weight_swapped) + p.swap_penalty
+        if targets.directions is not None and p.alpha_direction > 0:
+            ia = [d[0] for d in self._dirs]
+            ib = [d[1] for d in self._dirs]
+            v = points[:, ib] - points[:, ia]  # (N, S, 3)
+            v /= np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+            for r, total in ((0, plain), (1, swapped)):
+                cos = np.einsum("nsk,sk->ns", v, targets.directions[r])
+                total += p.alpha_direction * np.sum(targets.direction_weight[r] * (1.0 - cos), axis=1)
+        out = np.minimum(plain, swapped)
+        if targets.floor_point is not None and p.alpha_floor > 0 and self.pelvis is not None:
+            off = (points[:, self.pelvis] - targets.floor_point) @ self._across
+            out = out + p.alpha_floor * np.sum(off * off, axis=1) / (2 * p.floor_sigma ** 2)
+        return out
