@@ -279,33 +279,75 @@ def test_solver_reuse_matches_fresh_solver(upper_body, rng):
         assert r1.errors == r2.errors
 
 
-def test_inlined_unit_weight_path_matches_generic_path(upper_body, rng):
-    """The inlined loop for unit-weight position goals must take exactly the generic loop's iterates."""
-    opts = IKOptions(restarts=2, time_budget=60.0)  # no wall-clock cut: both run the same starts
-    fast, generic = IKSolver(upper_body, options=opts), IKSolver(upper_body, options=opts)
-    generic._use_unit_path = False
-    for i, q_true in enumerate(upper_body.random(rng, 40)):
-        P = upper_body.frame_positions(q_true, EE)
-        if i % 3 == 2:
-            P[1:] += rng.normal(0, 0.2, (2, 3))  # often unreachable within the limits
-        goals = [PositionGoal(f, P[k]) for k, f in enumerate(EE)]
-        if i % 2:
-            goals.append(PostureGoal(q_true, 1e-3))
-        q0 = None if i % 4 == 0 else upper_body.clamp(q_true + rng.normal(0, 0.1, upper_body.nq))
-        a, b = fast.solve(goals, q0), generic.solve(goals, q0)
-        assert np.array_equal(a.q, b.q) and a.iterations == b.iterations and a.status == b.status
+def test_position_goal_jacobians_match_finite_differences(upper_body, rng):
+    """Position goals are evaluated through live views of Pinocchio's frame placements (the fast evaluator):
+    its residual is S (FK - target) and its Jacobian matches finite differences, for every weight kind."""
+    A = rng.normal(size=(3, 3))
+    weights = [1.0, 2.5, np.array([1.0, 0.5, 3.0]), A @ A.T + 0.1 * np.eye(3)]
+    solver = IKSolver(upper_body)
+    for q in upper_body.random(rng, 3):
+        targets = rng.normal(size=(3, 3))
+        for w in weights:
+            goals = [PositionGoal(f, t, weight=w) for f, t in zip(EE, targets, strict=True)]
+            e, J = solver.residual(goals, q)
+            raw = (upper_body.frame_positions(q, EE) - targets).ravel()
+            W = np.kron(np.eye(3), np.diag(w) if np.ndim(w) == 1 else (w if np.ndim(w) == 2 else w * np.eye(3)))
+            assert e @ e == pytest.approx(raw @ W @ raw, rel=1e-12)
+            J_fd = fd_jacobian(lambda x, goals=goals: solver.residual(goals, x)[0], q)
+            assert_close(J, J_fd, FD_TOL, f"position goal Jacobian, weight {w!r}")
 
 
-def test_fast_evaluators_read_live_frame_views_or_fall_back(upper_body, rng):
-    """The fast paths read frame positions through views of data.oMf; without them the generic path runs alike."""
-    fast, plain = IKSolver(upper_body), IKSolver(upper_body)
-    assert fast._fast_ok  # pinocchio exposes data.oMf[i].translation as a view into data
-    plain._fast_ok = plain._use_unit_path = False  # what a pinocchio returning copies would get
+def _objective(sk: Skeleton, q: np.ndarray, frames, targets: np.ndarray, q_ref: np.ndarray, w: float) -> float:
+    """sum |FK(q) - target|^2 + w |q - q_ref|^2, by the skeleton's own forward kinematics."""
+    e = sk.frame_positions(q, frames) - targets
+    return float(np.sum(e * e) + w * np.sum((q - q_ref) ** 2))
+
+
+def test_cost_is_the_objective_with_the_goals_own_weights(upper_body, rng):
+    """A posture pull that holds the goals off is weakened inside the solve; the reported cost is still the
+    objective with the weight the caller gave (it used to be the weakened one, up to 1e4 times smaller)."""
+    w = 0.05  # strong enough, with q_ref 0.4 rad away, to hold reachable goals off until it is weakened
     for q_true in upper_body.random(rng, 10):
-        goals = _goals(upper_body, q_true)
-        q0 = upper_body.clamp(q_true + rng.normal(0, 0.1, upper_body.nq))
-        a, b = fast.solve(goals, q0), plain.solve(goals, q0)
-        assert np.array_equal(a.q, b.q) and a.iterations == b.iterations and a.errors == b.errors
+        P = upper_body.frame_positions(q_true, EE)
+        q_ref = upper_body.clamp(q_true + rng.normal(0, 0.4, upper_body.nq))
+        goals = [*(PositionGoal(f, P[k]) for k, f in enumerate(EE)), PostureGoal(q_ref, w)]
+        for opts in (IKOptions(restarts=0), IKOptions(max_iterations=4, restarts=2, time_budget=60.0)):
+            r = solve_ik(upper_body, goals, q_ref, options=opts)
+            assert r.cost == pytest.approx(_objective(upper_body, r.q, EE, P, q_ref, w), rel=1e-9)
+
+
+def _restart_points(sk: Skeleton, q: np.ndarray, seed: int, k: int) -> list[np.ndarray]:
+    """The documented restart rule: start 1 = q + N(0, 0.3 rad), later ones uniform in the limits."""
+    gen = np.random.default_rng(seed)
+    out = []
+    for i in range(k):
+        qs = q + gen.normal(0.0, 0.3, sk.nq) if i == 0 else gen.uniform(sk.lower, sk.upper)
+        out.append(np.clip(qs, sk.lower, sk.upper))
+    return out
+
+
+def test_restarts_are_independent_starts(upper_body, rng):
+    """Every start solves the caller's problem: the result is the first converged (else the cheapest, by the
+    caller's objective) of single-start solves from the restart points. The posture weight weakened in one
+    start used to carry into the next ones."""
+    opts = IKOptions(max_iterations=4, restarts=3, time_budget=60.0, seed=5)
+    single = IKSolver(upper_body, options=IKOptions(max_iterations=4, restarts=0))
+    checked = 0
+    for q_true in upper_body.random(rng, 12):
+        solver = IKSolver(upper_body, options=opts)  # a fresh one: only what happens within a solve is tested
+        P = upper_body.frame_positions(q_true, EE)
+        q_ref = upper_body.clamp(q_true + rng.normal(0, 0.4, upper_body.nq))
+        goals = [*(PositionGoal(f, P[k]) for k, f in enumerate(EE)), PostureGoal(q_ref, 0.05)]
+        r = solver.solve(goals, q_ref)
+        if r.starts == 1:
+            continue
+        first = single.solve(goals, q_ref)
+        runs = [single.solve(goals, s) for s in _restart_points(upper_body, q_ref, opts.seed, r.starts - 1)]
+        done = [x for x in runs if x.success]
+        best = done[0] if done else min([first, *runs], key=lambda x: x.cost)
+        assert_close(r.q, best.q, 0.0, "result of the restarts")
+        checked += 1
+    assert checked >= 3
 
 
 def test_restarts_are_seeded(upper_body, rng):
@@ -314,6 +356,83 @@ def test_restarts_are_seeded(upper_body, rng):
     r1, r2 = solve_ik(upper_body, goals, options=opts), solve_ik(upper_body, goals, options=opts)
     assert r1.starts == r2.starts == 4
     assert_close(r1.q, r2.q, 0.0, "same seed, same result")
+
+
+def test_answers_do_not_depend_on_earlier_solves(upper_body, rng):
+    """A reused solver (and solve_ik's cached one) reseeds its restarts per solve: the same call gives the
+    same answer as a fresh solver whatever was solved before."""
+    opts = IKOptions(max_iterations=3, restarts=3, time_budget=60.0, seed=2)  # restarts happen
+    problems = [(_goals(upper_body, q), None) for q in upper_body.random(rng, 4)]
+    fresh = [IKSolver(upper_body, options=opts).solve(g, q0) for g, q0 in problems]
+    assert any(r.starts > 1 for r in fresh)
+    reused = IKSolver(upper_body, options=opts)
+    for order in (range(4), reversed(range(4))):
+        for i in order:
+            g, q0 = problems[i]
+            for r in (reused.solve(g, q0), solve_ik(upper_body, g, q0, options=opts)):
+                assert_close(r.q, fresh[i].q, 0.0, f"problem {i}")
+                assert r.starts == fresh[i].starts and r.cost == fresh[i].cost
+
+
+def test_solve_ik_is_served_by_one_solver_per_skeleton_options_and_thread(upper_body, rng):
+    import threading
+
+    from humim.ik.solver import _cached_solver
+
+    opts = IKOptions(restarts=0)
+    assert _cached_solver(upper_body, opts) is _cached_solver(upper_body, IKOptions(restarts=0))
+    assert _cached_solver(upper_body, opts) is not _cached_solver(upper_body, IKOptions(restarts=1))
+    assert _cached_solver(upper_body, opts) is not _cached_solver(upper_body.copy(), opts)
+    problems = [(_goals(upper_body, q), upper_body.clamp(q + rng.normal(0, 0.1, upper_body.nq)))
+                for q in upper_body.random(rng, 20)]
+    expected = [IKSolver(upper_body, options=opts).solve(g, q0).q for g, q0 in problems]
+    seen: dict[int, object] = {}
+    answers: dict[int, list] = {}
+
+    def work(t: int) -> None:
+        seen[t] = _cached_solver(upper_body, opts)
+        answers[t] = [solve_ik(upper_body, g, q0, options=opts).q for _ in range(3) for g, q0 in problems]
+
+    threads = [threading.Thread(target=work, args=(t,)) for t in range(2)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert seen[0] is not seen[1] and seen[0] is not _cached_solver(upper_body, opts)
+    for t in range(2):
+        for k, q in enumerate(answers[t]):
+            assert_close(q, expected[k % len(problems)], 0.0, f"thread {t}, solve {k}")
+
+
+def test_solve_ik_follows_a_changed_skeleton(rng):
+    """The cached solver is rebuilt when the skeleton changes: a model edited in place, replaced limits."""
+    from humim.ik.solver import _cached_solver
+
+    sk = Skeleton.default()  # this test edits it
+    q_true = sk.random(rng)
+    goals = _goals(sk, q_true)
+    q0 = sk.clamp(q_true + rng.normal(0, 0.05, sk.nq))
+    before = solve_ik(sk, goals, q0)
+    cached = _cached_solver(sk, IKOptions())
+    # the left upper arm 5 cm shorter, edited in place
+    j = sk.model.getJointId("left_elbow_flexion")
+    M = sk.model.jointPlacements[j].copy()
+    M.translation = M.translation * (1 - 0.05 / np.linalg.norm(M.translation))
+    sk.model.jointPlacements[j] = M
+    after = solve_ik(sk, goals, q0)
+    assert _cached_solver(sk, IKOptions()) is not cached
+    assert_close(after.q, IKSolver(sk).solve(goals, q0).q, 0.0, "solve_ik after the model edit")
+    assert not np.array_equal(after.q, before.q)
+    assert np.linalg.norm(sk.frame_positions(after.q, EE) - [g.target for g in goals], axis=1).max() <= TOL
+    # limits that exclude the solution found (a new read-only array, as Skeleton keeps them)
+    i = int(np.argmax(after.q - sk.lower))
+    upper = sk.upper.copy()
+    upper[i] = 0.5 * (sk.lower[i] + after.q[i])
+    upper.setflags(write=False)
+    sk.upper = upper
+    r = solve_ik(sk, goals, q0)
+    assert r.q[i] <= upper[i]
+    assert_close(r.q, IKSolver(sk).solve(goals, q0).q, 0.0, "solve_ik after the limits changed")
 
 
 def test_result_is_frozen(upper_body):
