@@ -516,3 +516,60 @@ def test_property_any_finite_input_gives_finite_in_limit_result(upper_body, targ
     r = solve_ik(upper_body, goals, np.asarray(q0), max_iterations=30, restarts=1, time_budget=0.01)
     _check_result(upper_body, r)
     assert math.isfinite(r.cost)
+
+
+# ---------------------------------------------------------------------------- free root
+@pytest.fixture(scope="module")
+def free_body() -> Skeleton:
+    from humim.skeleton import DEFAULT_END_EFFECTORS, DEFAULT_REST, DEFAULT_URDF
+
+    return Skeleton.from_urdf(DEFAULT_URDF, end_effectors=DEFAULT_END_EFFECTORS, rest=DEFAULT_REST, root="free")
+
+
+def test_restarts_perturb_a_free_root_near_the_start(free_body, rng):
+    """The root's virtual joints (+-10 m, +-2 pi) are never drawn in their limits: every restart puts them
+    at the start plus N(0, 0.1 m) / N(0, 0.3 rad); the body's joints follow the usual rule."""
+    sk = free_body
+    root = sk.root_joints
+    assert root.size == 6
+    body = np.setdiff1d(np.arange(sk.nq), root)
+    solver = IKSolver(sk)
+    q = sk.rest()
+    q[root] = [1.5, -2.0, 0.3, 0.8, 0.2, -0.1]
+    gen = np.random.default_rng(0)
+    S = np.array([[solver._restart_starts(q, gen, k) for k in range(4)] for _ in range(400)])  # (400, 4, nq)
+    dev = S[:, :, root] - q[root]
+    sigma = np.array([0.1, 0.1, 0.1, 0.3, 0.3, 0.3])
+    for k in range(4):
+        # N(0, sigma) per root joint: sample std within 15 % (400 draws: 3.5 standard errors)
+        np.testing.assert_allclose(dev[:, k].std(axis=0), sigma, rtol=0.15)
+        assert np.all(np.abs(dev[:, k]) <= 5 * sigma)
+    # restart 0 perturbs the body by N(0, 0.3 rad); later ones are uniform in the limits
+    lo, hi = sk.lower[body], sk.upper[body]
+    spread = (S[:, 1:, body] - lo) / (hi - lo)
+    np.testing.assert_allclose(spread.reshape(-1, body.size).std(axis=0), 1 / math.sqrt(12), rtol=0.15)
+    assert np.all(sk.within_limits(s, 0.0) for s in S.reshape(-1, sk.nq))
+
+
+def test_free_root_targets_far_from_the_base_are_not_called_unreachable(free_body, rng):
+    """The reach test counts the root's prismatic travel: a body moved 3 m away is reached (restarts run)."""
+    sk = free_body
+    q_true = sk.random(rng)
+    q_true[sk.root_joints[:3]] = [3.0, 0.5, 0.0]
+    goals = _goals(sk, q_true)
+    r = solve_ik(sk, goals, max_iterations=2, restarts=2, time_budget=60.0)  # the first start cannot finish
+    assert r.starts == 3 and r.status != "unreachable"
+    r = solve_ik(sk, goals)  # from the rest pose, 3 m off
+    _check_result(sk, r)
+    assert r.success, (r.status, r.errors)
+
+
+def test_free_root_cold_solves_keep_the_root_near_the_start(free_body, rng):
+    sk = free_body
+    for q_true in sk.random(rng, 8):
+        q_true[sk.root_joints] += rng.normal(0, [0.1, 0.1, 0.05, 0.2, 0.1, 0.1])
+        q0 = sk.rest()
+        r = solve_ik(sk, _goals(sk, q_true), q0, max_iterations=15, restarts=8, time_budget=60.0)
+        _check_result(sk, r)
+        assert r.success, (r.status, r.errors, r.starts)
+        assert np.all(np.abs(r.q[sk.root_joints[:3]] - q0[sk.root_joints[:3]]) < 0.6)

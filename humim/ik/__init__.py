@@ -40,6 +40,7 @@ thread), :class:`IKSolver` to hold one explicitly, :meth:`IKSolver.solve_batch` 
 once (a particle filter's particles: :mod:`humim.ik.batch`). ``benchmarks/ik.py`` measures them.
 """
 
+from .batch import IKBatchResult as IKBatchResult
 from .goals import Goal as Goal
 from .goals import LineGoal as LineGoal
 from .goals import OrientationGoal as OrientationGoal
@@ -52,6 +53,7 @@ from .solver import IKSolver as IKSolver
 from .solver import solve_ik as solve_ik
 
 __all__ = [
+    "IKBatchResult",
     "IKOptions",
     "IKResult",
     "IKSolver",
