@@ -269,6 +269,9 @@ class TrackerSettings:
         estimate: "mean" (weighted mean of the joint vectors) or "map" (maximum-weight particle).
         resampling: resampling scheme name; ess_threshold: resample when ESS < threshold * N.
         ik: IK options for the end-effector tracker.
+        batch_ik: end-effector tracker: each round's solves of all particles in one
+            :meth:`~humim.ik.IKSolver.solve_batch` (the same answers within the IK tolerance as one
+            :meth:`~humim.ik.IKSolver.solve` per particle, which ``False`` selects; faster).
         layers: weighing rounds per frame; each extra round resamples and jitters the particles with
             the motion noise times ``layer_decay ** round`` (annealed search, as Deutscher et al. 2000);
             costs ``layers`` times the likelihood and IK work.
@@ -300,6 +303,7 @@ class TrackerSettings:
     resampling: str = "systematic"
     ess_threshold: float = 0.5
     ik: IKOptions = field(default_factory=lambda: IKOptions(max_iterations=30, restarts=0))
+    batch_ik: bool = True
     init_refinement: InitRefinement = field(default_factory=InitRefinement)
 
     def __post_init__(self) -> None:
@@ -565,15 +569,15 @@ class EndEffectorTracker(_Tracker):
         """(3E,) camera-frame state -> (E, 3) world positions."""
         return (state.reshape(-1, 3) - self.camera.t) @ self.camera.R
 
-    def _solve(self, state: np.ndarray, q_prev: np.ndarray, lift: dict[int, np.ndarray] | None = None,
-               elbows: dict[int, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """IK of one particle: end-effectors to ``state`` (camera frame), warm start and posture ``q_prev``.
+    def _goals(self, state: np.ndarray, q_prev: np.ndarray, lift: dict[int, np.ndarray] | None = None,
+               elbows: dict[int, np.ndarray] | None = None) -> tuple[list, np.ndarray]:
+        """IK goals of one particle: end-effectors to ``state`` (camera frame), posture toward ``q_prev``.
 
         ``lift`` (hand index -> world ray direction from the camera centre): those hands go onto
         their ray at whatever depth the IK reaches, their arm's joints starting from, and pulled
         toward, the rest pose instead of ``q_prev`` (a re-lift of the arm from the image); ``elbows``
         (hand index -> world ray direction): that arm's elbow goes onto its detected ray as well.
-        Returns the joint vector and the reached state.
+        Returns the goals and the warm start (nq,) [rad].
         """
         targets = self._to_world(state)
         q_ref = q_prev
@@ -589,7 +593,12 @@ class EndEffectorTracker(_Tracker):
         goals.append(PostureGoal(q_ref, self.settings.posture_weight))
         if self._rest_goal is not None:
             goals.append(self._rest_goal)
-        res = self.solver.solve(goals, q_ref)
+        return goals, q_ref
+
+    def _solve(self, state: np.ndarray, q_prev: np.ndarray, lift: dict[int, np.ndarray] | None = None,
+               elbows: dict[int, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """IK of one particle (goals of :meth:`_goals`). Returns the joint vector and the reached state."""
+        res = self.solver.solve(*self._goals(state, q_prev, lift, elbows))
         self.ik_iterations += res.iterations
         self.ik_calls += 1
         reached = self.skeleton.frame_positions(res.q, self._fids)
@@ -672,18 +681,30 @@ class EndEffectorTracker(_Tracker):
                         c = self._pick_blob(rng, uv, score, proposal[i], k)
                         if c is not None:
                             jumps.setdefault(int(i), {})[k] = dirs[c]
-        Qn = np.empty_like(Qp)
-        Sn = np.empty_like(proposal)
         f_rest = self.settings.jump_from_rest
+        problems = []
         for i in range(N):
             if i in jumps and f_rest > 0 and rng.random() < f_rest:
                 lift = {k: d for k, d in jumps[i].items() if k in self._arm_idx}
                 rays = {k: d for k, d in jumps[i].items() if k not in lift}
                 target = self._onto_rays(proposal[i], rays) if rays else proposal[i]
-                Qn[i], Sn[i] = self._solve(target, Qp[i], lift=lift, elbows=elbows.get(i))
+                problems.append(self._goals(target, Qp[i], lift=lift, elbows=elbows.get(i)))
             else:
                 target = self._onto_rays(proposal[i], jumps[i]) if i in jumps else proposal[i]
-                Qn[i], Sn[i] = self._solve(target, Qp[i])
+                problems.append(self._goals(target, Qp[i]))
+        if self.settings.batch_ik:  # every particle's solve advanced together
+            res = self.solver.solve_batch([g for g, _ in problems], np.array([q for _, q in problems]))
+            Qn = np.array(res.q)
+            self.ik_iterations += int(res.iterations.sum())
+        else:
+            Qn = np.empty_like(Qp)
+            for i, (g, q) in enumerate(problems):
+                r = self.solver.solve(g, q)
+                Qn[i] = r.q
+                self.ik_iterations += r.iterations
+        self.ik_calls += N
+        reached = self.skeleton.frame_placements_batch(Qn, self._fids)[1]  # (N, E, 3) world
+        Sn = self.camera.to_camera(reached).reshape(N, -1)
         self.detection_jumps += len(jumps)
         if jumps:
             prev = prev.copy()
