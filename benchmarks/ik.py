@@ -1,10 +1,13 @@
-"""IK benchmark: humim's solvers against mink, a bare daqp QP loop and scipy on identical problems.
+"""IK benchmark: humim's public ``solve_ik`` against mink, a bare daqp QP loop and scipy on identical problems.
 
 Problems: targets = forward kinematics of random in-limit configurations, one position goal per
 end-effector (head and both hands by default); success = every goal within 1 mm with every joint
 within its limits (1e-6 rad slack for the QP solvers' tolerance, violations are reported).
 Scenarios: ``cold`` (start at the rest pose) and ``warm`` (truth + N(0, 0.05 rad), clamped).
-Every solver's time includes setting its targets; ratios are to mink's median in the same run.
+Every solver's time includes building its goals or setting its targets; ratios are to mink's
+median in the same run. ``humim`` and ``humim-posture`` are what users call (``solve_ik``);
+``humim-reused`` holds one ``IKSolver`` (the same answers, for comparison); ``humim-batch`` solves
+each chunk of problems with one ``IKSolver.solve_batch`` (time per problem: the chunk's over its size).
 
 Run: ``python benchmarks/ik.py [--problems 50] [--out ik.json]`` or ``humim bench ik ...``.
 The reference solvers here are also used by ``tests/test_ik_references.py``.
@@ -28,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from humim.ik import IKOptions, IKSolver, PositionGoal, PostureGoal  # noqa: E402
+from humim.ik import IKOptions, IKSolver, PositionGoal, PostureGoal, solve_ik  # noqa: E402
 from humim.skeleton import Skeleton  # noqa: E402
 
 TOL = 1e-3  # m, success threshold of every position goal
@@ -118,21 +121,45 @@ class JointMap:
 
 # ---------------------------------------------------------------------------- solvers
 class HumimBench:
-    """humim's IKSolver (any IKOptions); ``posture`` > 0 adds the tracker's PostureGoal toward q0."""
+    """humim's public call ``solve_ik`` (any IKOptions); ``posture`` > 0 adds the tracker's PostureGoal toward q0.
+
+    ``reuse``: one ``IKSolver`` held by the caller instead (``solve_ik`` serves the call from a cached
+    solver, so the two should time alike).
+    """
 
     def __init__(
-        self, skeleton: Skeleton, frames: Sequence[str], options: IKOptions, posture: float = 0.0
+        self, skeleton: Skeleton, frames: Sequence[str], options: IKOptions, posture: float = 0.0,
+        reuse: bool = False,
     ) -> None:
         self.frames = list(frames)
-        self.solver = IKSolver(skeleton, options=options)
+        self.skeleton, self.options = skeleton, options
+        self.solver = IKSolver(skeleton, options=options) if reuse else None
         self.posture = posture
 
-    def solve(self, targets: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, int]:
+    def _goals(self, targets: np.ndarray, q0: np.ndarray) -> list:
         goals: list = [PositionGoal(f, targets[k]) for k, f in enumerate(self.frames)]
         if self.posture > 0:
             goals.append(PostureGoal(q0, weight=self.posture))
-        r = self.solver.solve(goals, q0)
+        return goals
+
+    def solve(self, targets: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, int]:
+        goals = self._goals(targets, q0)
+        if self.solver is None:
+            r = solve_ik(self.skeleton, goals, q0, options=self.options)
+        else:
+            r = self.solver.solve(goals, q0)
         return np.asarray(r.q), r.iterations
+
+
+class HumimBatchBench(HumimBench):
+    """humim's ``IKSolver.solve_batch``: ``solve_many`` solves a chunk of problems at once."""
+
+    def __init__(self, skeleton: Skeleton, frames: Sequence[str], options: IKOptions, posture: float = 0.0) -> None:
+        super().__init__(skeleton, frames, options, posture, reuse=True)
+
+    def solve_many(self, targets: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        res = self.solver.solve_batch([self._goals(t, q) for t, q in zip(targets, q0, strict=True)], q0)
+        return np.asarray(res.q), res.iterations
 
 
 class MinkBench:
@@ -298,14 +325,27 @@ def run_scenario(
     for c0 in range(0, n, CHUNK):
         for name, solver in solvers.items():
             r = rec[name]
-            for i in range(c0, min(c0 + CHUNK, counts[name])):
-                targets = problems["targets"][i]
-                q0 = starts[i].copy()
+            idx = range(c0, min(c0 + CHUNK, counts[name]))
+            if hasattr(solver, "solve_many"):  # one call for the chunk: each problem gets the chunk's mean time
+                if not idx:
+                    continue
+                T, Q0 = problems["targets"][idx.start:idx.stop], starts[idx.start:idx.stop].copy()
                 t = time.perf_counter()
-                q, it = solver.solve(targets, q0)
-                dt = time.perf_counter() - t
+                Q, its = solver.solve_many(T, Q0)
+                dt = (time.perf_counter() - t) / len(idx)
+                out = list(zip(Q, its, T, strict=True))
+            else:
+                out = []
+                for i in idx:
+                    targets = problems["targets"][i]
+                    q0 = starts[i].copy()
+                    t = time.perf_counter()
+                    q, it = solver.solve(targets, q0)
+                    out.append((q, it, targets, time.perf_counter() - t))
+            for item in out:
+                q, it, targets = item[:3]
                 e, v = evaluate(skeleton, frames, q, targets)
-                r["t"].append(dt)
+                r["t"].append(dt if len(item) == 3 else item[3])
                 r["it"].append(it)
                 r["err"].append(e)
                 r["viol"].append(v)
@@ -360,10 +400,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument(
         "--solvers",
-        default="humim,humim-posture,humim-gradient,mink,mink-undamped,qp-daqp,scipy-trf",
-        help="comma-separated subset of humim,humim-posture (+ PostureGoal(q0, 1e-4), the tracker's "
-        "call),humim-gradient,mink (solve_ik damping 1e-3),mink-undamped (mink's default "
-        "1e-12),qp-daqp,scipy-trf",
+        default="humim,humim-posture,humim-reused,humim-batch,humim-gradient,mink,mink-undamped,qp-daqp,scipy-trf",
+        help="comma-separated subset of humim (solve_ik),humim-posture (+ PostureGoal(q0, 1e-4), the tracker's "
+        "call),humim-reused (one IKSolver),humim-batch (IKSolver.solve_batch per chunk),humim-gradient,"
+        "mink (solve_ik damping 1e-3),mink-undamped (mink's default 1e-12),qp-daqp,scipy-trf",
     )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", help="write the results as JSON here")
@@ -384,6 +424,8 @@ def main(argv: list[str] | None = None) -> int:
     makers = {
         "humim": lambda: HumimBench(sk, frames, IKOptions()),
         "humim-posture": lambda: HumimBench(sk, frames, IKOptions(), posture=1e-4),
+        "humim-reused": lambda: HumimBench(sk, frames, IKOptions(), reuse=True),
+        "humim-batch": lambda: HumimBatchBench(sk, frames, IKOptions()),
         "humim-gradient": lambda: HumimBench(sk, frames, IKOptions(method="gradient", restarts=0)),
         "mink": lambda: MinkBench(sk, frames),
         "mink-undamped": lambda: MinkBench(sk, frames, damping=1e-12),

@@ -133,12 +133,76 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--plot", type=Path, default=ROOT / "docs" / "tracking.png")
     p.add_argument("--from-json", type=Path, default=None,
                    help="do not track: summarise the runs of an earlier --out file again")
+    p.add_argument("--ik-compare", action="store_true",
+                   help="only time the end-effector tracker's IK: EE-25 with one IK solve per particle "
+                   "(TrackerSettings.batch_ik=False) against the batched solves, alternating, on one clip "
+                   "(written to tracking_ik.json beside --out)")
+    p.add_argument("--clip-seed", type=int, default=11,
+                   help="--ik-compare: seed of the generated clip (one the tests do not use)")
     a = p.parse_args(argv)
+    if a.ik_compare:
+        return _ik_compare(a)
     if a.from_json is not None:
         rows = json.loads(a.from_json.read_text())["runs"]
     else:
         rows = _run_all(a)
     return _summarise(a, rows)
+
+
+def _ik_compare(a: argparse.Namespace) -> int:
+    """EE-25 with per-particle IK solves and with batched ones, same clip and seeds, alternating runs.
+
+    Prints medians over seeds of the whole pipeline's wall time and CPU time per frame (the CPU time
+    is less disturbed by other jobs on a shared machine), the predict (IK) and likelihood stages, and
+    the 3-D / 2-D errors of ``humim eval``; the speed-ups are medians of the per-seed ratios.
+    """
+    rows: list[dict] = []
+    with tempfile.TemporaryDirectory(prefix="humim-bench-") as tmp:
+        work = Path(tmp)
+        clip = a.clip or make_clip(work / "clip", SynthSettings(seconds=a.seconds, seed=a.clip_seed), progress=False)
+        for seed in range(a.seeds):
+            for batch in (False, True):
+                out = work / f"ee25-s{seed}-{'batch' if batch else 'single'}"
+                settings = TrackerSettings(n_particles=25, seed=seed, batch_ik=batch)
+                c0, w0 = time.process_time(), time.perf_counter()
+                summary = track_clip(clip, out, tracker="end-effector", settings=settings, progress=False)
+                cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+                m = evaluate(out, clip).to_dict()
+                n = max(summary.frames_done, 1)
+                st = summary.stage_seconds_per_frame
+                rows.append({"ik": "batch" if batch else "per-particle", "seed": seed, "frames": summary.frames_done,
+                             "wall_ms_per_frame": 1e3 * wall / n, "cpu_ms_per_frame": 1e3 * cpu / n,
+                             "frames_per_second": n / wall, "predict_ms": 1e3 * st["predict"],
+                             "likelihood_ms": 1e3 * st["likelihood"], "prepare_ms": 1e3 * st["prepare"],
+                             "error_mm": m["mean_3d_error_mm_head_hands_elbows"], "error_px": m["mean_2d_error_px"]})
+                r = rows[-1]
+                print(f"  {r['ik']:12s} seed={seed} {r['wall_ms_per_frame']:6.1f} ms/frame wall, "
+                      f"{r['cpu_ms_per_frame']:6.1f} cpu (predict {r['predict_ms']:5.1f}, "
+                      f"likelihood {r['likelihood_ms']:5.1f}) "
+                      f"{r['error_mm']:6.1f} mm {r['error_px']:5.1f} px", file=sys.stderr)
+    keys = ("wall_ms_per_frame", "cpu_ms_per_frame", "frames_per_second", "predict_ms", "likelihood_ms", "prepare_ms",
+            "error_mm", "error_px")
+    table = {mode: {k: _median([r for r in rows if r["ik"] == mode], k) for k in keys}
+             for mode in ("per-particle", "batch")}
+    pairs = [(next(r for r in rows if r["ik"] == "per-particle" and r["seed"] == s),
+              next(r for r in rows if r["ik"] == "batch" and r["seed"] == s)) for s in range(a.seeds)]
+    verdict = {f"speedup_{k}": statistics.median(o[k] / b[k] for o, b in pairs)
+               for k in ("wall_ms_per_frame", "cpu_ms_per_frame", "predict_ms")}
+    print(f"\nEE-25, {rows[0]['frames']} frames, {a.seeds} seeds (medians)")
+    print("| IK | wall ms/frame | frames/s | CPU ms/frame | predict ms | likelihood ms | prepare ms | 3-D mm "
+          "| 2-D px |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for mode, t in table.items():
+        print(f"| {mode} | {t['wall_ms_per_frame']:.1f} | {t['frames_per_second']:.1f} | {t['cpu_ms_per_frame']:.1f} | "
+              f"{t['predict_ms']:.1f} | {t['likelihood_ms']:.1f} | {t['prepare_ms']:.1f} | {t['error_mm']:.1f} | "
+              f"{t['error_px']:.1f} |")
+    print(json.dumps(verdict, indent=2))
+    out = a.out.with_name("tracking_ik.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"clip_seed": a.clip_seed, "seconds": a.seconds, "table": table, "runs": rows,
+                               "verdict": verdict}, indent=2))
+    print(f"wrote {out}", file=sys.stderr)
+    return 0
 
 
 def _run_all(a: argparse.Namespace) -> list[dict]:

@@ -633,11 +633,8 @@ class IKSolver:
             q = np.array(q0, dtype=float)
         except (TypeError, ValueError) as e:
             raise InvalidParameter(f"q0 must be a numeric vector of shape ({n},)") from e
-        if q.shape != (n,):
-            raise ShapeError(f"q0 must have shape ({n},) (joints {self.skeleton.joint_names[:3]}...), got {q.shape}")
-        if not math.isfinite(sum(q.tolist())) and not np.isfinite(q).all():
-            bad = [self.skeleton.joint_names[i] for i in np.flatnonzero(~np.isfinite(q))]
-            raise InvalidParameter(f"q0 is not finite at joints {bad}")
+        if q.shape != (n,) or not math.isfinite(sum(q.tolist())):
+            self.skeleton.check_q(q, "q0")  # the error naming the shape or the joints (a huge finite sum passes)
         np.maximum(q, self._lo, out=q)
         return np.minimum(q, self._hi, out=q)
 
@@ -714,6 +711,17 @@ class IKSolver:
         alpha = 0.0
         q = q.copy()
         qt = np.empty(self.n)  # q and qt swap roles; the returned one belongs to the result
+
+        def trial(x: np.ndarray) -> tuple[float, float]:
+            """x projected into the limits (in place); its goal cost and cost (with this start's posture weight)."""
+            vmax(x, lo, out=x)
+            vmin(x, hi, out=x)
+            ftx = evaluate(x, False)
+            if posture:
+                dx = x - qref
+                return ftx, ftx + float(wp.dot(dx * dx))
+            return ftx, ftx
+
         ft = f = evaluate(q, True)
         if posture:
             dq = q - qref
@@ -778,12 +786,7 @@ class IKSolver:
                         sub(q, d, out=qt)
                     else:
                         sub(q, alpha * d, out=qt)
-                    vmax(qt, lo, out=qt)
-                    vmin(qt, hi, out=qt)
-                    ftt = fn = evaluate(qt, False)
-                    if posture:
-                        dq = qt - qref
-                        fn += float(wp.dot(dq * dq))
+                    ftt, fn = trial(qt)
                     if fn <= f + 2.0 * _ARMIJO * float(g.dot(qt - q)):  # Armijo along the projection arc
                         accepted = True
                         break
@@ -828,12 +831,7 @@ class IKSolver:
                     gc[act] = 0.0
                 dc, _info = dpotrs(L, gc)  # upper factor (the default)
                 sub(q, dc, out=qt)
-                vmax(qt, lo, out=qt)
-                vmin(qt, hi, out=qt)
-                ftc = fc = evaluate(qt, False)
-                if posture:
-                    dq = qt - qref
-                    fc += float(wp.dot(dq * dq))
+                ftc, fc = trial(qt)
                 if fc >= f:
                     ft = evaluate(q, True)  # rejected: buffers back at q, with a fresh Jacobian
                     have_jac = True
