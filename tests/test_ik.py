@@ -405,22 +405,18 @@ def test_solve_ik_is_served_by_one_solver_per_skeleton_options_and_thread(upper_
 
 
 def test_solve_ik_follows_a_changed_skeleton(rng):
-    """The cached solver is rebuilt when the skeleton changes: a model edited in place, replaced limits."""
-    from humim.ik.solver import _cached_solver
-
+    """solve_ik serves the skeleton as it is now: a model edited in place, replaced limits."""
     sk = Skeleton.default()  # this test edits it
     q_true = sk.random(rng)
     goals = _goals(sk, q_true)
     q0 = sk.clamp(q_true + rng.normal(0, 0.05, sk.nq))
     before = solve_ik(sk, goals, q0)
-    cached = _cached_solver(sk, IKOptions())
     # the left upper arm 5 cm shorter, edited in place
     j = sk.model.getJointId("left_elbow_flexion")
     M = sk.model.jointPlacements[j].copy()
     M.translation = M.translation * (1 - 0.05 / np.linalg.norm(M.translation))
     sk.model.jointPlacements[j] = M
     after = solve_ik(sk, goals, q0)
-    assert _cached_solver(sk, IKOptions()) is not cached
     assert_close(after.q, IKSolver(sk).solve(goals, q0).q, 0.0, "solve_ik after the model edit")
     assert not np.array_equal(after.q, before.q)
     assert np.linalg.norm(sk.frame_positions(after.q, EE) - [g.target for g in goals], axis=1).max() <= TOL
@@ -435,6 +431,22 @@ def test_solve_ik_follows_a_changed_skeleton(rng):
     assert_close(r.q, IKSolver(sk).solve(goals, q0).q, 0.0, "solve_ik after the limits changed")
 
 
+def test_reach_test_follows_a_model_edited_in_place(rng):
+    """A target beyond the arm is 'unreachable' at once (no restarts); lengthen the forearm in place and the
+    same solver tries it (restarts run): the reach data is recomputed for the model as it is now."""
+    sk = Skeleton.default()  # this test edits it
+    solver = IKSolver(sk, options=IKOptions(max_iterations=1, restarts=2, time_budget=60.0))  # starts fail
+    P = sk.frame_positions(sk.rest(), ["left_hand", "left_shoulder"])
+    d = (P[0] - P[1]) / np.linalg.norm(P[0] - P[1])
+    goal = [PositionGoal("left_hand", P[1] + 1.5 * d)]  # the arm is ~0.75 m long, the trunk ~0.5 m
+    r = solver.solve(goal)
+    assert r.status == "unreachable" and r.starts == 1
+    j = sk.model.getJointId("left_wrist_flexion")
+    M = sk.model.jointPlacements[j].copy()
+    M.translation = M.translation * (1 + 1.5 / np.linalg.norm(M.translation))  # a 1.5 m longer forearm
+    sk.model.jointPlacements[j] = M
+    r = solver.solve(goal)
+    assert r.status != "unreachable" and r.starts == 3
 def test_result_is_frozen(upper_body):
     r = solve_ik(upper_body, _goals(upper_body, upper_body.rest()))
     with pytest.raises(dataclasses.FrozenInstanceError):

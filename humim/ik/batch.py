@@ -53,7 +53,7 @@ if TYPE_CHECKING:
     from .solver import IKSolver
 
 _MIN_BATCH = 4  # smaller groups are solved one by one (the per-problem loop is faster there)
-_HANDOFF = 8  # when this few problems of a group are left, the per-problem loop finishes them
+_HANDOFF = 5  # when this few problems of a group are left, the per-problem loop finishes them
 _BATCH_KINDS = frozenset(("position", "line"))
 _ALPHAS = 0.25 ** np.arange(10)  # the line search's step lengths
 _SKEW_IDX = np.array([[0, 2, 1], [2, 0, 0], [1, 0, 0]])  # [p]x = p[_SKEW_IDX] * _SKEW_SIGN

@@ -271,7 +271,7 @@ class _Plan:
         Hbuf = np.empty((n, n))
         self.bufs = (Hbuf, np.einsum("ii->i", Hbuf))  # normal matrix and a view of its diagonal
         self.goals: list = []  # this solve's task goals (the general evaluator and the reach test read them)
-        self._reach: tuple[list, list] | None = None
+        self._reach: tuple[list, list, pin.Model] | None = None  # anchors, reach, the model they were computed for
         self._masks: np.ndarray | None = None
         # position goals read frame positions through live views of data.oMf (pinocchio >= 3)
         self.fast = self.pos_only and solver._views_live
@@ -486,9 +486,9 @@ class _Plan:
     def beyond_reach(self, lower: np.ndarray, upper: np.ndarray, skeleton: Skeleton) -> bool:
         """True when a position target of this solve lies farther from its chain's fixed anchor than the
         chain reaches (link lengths, plus the travel of its prismatic joints), i.e. it cannot be met."""
-        if self._reach is None:
-            self._reach = self._reach_data(lower, upper, skeleton)
-        anchors, reach = self._reach
+        if self._reach is None or not self._reach[2] == self.model:  # computed for the model as it is now
+            self._reach = (*self._reach_data(lower, upper, skeleton), pin.Model(self.model))
+        anchors, reach, _ = self._reach
         tol = self.tol
         for k in self.pos_idx:
             p = anchors[k]
@@ -963,30 +963,34 @@ _MAX_CACHED = 16  # solvers per skeleton and thread (distinct options)
 
 
 class _Cached:
-    """A cached solver and the skeleton state it was built from (identities, root joints, a model copy)."""
+    """A cached solver and the skeleton state it was built from."""
 
-    __slots__ = ("solver", "state", "model")
+    __slots__ = ("solver", "state")
 
     def __init__(self, skeleton: Skeleton, options: IKOptions) -> None:
         self.solver = IKSolver(skeleton, options=options)
         self.state = _skeleton_state(skeleton)
-        self.model = pin.Model(skeleton.model)  # compared by value: a model edited in place is noticed
 
     def serves(self, skeleton: Skeleton) -> bool:
-        return self.state == _skeleton_state(skeleton) and self.model == skeleton.model
+        return self.state == _skeleton_state(skeleton)
 
 
 def _skeleton_state(sk: Skeleton) -> tuple:
-    """What a solver copies from a skeleton, by identity (the cached solver keeps them alive) or value."""
-    return (id(sk.model), id(sk.lower), id(sk.upper), id(sk._rest), id(sk._frame_ids), sk.nq,
+    """What a solver copies from a skeleton: its attributes by identity (the cached solver keeps them alive),
+    the root joints and the model's size by value. A model edited in place needs nothing more: the solver
+    runs the kinematics of the skeleton's own model, and what it derives from it (the reach test's data)
+    it checks against the model by value when it uses it."""
+    m = sk.model
+    return (id(m), id(sk.lower), id(sk.upper), id(sk._rest), id(sk._frame_ids), sk.nq, m.njoints, m.nframes,
             tuple(np.asarray(sk.root_joints).tolist()))
 
 
 def _cached_solver(skeleton: Skeleton, options: IKOptions) -> IKSolver:
     """The calling thread's solver for this skeleton and these options, built on first use.
 
-    Rebuilt when the skeleton changed since (a replaced or edited model, limits, rest pose, root
-    joints); a second thread gets its own solver; the entries die with the skeleton.
+    Rebuilt when the skeleton changed since (a replaced model or one of another size, limits, rest pose,
+    root joints; a model edited in place is served as it is now); a second thread gets its own solver;
+    the entries die with the skeleton.
     """
     try:
         per_skeleton = _CACHE.solvers
