@@ -42,7 +42,7 @@ CHUNK = 25  # problems per solver turn (round robin)
 
 # ---------------------------------------------------------------------------- MuJoCo model of a URDF
 def mujoco_urdf_text(urdf_path: str | Path, locked: Mapping[str, float] | None = None) -> str:
-    """URDF text MuJoCo compiles like Pinocchio: no geometry, bounded masses, static bodies kept,
+    """URDF text MuJoCo compiles like Pinocchio: no geometry, bounded and balanced inertias, static bodies kept,
     locked joints turned fixed with their locked value folded into the joint origin."""
     tree = ET.parse(str(urdf_path))
     robot = tree.getroot()
@@ -82,7 +82,8 @@ def mujoco_urdf_text(urdf_path: str | Path, locked: Mapping[str, float] | None =
         robot.remove(el)
     mj = ET.Element("mujoco")
     ET.SubElement(
-        mj, "compiler", boundmass="1e-6", boundinertia="1e-9", discardvisual="true", fusestatic="false"
+        mj, "compiler", boundmass="1e-6", boundinertia="1e-9", balanceinertia="true", discardvisual="true",
+        fusestatic="false",
     )
     robot.insert(0, mj)
     return ET.tostring(robot, encoding="unicode")
@@ -464,6 +465,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['median_ms']:>10.3f} {r['p95_ms']:>8.3f} {r['median_iterations']:>6.0f} "
             f"{r['max_limit_violation']:>9.1e} {ratio:>7}"
         )
+    if "humim-batch" in counts:
+        print(f"(humim-batch: every problem gets its chunk's mean time, {CHUNK} problems per solve_batch call)")
     if args.out:
         info = {
             "urdf": str(sk.urdf_path),
