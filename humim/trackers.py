@@ -509,7 +509,8 @@ class EndEffectorTracker(_Tracker):
         self._fids = skeleton.frame_ids(self.frames)
         self.solver = IKSolver(skeleton, options=settings.ik)
         a = camera.axis
-        self._W = np.eye(3) + (settings.depth_weight - 1.0) * np.outer(a, a)
+        # the goals' weight: 1 (a scalar, the cheap case) or a smaller one along the optical axis
+        self._W = 1.0 if settings.depth_weight == 1.0 else np.eye(3) + (settings.depth_weight - 1.0) * np.outer(a, a)
         E = len(self.frames)
         sigma = np.tile([settings.ee_sigma, settings.ee_sigma, settings.ee_depth_sigma], E)
         self.motion = SecondOrderMotion(sigma, damping=settings.velocity_damping)

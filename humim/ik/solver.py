@@ -19,7 +19,7 @@ import time
 import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import pinocchio as pin
@@ -28,6 +28,9 @@ from scipy.linalg.lapack import dposv, dpotrs
 from ..exceptions import InvalidFrame, InvalidParameter, ShapeError
 from ..skeleton import Skeleton
 from .goals import Goal, LineGoal, OrientationGoal, PositionGoal, PostureGoal
+
+if TYPE_CHECKING:
+    from .batch import IKBatchResult
 
 try:  # np.count_nonzero without its Python wrapper (5x cheaper on small arrays)
     from numpy._core.multiarray import count_nonzero as _count_nonzero
@@ -583,13 +586,12 @@ class IKSolver:
                     plan, q, wp, qref, q_best, ft, status, iters, t0)
         return self._result(plan, goals, q_best, ft, status, iters, starts, t0, current, wp, qref)
 
-    def solve_batch(self, goals: Sequence[Sequence[Goal]], q0: np.ndarray | None = None):  # noqa: ANN201
+    def solve_batch(self, goals: Sequence[Sequence[Goal]], q0: np.ndarray | None = None) -> IKBatchResult:
         """Solve N problems at once: ``goals[i]`` from ``q0[i]`` ((N, nq) [rad], default the rest pose).
 
         The same answers as N calls of :meth:`solve` within its tolerance (not the same iterates):
         problems of one goal structure advance together, with their kinematics, Jacobians and
-        Levenberg–Marquardt steps computed for the whole batch. Returns an
-        :class:`~humim.ik.batch.IKBatchResult`. See :mod:`humim.ik.batch`.
+        Levenberg–Marquardt steps computed for the whole batch. See :mod:`humim.ik.batch`.
         """
         from .batch import solve_batch
 
