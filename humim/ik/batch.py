@@ -22,13 +22,13 @@ Where it differs from that loop (the answers agree within tolerance, not iterate
 Other goal kinds (orientation goals) and small groups are solved one by one with
 :meth:`IKSolver.solve`.
 
-Cost (measured on the tracker's problems, 24 DoF, 3 position goals and a posture goal): a round
-costs ~5 us of Pinocchio and copies per running problem plus ~0.15 ms of numpy calls whatever the
-group's size, against ~30-40 us per iteration of the per-problem loop. The batch pays off while many
-problems run, i.e. in the first few iterations; the problems that need many (targets out of reach,
-about a fifth of the tracker's solves) are handed to the per-problem loop when ``_HANDOFF`` remain.
-On the tracker's solves it is 1.25-1.3x faster than one solve each (``benchmarks/tracking.py
---ik-compare`` measures the whole pipeline).
+Cost (24 DoF, 3 position goals and a posture goal): a round costs ~5 us of Pinocchio and copies per
+running problem plus ~0.15 ms of numpy calls whatever the group's size, against ~30-40 us per
+iteration of the per-problem loop. The batch pays off while many problems run, i.e. in the first
+few iterations; the problems that need many (targets out of reach, about a fifth of the tracker's
+solves) are handed to the per-problem loop when ``_HANDOFF`` remain. Measured: ``benchmarks/ik.py``
+(``humim-batch``, per-problem means against ``solve_ik``) and ``benchmarks/tracking.py --ik-compare``
+(the end-effector tracker's predict stage and whole frame).
 """
 
 from __future__ import annotations
