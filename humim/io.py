@@ -40,8 +40,10 @@ FOURCC = {".mp4": "mp4v", ".avi": "MJPG", ".mov": "mp4v", ".mkv": "MJPG"}
 #: Top-level fields of scene.json (DESIGN.md, "Files a clip is made of"); others are warned about.
 SCENE_FIELDS = ("camera", "fps", "urdf", "end_effectors", "locked_joints", "keypoints", "root", "package_path",
                 "floor")
-#: Horizontal field of view [deg] a plain video's camera is given when nothing says otherwise: a laptop or
-#: USB webcam's (typically 55-78 deg) and a phone's main camera in landscape (63-70 deg) are near it.
+#: Field of view [deg] along the image's longer side that a plain video's camera is given when nothing says
+#: otherwise: a laptop or USB webcam's (typically 55-78 deg horizontally) and a phone's main camera (about
+#: 63-70 deg along its long side) are near it. A portrait video (taller than wide) thus gets about 36 deg
+#: horizontally.
 DEFAULT_HFOV = 60.0
 #: The 2-D detections a clip folder may hold (docs/clip-format.md).
 KEYPOINTS2D = "keypoints2d.npz"
@@ -805,8 +807,10 @@ def _uncalibrated_clip(video: Path, folder: Path, init: str | Path | None, hfov:
     if not fps:
         raise ClipError(f"{video}: the video stores no frame rate (a folder of frames?): pass a scene.json with "
                         "\"fps\", or a video file")
+    if hfov is None:  # the default field of view is the longer side's
+        hfov = DEFAULT_HFOV if w >= h else math.degrees(2 * math.atan(math.tan(math.radians(DEFAULT_HFOV) / 2) * w / h))
     try:
-        camera = Camera.from_fov(w, h, DEFAULT_HFOV if hfov is None else hfov)
+        camera = Camera.from_fov(w, h, hfov)
     except InvalidParameter as e:
         raise ClipError(f"--hfov: {e}") from None
     clip = Clip(folder=folder, video=video, camera=camera, fps=float(fps), urdf=DEFAULT_URDF,

@@ -355,9 +355,11 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
       (:func:`humim.fitting.first_pose`, arm configurations scored by the silhouette of frame 0 against
       the median of the video); a plain video's camera is placed then (:func:`humim.fitting.place_camera`:
       the world at the pelvis);
-    * body: a :class:`~humim.body.BodyShape` as given, ``"model"`` for the URDF's own, or None: fitted to
-      the detections of up to 8 frames of the first 10 s (:func:`humim.fitting.fit_body`; the overall
-      scale from ``height`` [m] when given, else the model's, for a free root or a plain video).
+    * body: a :class:`~humim.body.BodyShape` as given, ``"model"`` for the URDF's own, ``"fit"``: fitted to
+      the detections of up to 8 frames of the first 10 s (:func:`humim.fitting.fit_body`; the size prior
+      from ``height`` [m] when given, else from the detector's metric landmarks, else the model's), or
+      None: "fit" when the set-up says nothing of the person (no init.json, a free root, a plain video),
+      else "model".
     """
     fit = fit or FitSettings()
     det, det_note = load_detections(c, detections, out, progress=progress, max_frames=max_frames)
@@ -431,13 +433,21 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
         q0 = found.q if mode == "free" else np.delete(found.q, free.root_joints)
         init_source = "found from frame 0's detections"
     body_note: dict[str, Any]
+    if body is None:
+        # fitted for a person the set-up knows nothing about (no init.json, a moving root, a plain video); a
+        # seated patient with init.json in a calibrated scene keeps the model's body unless asked ("fit"):
+        # the detector's landmarks sit a few cm from where the model puts its joints (MediaPipe's elbows
+        # measured ~10 % of the upper arm toward the shoulder), which would bias such a fit more than
+        # proportions differ
+        auto_fit = not init_path.is_file() or mode == "free" or c.camera_estimated
+        body = "fit" if auto_fit else "model"
     if isinstance(body, BodyShape):
         skeleton = apply_body(skeleton, body)
         body_note = {**body.to_json(skeleton), "fitted": False, "source": "given"}
     elif body == "model" or evidence is None:
         body_note = {"fitted": False, "source": "the model's own (URDF)" if body == "model" else
                      "the model's own (URDF): no detections to fit it to"}
-    elif body is None:
+    elif body == "fit":
         limit = min(len(targets), int(_BODY_SECONDS * c.fps) if c.fps else len(targets))
         if max_frames is not None:
             limit = min(limit, max_frames)
@@ -463,7 +473,7 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
                 body_note["prior"] = prior.to_json()
             estimated.append("body (segment lengths)")
     else:
-        raise InvalidParameter(f"body must be a BodyShape, 'model' or None (fit), got {body!r}")
+        raise InvalidParameter(f"body must be a BodyShape, 'fit', 'model' or None (decided), got {body!r}")
     return Person(skeleton, camera, skeleton.clamp(q0), evidence, targets, det, root_note, body_note, det_note,
                   estimated, init_source)
 
@@ -574,8 +584,8 @@ def track_clip(
 
     The person is set up first (:func:`setup_person`): ``detections`` (None: the clip's keypoints2d.npz,
     else humim's detector when installed; False: none; or a Detections / path), ``root`` ("fixed",
-    "free", None: scene.json's or decided), ``body`` (None: fitted to the detections; "model"; or a
-    :class:`~humim.body.BodyShape`), ``height`` [m] (the person's, for a plain video's scale); a clip
+    "free", None: scene.json's or decided), ``body`` ("fit", "model", a :class:`~humim.body.BodyShape`,
+    or None: decided), ``height`` [m] (the person's, for a plain video's scale); a clip
     without init.json gets its first pose from the detections, a video without a calibrated camera its
     camera placed at the person. summary.json says what was estimated; the fitted body is written to
     ``body.json``, an estimated camera to ``scene_estimated.json`` and an estimated first pose to
@@ -633,10 +643,11 @@ def track_clip(
     refinement = silhouette = None
     mask_note = ""  # a warning about frame 0's foreground mask, for summary.json and the report
     if settings.init_refinement.iterations > 0:
-        # init.json's pose refined on the first frame's silhouette before any appearance model is learned
+        # init.json's pose refined on the first frame's silhouette before any appearance model is learned (the
+        # silhouette only: a pose found from the detections already fits them, and init.json's is the user's)
         silhouette = ObservationModel(skeleton, c.camera, first, q0, background=background,
-                                      params=replace(params, alpha_colour=0.0, alpha_texture=0.0), keypoints=evidence)
-        prepared0 = silhouette.prepare(first, frame_keypoints(0), **masks(0))
+                                      params=replace(params, alpha_colour=0.0, alpha_texture=0.0))
+        prepared0 = silhouette.prepare(first, **masks(0))
         refinement = refine_initial_pose(skeleton, silhouette, prepared0, q0, settings.init_refinement,
                                          np.random.default_rng([settings.seed, 0x1A17]))
         q0 = refinement.q
@@ -681,8 +692,7 @@ def track_clip(
             if index in keys:
                 qk = keys[index]
                 if silhouette is not None:  # a keyframe is refined on its frame like init.json
-                    rk = refine_initial_pose(skeleton, silhouette,
-                                             silhouette.prepare(image, frame_keypoints(index), **masks(index)), qk,
+                    rk = refine_initial_pose(skeleton, silhouette, silhouette.prepare(image, **masks(index)), qk,
                                              settings.init_refinement,
                                              np.random.default_rng([settings.seed, 0x1A17, index]))
                     qk = rk.q

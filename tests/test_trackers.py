@@ -685,8 +685,9 @@ def test_clip_without_background_png_gets_a_completed_median(clip: Path, tmp_pat
 def test_missing_init_json_is_named_as_missing(clip: Path, tmp_path: Path) -> None:
     bad = _copy_clip(clip, tmp_path / "bad")
     (bad / "init.json").unlink()
-    with pytest.raises(ClipError, match=r"init\.json does not exist: tracking needs the pose at the first frame"):
-        track_clip(bad, tmp_path / "out", progress=False)
+    with pytest.raises(ClipError, match=r"init\.json does not exist and the first pose cannot be found: no 2-D "
+                                         r"detections .*Give init\.json .*humim\[detect\]"):
+        track_clip(bad, tmp_path / "out", detections=False, progress=False)
 
 
 def test_image_conditions_benchmark_perturbs_what_it_says(clip: Path, tmp_path: Path) -> None:

@@ -47,8 +47,8 @@ def person_options(args: argparse.Namespace) -> dict[str, object]:
     from ..body import BodyShape
 
     body: object = None
-    if args.body == "model":
-        body = "model"
+    if args.body in ("model", "fit"):
+        body = args.body
     elif args.body is not None:
         body = BodyShape.load(args.body)
     detections: object = None
@@ -91,9 +91,10 @@ def add_person_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--root", choices=("fixed", "free"), default=None,
                    help="the pelvis stays (fixed: a seated patient) or moves (free: standing, stepping); default: "
                         "scene.json's 'root', else decided from the detections and said in summary.json")
-    p.add_argument("--body", default=None, metavar="JSON|model",
-                   help="the person's body: a body.json written by an earlier run (the same person), or 'model' "
-                        "for the URDF's own; default: fitted to the detections")
+    p.add_argument("--body", default=None, metavar="JSON|fit|model",
+                   help="the person's body: a body.json written by an earlier run (the same person), 'fit' (to the "
+                        "detections) or 'model' (the URDF's own); default: fitted when nothing else says who is "
+                        "filmed (no init.json, a moving person, a plain video), else the model's")
     p.add_argument("--height", type=float, default=None, metavar="M",
                    help="the person's height [m]: a plain video's scale (default: the model's, 1.75 m)")
     p.add_argument("--hfov", type=float, default=None, metavar="DEG",
