@@ -1,6 +1,6 @@
 """Tracking clips that have no background.png: the video's median, plain or completed.
 
-Run ``python benchmarks/no_background.py`` (or ``humim bench no_background``). DESIGN.md makes
+Run ``python benchmarks/no_background.py`` (or ``humim bench no_background``). The clip contract makes
 background.png optional; without it the background is the per-pixel median of the video, which
 still shows whatever part of the person never moved (a seated patient's trunk and head), so the
 background terms of the likelihood miss them. This tracks four clips of

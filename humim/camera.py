@@ -22,7 +22,7 @@ from .exceptions import ClipError, InvalidParameter, ShapeError
 MIN_DEPTH = 1e-3
 
 
-#: Fields of the ``camera`` object of scene.json (DESIGN.md, "Files a clip is made of").
+#: Fields of the ``camera`` object of scene.json (docs/clip-format.md).
 CAMERA_FIELDS = ("K", "dist", "R", "t", "width", "height")
 #: Largest deviation from a rotation (max |RᵀR - I|, |det R - 1|) accepted in ``R`` and re-orthonormalised.
 #: A rotation printed with 3 decimals deviates by up to 2.0e-3 (median 8e-4), with 2 decimals by 5e-3 to 2e-2.

@@ -2,7 +2,7 @@
 
 * :class:`Detections` holds per-frame keypoints (pixels) and confidences, optionally MediaPipe's
   world landmarks and a person mask; :func:`read_keypoints2d` / :func:`write_keypoints2d` read and
-  write the clip's ``keypoints2d.npz`` (docs/detections.md describes the file; DESIGN.md's clip contract).
+  write the clip's ``keypoints2d.npz`` (docs/detections.md describes the file; docs/clip-format.md the clip).
 * :class:`PoseDetector` wraps MediaPipe BlazePose (``mediapipe.solutions.pose.Pose(model_complexity=1)``,
   the optional extra ``humim[detect]``); :func:`iter_detections` runs it over the frames of a video,
   optionally ``ahead`` of the consumer on a thread of its own; :func:`detect_video` collects a

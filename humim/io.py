@@ -1,4 +1,4 @@
-"""Video in and out, and the clip folder contract (DESIGN.md, "Files a clip is made of").
+"""Video in and out, and the clip folder contract (docs/clip-format.md).
 
 * :func:`open_video` reads a video file (``.mp4``/``.avi``/... through ``cv2.VideoCapture``) or a
   folder of PNG/JPEG frames (in natural name order: frame_2 before frame_10) as BGR ``uint8`` images;
@@ -37,7 +37,7 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 VIDEO_NAMES = ("video.mp4", "video.avi", "video.mov", "video.mkv", "frames")
 #: Codec per video suffix for :class:`VideoWriter`.
 FOURCC = {".mp4": "mp4v", ".avi": "MJPG", ".mov": "mp4v", ".mkv": "MJPG"}
-#: Top-level fields of scene.json (DESIGN.md, "Files a clip is made of"); others are warned about.
+#: Top-level fields of scene.json (docs/clip-format.md); others are warned about.
 SCENE_FIELDS = ("camera", "fps", "urdf", "end_effectors", "locked_joints", "keypoints", "root", "package_path",
                 "floor")
 #: Field of view [deg] along the image's longer side that a plain video's camera is given when nothing says
@@ -485,7 +485,7 @@ def find_video(folder: Path) -> Path:
 
 @dataclass
 class Clip:
-    """A clip folder, validated (see DESIGN.md for the file contract).
+    """A clip folder, validated (the file contract: docs/clip-format.md).
 
     Attributes:
         folder: the clip folder.

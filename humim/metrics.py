@@ -1,6 +1,6 @@
 """Tracking quality against ground truth: 3-D keypoint errors, 2-D reprojection errors, joint angles.
 
-Inputs (see DESIGN.md): a result folder with ``poses.csv`` (and optionally ``summary.json``) and a
+Inputs (docs/clip-format.md): a result folder with ``poses.csv`` (and optionally ``summary.json``) and a
 synthetic clip folder with ``truth.npz`` (``joint_names``, ``q`` (T, nq), ``keypoint_names``,
 ``keypoints`` (T, k, 3) world metres; optional ``frame`` (T,) frame indices, else row t is frame t)
 and ``scene.json`` (the camera).

@@ -1,6 +1,6 @@
 """Track a clip end to end: decode, track, write ``poses.csv`` / ``summary.json`` / ``overlay.mp4``.
 
-The result folder follows DESIGN.md. Rows are written and flushed frame by frame, so a run that
+The result folder follows docs/clip-format.md. Rows are written and flushed frame by frame, so a run that
 fails midway (an unreadable frame, an interrupt) keeps every frame already done, and
 ``summary.json`` says where and why it stopped.
 """
@@ -203,9 +203,15 @@ def read_keyframes(path: str | Path, skeleton: Skeleton) -> dict[int, np.ndarray
 
 
 def draw_skeleton(image: np.ndarray, camera: Camera, skeleton: Skeleton, q: np.ndarray,
-                  color: tuple[int, int, int] = (40, 255, 40)) -> np.ndarray:
-    """Overlay of the skeleton at q (limb axes and keypoints, projected through ``camera``) on a copy."""
+                  color: tuple[int, int, int] = (40, 255, 40), note: str = "") -> np.ndarray:
+    """Overlay of the skeleton at q (limb axes and keypoints, projected through ``camera``) on a copy;
+    ``note``: a line written at the top (e.g. what was estimated rather than given)."""
     out = image.copy()
+    if note:
+        scale = max(0.35, out.shape[1] / 1600)
+        cv2.putText(out, note, (8, int(22 * scale / 0.5)), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(out, note, (8, int(22 * scale / 0.5)), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1,
+                    cv2.LINE_AA)
     A, B, _ = skeleton.limb_segments(q)
     kp = skeleton.keypoint_positions(q)
     ok = camera.depth(np.concatenate([A, B, kp])) > 0.05
@@ -402,8 +408,8 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
         if evidence is None or targets[0] is None or targets[0].n_detected < 4:
             why = "no 2-D detections" if evidence is None else "no person detected in frame 0"
             raise ClipError(f"{init_path} does not exist and the first pose cannot be found: {why} "
-                            f"({det_note['source']}). Give init.json ({{\"joints\": {{name: angle}}}}), or install "
-                            "the detector: pip install 'humim[detect]'")
+                            f"({det_note['source']}). Give init.json ({{\"joints\": {{name: angle}}}}, "
+                            "docs/clip-format.md), or install the detector: pip install 'humim[detect]'")
         # the first pose is found with a free root (where the person is, and how far), then the root kept
         # or dropped; arm configurations are scored by frame 0's silhouette against the video's median
         free = skeleton if mode == "free" else c.skeleton("free")
@@ -673,6 +679,8 @@ def track_clip(
     error: str | None = None
     writer = PosesWriter(out / POSES_CSV, skeleton.joint_names, kp_names)
     ov = VideoWriter(out / "overlay.mp4", c.fps, (c.camera.width, c.camera.height)) if overlay else None
+    overlay_note = ("estimated, not given: " + "; ".join(e.split(" (")[0] for e in person.estimated)) \
+        if person.estimated else ""
     live = None
     if view:
         from .viewer import LiveViewer
@@ -704,7 +712,7 @@ def track_clip(
                 stage[k] = stage.get(k, 0.0) + v
             writer.write(index, index / c.fps, st.q, skeleton.keypoint_positions(st.q))
             if ov is not None:
-                ov.write(draw_skeleton(image, c.camera, skeleton, st.q))
+                ov.write(draw_skeleton(image, c.camera, skeleton, st.q, note=overlay_note))
             if live is not None:
                 truth_q = None
                 if c.truth is not None and index < len(c.truth.q) and c.truth.joint_names == skeleton.joint_names:

@@ -83,15 +83,22 @@ def test_root_decision_from_detections() -> None:
 
 
 def test_detections_track_a_clip_and_summary_says_what_was_estimated(clip: Path, tmp_path: Path) -> None:
-    """With exact detections the tracker follows the clip (errors well under those of a static pose), and
-    summary.json records the root decision, the detections and what was estimated."""
+    """With near-exact detections (1 px noise) the tracker follows the clip in the image to within the
+    detections' own error plus the model's 1-2 px, and in 3-D better than holding the first pose (one view
+    still leaves depth open: perfect keypoints leave ~100 mm); summary.json records the root decision,
+    the detections and what was estimated."""
     det = truth_detections(clip, noise_px=1.0)
     out = tmp_path / "kp"
     s = track_clip(clip, out, detections=det, body="model", progress=False)
     m = evaluate(out, clip)
+    c = load_clip(clip)
+    sk = c.skeleton()
+    still = sk.keypoint_positions(sk.q_from_dict(c.init["joints"]))
+    idx = [c.truth.keypoint_names.index(n) for n in sk.keypoints]
+    static_mm = 1000 * float(np.mean(np.linalg.norm(c.truth.keypoints[:, idx] - still[None], axis=2)))
     assert s.root["mode"] == "fixed" and s.root["decided_by"].startswith("detections")
     assert s.detections["frames_with_person"] == len(det) and s.detections["source"] == "given"
-    assert s.estimated == [] and m.mean_2d_error_px < 6.0 and m.mean_3d_error_mm < 80.0
+    assert s.estimated == [] and m.mean_2d_error_px < 3.0 and m.mean_3d_error_mm < 0.8 * static_mm
     saved = json.loads((out / "summary.json").read_text())
     assert saved["body"]["source"].startswith("the model's own")
 

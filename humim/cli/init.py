@@ -43,7 +43,7 @@ def default_camera(
 ) -> Camera:
     """A camera ``distance`` m in front of the pelvis at shoulder height, looking at the chest (pose q).
 
-    "In front" is the world +x axis (the person's front, DESIGN.md's plain-video frame) made
+    "In front" is the world +x axis (the person's front, the plain-video world of docs/clip-format.md) made
     perpendicular to the skeleton's up axis; the shoulders are the mean of ``left_shoulder`` and
     ``right_shoulder`` (else 80 % of the skeleton's height above the pelvis); the chest is
     :data:`CHEST_FRACTION` of the way from the pelvis up to the shoulders. Pinhole, no distortion,

@@ -108,7 +108,9 @@ def add_person_options(p: argparse.ArgumentParser) -> None:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``track`` subcommand."""
-    p = sub.add_parser("track", help="track a clip folder or a plain video file")
+    p = sub.add_parser("track", help="track a clip folder or a plain video file",
+                       epilog="The files a clip is made of (scene.json, init.json, keypoints2d.npz, ...) and what "
+                              "a result folder holds: docs/clip-format.md in the repository.")
     p.add_argument("clip", help="clip folder (docs/clip-format.md) or a video file (nothing else needed)")
     p.add_argument("--out", required=True, help="result folder (poses.csv, summary.json, overlay.mp4)")
     p.add_argument("--camera", default=None, metavar="FILE[:NAME]",

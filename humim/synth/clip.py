@@ -1,4 +1,4 @@
-"""Synthetic clip folders with exact ground truth (the clip contract of DESIGN.md)."""
+"""Synthetic clip folders with exact ground truth (the clip contract of docs/clip-format.md)."""
 
 from __future__ import annotations
 
