@@ -34,79 +34,100 @@ def _frames(width: int, height: int, n: int, tmp: Path) -> list:
     return [img for _, img in open_video(clip / "video.mp4")][:n]
 
 
-def _busy(stop: threading.Event, out: list, ms: float | None = None) -> int:
-    """Small numpy operations in a Python loop until ``stop`` (or for ``ms``): returns the count."""
+def _work(ms: float) -> None:
+    """Small numpy operations in a Python loop (GIL-bound) for ``ms`` milliseconds."""
     import numpy as np
 
-    a = np.random.default_rng(0).random((50, 50))
-    n = 0
-    t_end = time.perf_counter() + ms / 1000 if ms is not None else None
-    while not stop.is_set():
+    a = np.ones((50, 50))
+    t_end = time.perf_counter() + ms / 1000
+    while time.perf_counter() < t_end:
         for _ in range(20):
             a = a * 1.0001 + 0.0001
-        n += 20
-        if t_end is not None and time.perf_counter() >= t_end:
-            break
-    out.append(n)
-    return n
 
 
-def _time_detector(frames: list, repeats: int, **kw) -> float:
+def _reference(f) -> None:
+    import cv2
+
+    cv2.resize(cv2.cvtColor(f, cv2.COLOR_BGR2RGB), (256, 256), interpolation=cv2.INTER_AREA)
+
+
+def _time_detector(frames: list, repeats: int, **kw) -> dict:
+    """Median wall ms/frame of the detector and of the reference, interleaved frame by frame (both see the
+    same load), and the detector's CPU ms/frame (all of the process's threads)."""
     from humim.detect import PoseDetector
 
-    per = []
+    det_ms, ref_ms, cpu_ms = [], [], []
     for _ in range(repeats):
         with PoseDetector(**kw) as det:
             for f in frames:
-                t0 = time.perf_counter()
+                c0, t0 = time.process_time(), time.perf_counter()
                 det(f)
-                per.append(time.perf_counter() - t0)
-    return 1000 * statistics.median(per)
-
-
-def _time_reference(frames: list, repeats: int) -> float:
-    import cv2
-
-    per = []
-    for _ in range(repeats):
-        for f in frames:
-            t0 = time.perf_counter()
-            cv2.resize(cv2.cvtColor(f, cv2.COLOR_BGR2RGB), (256, 256), interpolation=cv2.INTER_AREA)
-            per.append(time.perf_counter() - t0)
-    return 1000 * statistics.median(per)
+                t1, c1 = time.perf_counter(), time.process_time()
+                _reference(f)
+                t2 = time.perf_counter()
+                det_ms.append(1000 * (t1 - t0))
+                cpu_ms.append(1000 * (c1 - c0))
+                ref_ms.append(1000 * (t2 - t1))
+    return {"ms": statistics.median(det_ms), "cpu_ms": statistics.median(cpu_ms), "ref_ms": statistics.median(ref_ms)}
 
 
 def _gil(frames: list) -> dict:
+    """A GIL-bound thread's progress while the detector runs, against its progress while the main thread
+    sleeps (which releases the GIL) for as long, interleaved frame by frame."""
     from humim.detect import PoseDetector
+
+    count = [0]
+    stop = threading.Event()
+
+    def busy() -> None:
+        import numpy as np
+
+        a = np.random.default_rng(0).random((50, 50))
+        while not stop.is_set():
+            a = a * 1.0001 + 0.0001
+            count[0] += 1
+
+    import numpy as np
 
     with PoseDetector() as det:
         for f in frames[:3]:
             det(f)  # warm
-        t0 = time.perf_counter()
+        plain = []
         for f in frames:
+            t0 = time.perf_counter()
             det(f)
-        alone = time.perf_counter() - t0
-        stop, got = threading.Event(), []
-        th = threading.Thread(target=_busy, args=(stop, got))
+            plain.append(time.perf_counter() - t0)
+        th = threading.Thread(target=busy, daemon=True)
         th.start()
+        # control: one C call that keeps the GIL (sorting a list) for about as long as a detection
+        items = list(np.random.default_rng(0).random(20_000))
         t0 = time.perf_counter()
+        sorted(items)
+        n_sort = max(1, round(len(items) * statistics.median(plain) / (time.perf_counter() - t0)))
+        items = list(np.random.default_rng(1).random(n_sort))
+        during, idle, held, idle2, beside = 0, 0, 0, 0, []
         for f in frames:
+            n0, t0 = count[0], time.perf_counter()
             det(f)
-        beside = time.perf_counter() - t0
+            dt = time.perf_counter() - t0
+            n1 = count[0]
+            beside.append(dt)
+            time.sleep(dt)
+            n2, t2 = count[0], time.perf_counter()
+            sorted(items)
+            dt2 = time.perf_counter() - t2
+            n3 = count[0]
+            time.sleep(dt2)
+            during += n1 - n0
+            idle += n2 - n1
+            held += n3 - n2
+            idle2 += count[0] - n3
         stop.set()
         th.join()
-    busy_beside = got[0] / beside
-    stop, got = threading.Event(), []
-    th = threading.Thread(target=_busy, args=(stop, got))
-    th.start()
-    time.sleep(alone)
-    stop.set()
-    th.join()
-    busy_alone = got[0] / alone
-    n = len(frames)
-    return {"detector_ms_alone": round(1000 * alone / n, 1),
-            "detector_ms_beside_busy_thread": round(1000 * beside / n, 1),
-            "busy_thread_throughput_beside_detector": round(busy_beside / busy_alone, 2)}
+    return {"detector_ms_alone": round(1000 * statistics.median(plain), 1),
+            "detector_ms_beside_busy_thread": round(1000 * statistics.median(beside), 1),
+            "busy_thread_progress_during_detection_vs_sleep": round(during / max(idle, 1), 2),
+            "control_progress_during_gil_holding_call_vs_sleep": round(held / max(idle2, 1), 2)}
 
 
 def _pipeline(frames: list, work_ms: float) -> dict:
@@ -118,7 +139,7 @@ def _pipeline(frames: list, work_ms: float) -> dict:
         with PoseDetector() as det:
             t0 = time.perf_counter()
             for _i, _img, _fp in iter_detections(enumerate(frames), det, ahead=ahead):
-                _busy(threading.Event(), [], ms=work_ms)
+                _work(work_ms)
             out[f"ms_per_frame_ahead_{ahead}"] = round(1000 * (time.perf_counter() - t0) / len(frames), 1)
     out["speedup"] = round(out["ms_per_frame_ahead_0"] / out["ms_per_frame_ahead_4"], 2)
     return out
@@ -148,22 +169,27 @@ def main(argv: list[str] | None = None) -> int:
         for label, load in sources:
             frames = load()
             h, w = frames[0].shape[:2]
-            det_ms = _time_detector(frames, args.repeats)
-            seg_ms = _time_detector(frames, args.repeats, segmentation=True)
-            ref_ms = _time_reference(frames, args.repeats)
-            rows.append({"source": label, "size": f"{w}x{h}", "frames": len(frames), "ms_per_frame": round(det_ms, 1),
-                         "ms_per_frame_with_mask": round(seg_ms, 1), "reference_ms": round(ref_ms, 2),
-                         "ratio_to_reference": round(det_ms / ref_ms, 1)})
+            plain = _time_detector(frames, args.repeats)
+            seg = _time_detector(frames, args.repeats, segmentation=True)
+            rows.append({"source": label, "size": f"{w}x{h}", "frames": len(frames),
+                         "ms_per_frame": round(plain["ms"], 1), "cpu_ms_per_frame": round(plain["cpu_ms"], 1),
+                         "ms_per_frame_with_mask": round(seg["ms"], 1), "reference_ms": round(plain["ref_ms"], 2),
+                         "ratio_to_reference": round(plain["ms"] / plain["ref_ms"], 1),
+                         "mask_ratio": round(seg["ms"] / plain["ms"], 2)})
             r = rows[-1]
-            print(f"{label:24s} {r['size']:>10s}: {r['ms_per_frame']:6.1f} ms/frame ({1000 / det_ms:5.1f} frames/s), "
-                  f"with mask {r['ms_per_frame_with_mask']:6.1f}; reference (RGB + resize) {r['reference_ms']:.2f} ms, "
+            print(f"{label:24s} {r['size']:>10s}: {r['ms_per_frame']:6.1f} ms/frame "
+                  f"({1000 / plain['ms']:5.1f} frames/s, "
+                  f"CPU {r['cpu_ms_per_frame']} ms), with mask {r['ms_per_frame_with_mask']:6.1f} "
+                  f"(x{r['mask_ratio']}); reference (RGB + resize) {r['reference_ms']:.2f} ms, "
                   f"ratio {r['ratio_to_reference']}", flush=True)
             if gil is None and w * h >= 1080 * 1920:
                 gil = _gil(frames)
                 pipe = _pipeline(frames, args.work)
     print(f"GIL: detector {gil['detector_ms_alone']} ms/frame alone, {gil['detector_ms_beside_busy_thread']} beside a "
-          f"busy numpy thread; that thread keeps {gil['busy_thread_throughput_beside_detector']:.0%} of its "
-          "throughput (MediaPipe releases the GIL while it runs)")
+          "GIL-bound numpy thread; that thread progresses "
+          f"{gil['busy_thread_progress_during_detection_vs_sleep']:.2f}x as fast during a detection as while the "
+          f"caller sleeps, {gil['control_progress_during_gil_holding_call_vs_sleep']:.2f}x during a call that holds "
+          "the GIL (sorted()): MediaPipe releases the GIL while it runs")
     print(f"consumer doing {args.work:g} ms of numpy work per frame: {pipe['ms_per_frame_ahead_0']} ms/frame with the "
           f"detector inline, {pipe['ms_per_frame_ahead_4']} with iter_detections(ahead=4) ({pipe['speedup']}x)")
     res = {"detector": mediapipe_version(), "rows": rows, "gil": gil, "ahead": {"work_ms": args.work, **pipe}}
