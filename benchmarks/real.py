@@ -8,8 +8,9 @@ Data: a folder with two synchronised, calibrated views of one person: ``Calib.qc
 Pose2Sim's Demo_SinglePerson (cameras cam01, cam02; the ``pose2sim`` package ships it, BSD-3-Clause).
 ``--data`` defaults to ``$HUMIM_REAL_DATA``, else ``data/real/pose2sim_demo`` in the source tree.
 
-What it reports, per humim keypoint (head = ears' midpoint, shoulders, elbows, wrists, hands = wrist,
-index and pinky, pelvis = hips' midpoint; medians over the frames where both views see it):
+What it reports, per humim keypoint (head = ears' midpoint, shoulders, elbows, wrists, hands = index and
+pinky knuckles' midpoint, pelvis = hips' midpoint: humim.detect.KEYPOINT_LANDMARKS; medians over the frames
+where both views see it):
 
 1. swaps: the frames where :func:`humim.detect.repair_swaps` exchanged left and right in each view, and
    there the distance [px] of the keypoints to the epipolar lines of the other view's, as detected and

@@ -56,18 +56,19 @@ COCO_NAMES: tuple[str, ...] = (
 )
 
 #: humim's keypoint names (skeleton.STANDARD_KEYPOINTS) -> the detector landmarks that stand for them:
-#: the mean of those present in a file (its confidence: the smallest of theirs).
+#: the mean of those present in a file (its confidence: the smallest of theirs). The same choices as the
+#: tracker's keypoint term (observation.keypoints.DETECTION_MAP): a hand is its index and pinky knuckles.
 KEYPOINT_LANDMARKS: dict[str, tuple[str, ...]] = {
     "head": ("left_ear", "right_ear"),
     "neck": ("left_shoulder", "right_shoulder"),
     "left_shoulder": ("left_shoulder",),
     "left_elbow": ("left_elbow",),
     "left_wrist": ("left_wrist",),
-    "left_hand": ("left_wrist", "left_index", "left_pinky"),
+    "left_hand": ("left_index", "left_pinky"),
     "right_shoulder": ("right_shoulder",),
     "right_elbow": ("right_elbow",),
     "right_wrist": ("right_wrist",),
-    "right_hand": ("right_wrist", "right_index", "right_pinky"),
+    "right_hand": ("right_index", "right_pinky"),
     "pelvis": ("left_hip", "right_hip"),
 }
 

@@ -96,8 +96,8 @@ def test_lookup_by_name_and_humim_keypoints():
     np.testing.assert_allclose(head[0], [20, 30])
     np.testing.assert_allclose(c, [0.6, 0.0])
     assert np.isnan(head[1]).all()
-    hand, c = d.keypoint("left_hand")
-    np.testing.assert_allclose(hand[:, 0], [4, 4])
+    hand, c = d.keypoint("left_hand")  # index and pinky knuckles
+    np.testing.assert_allclose(hand[:, 0], [5.5, 5.5])
     np.testing.assert_allclose(c, [0.7, 1.0])
     with pytest.raises(InvalidFrame, match=r"unknown keypoint 'pelvis'; valid keypoints: LEar, REar, head, left_hand"):
         d.keypoint("pelvis")
@@ -398,6 +398,76 @@ def test_repair_of_real_blazepose_swaps_agrees_with_the_second_view():
         raw = np.median(_epipolar_px(cams["cam01"], cams["cam02"], d1.uv[frames, i], d2.uv[frames, i]))
         rep = np.median(_epipolar_px(cams["cam01"], cams["cam02"], d1.uv[frames, i], fixed.uv[frames, i]))
         assert raw > 80 and rep < 16 and rep < raw / 5, (name, raw, rep)
+
+
+# ---------------------------------------------------------------------------------------------- bench real
+@pytest.fixture(scope="module")
+def demo_cameras() -> dict[str, Camera]:
+    scene = json.loads((DATA / "pose2sim_demo_cameras.json").read_text())
+    return {k: Camera.from_json(v) for k, v in scene["cameras"].items()}
+
+
+def _points_near_the_person(n: int, rng: np.random.Generator) -> np.ndarray:
+    return np.array([0.0, -0.1, 1.0]) + rng.uniform(-0.4, 0.4, (n, 3))  # both views look at about (0, 0, 1) m
+
+
+def test_bench_real_triangulates_and_measures_epipolar_distance_exactly(demo_cameras, rng):
+    from helpers import load_benchmark
+
+    real = load_benchmark("real")
+    A, B = demo_cameras["cam01"], demo_cameras["cam02"]
+    X = _points_near_the_person(50, rng)
+    ua, ub = A.project(X), B.project(X)
+    got = real.triangulate(A, B, ua.reshape(5, 10, 2), ub.reshape(5, 10, 2))
+    np.testing.assert_allclose(got.reshape(-1, 3), X, atol=1e-6)  # [m], through the lens distortion both ways
+    ua[3] = np.nan
+    assert np.isnan(real.triangulate(A, B, ua, ub)[3]).all()
+    assert real.epipolar_distance(A, B, A.project(X), B.project(X)).max() < 1e-6
+    # an ideal lens: moving a point 10 px across its epipolar line is 10 px off it
+    A0, B0 = (Camera(c.K, c.R, c.t, c.width, c.height) for c in (A, B))
+    ua, ub = A0.project(X), B0.project(X)
+    shifted = B0.project(X + 0.05 * (B0.center - A0.center))  # along the baseline: stays on the line
+    np.testing.assert_allclose(real.epipolar_distance(A0, B0, ua, shifted), 0, atol=1e-6)
+    other = B0.project(X + [0.0, 0.0, 0.01])
+    line_dir = shifted - ub
+    line_dir /= np.linalg.norm(line_dir, axis=1, keepdims=True)
+    normal = np.stack([-line_dir[:, 1], line_dir[:, 0]], axis=1)
+    expected = np.abs(((other - ub) * normal).sum(axis=1))
+    np.testing.assert_allclose(real.epipolar_distance(A0, B0, ua, other), expected, rtol=2e-3, atol=1e-3)
+
+
+def test_bench_real_places_world_landmarks_and_scores_a_result(demo_cameras, rng, tmp_path):
+    from helpers import load_benchmark
+
+    from humim.export import PoseTrack, write_poses
+
+    real = load_benchmark("real")
+    A, B = demo_cameras["cam01"], demo_cameras["cam02"]
+    T, names = 30, list(BLAZEPOSE_NAMES)
+    P = _points_near_the_person(33, rng)[None] + np.linspace(0, 0.2, T)[:, None, None] * [1.0, 0.0, 0.0]
+    # MediaPipe-like world landmarks of view A: camera A's axes, origin between the hips
+    p_cam = A.to_camera(P)
+    hips = p_cam[:, [names.index("left_hip"), names.index("right_hip")]].mean(axis=1, keepdims=True)
+    placed = real.place_world_landmarks(A, p_cam - hips, A.project(P), np.ones((T, 33)))
+    np.testing.assert_allclose(placed, P, atol=1e-6)
+    # a humim result whose keypoints are the truth moved 10 mm up: 10 mm from the triangulation
+    tri = real.keypoints_from_landmarks(names, P)
+    kp_names = list(tri)
+    track = PoseTrack([], kp_names, np.arange(T), np.arange(T) / 60.0, np.zeros((T, 0)),
+                      np.stack([tri[k] for k in kp_names], axis=1) + [0.0, 0.0, 0.010])
+    write_poses(tmp_path / "poses.csv", track)
+    other = Detections(names, B.project(P), np.ones((T, 33)))
+    dets = {"cam01": Detections(names, A.project(P), np.ones((T, 33))), "cam02": other}
+    res = real.score_result(tmp_path, "cam01", {"cam01": A, "cam02": B}, dets, tri)
+    assert set(res) == {*kp_names, "overall"}
+    for k in ("head", "left_wrist", "overall"):
+        assert abs(res[k]["mm_3d"]["median"] - 10.0) < 0.1  # written with 6 decimals [m]
+        assert res[k]["mm_3d"]["n"] == T * (len(kp_names) if k == "overall" else 1)
+        assert abs(res[k]["mm_3d"]["first20"] - 10.0) < 0.1 and abs(res[k]["mm_3d"]["last20"] - 10.0) < 0.1
+    # in the other view: against the detector's own 2-D head there, the mean of its two ears' pixels
+    ears = [names.index("left_ear"), names.index("right_ear")]
+    px = np.linalg.norm(B.project(tri["head"] + [0, 0, 0.01]) - B.project(P[:, ears]).mean(axis=1), axis=1)
+    assert abs(res["head"]["px_other_view"]["median"] - np.median(px)) < 0.1
 
 
 # ---------------------------------------------------------------------------------------------- iterator
