@@ -367,24 +367,15 @@ def test_repair_without_pairs_or_person():
         repair_swaps(_walking_body(5, np.random.default_rng(0)), swap_cost=-1)
 
 
-def _epipolar_px(cam_a: Camera, cam_b: Camera, uv_a: np.ndarray, uv_b: np.ndarray) -> np.ndarray:
-    """Distance [px] of each uv_b to the epipolar line of uv_a (undistorted pixels of camera b)."""
-    xa = np.c_[cam_a.undistort_pixels(uv_a), np.ones(len(uv_a))]
-    xb = np.c_[cam_b.undistort_pixels(uv_b), np.ones(len(uv_b))]
-    R = cam_b.R @ cam_a.R.T
-    t = cam_b.t - R @ cam_a.t
-    E = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) @ R
-    lines = xa @ E.T  # lines in b's normalised image plane
-    d = np.abs((lines * xb).sum(axis=1)) / np.linalg.norm(lines[:, :2], axis=1)
-    return d * cam_b.K[0, 0]
-
-
 def test_repair_of_real_blazepose_swaps_agrees_with_the_second_view():
     """BlazePose on cam02 of Pose2Sim's demo (frames 30-89 in tests/data, beside cam01's of the same frames)
     exchanges the person's left and right over frames 41-73. Reference: the epipolar geometry of the
     calibrated pair: a keypoint in cam02 lies on the epipolar line of the same keypoint in cam01 (no swap
     there). Measured over frames 45-74: shoulders, elbows, wrists 89-388 px (median) off their lines as
     detected, 1.4-14.4 px once repaired (frames 60-73 stay noisier: BlazePose is unsure there)."""
+    from helpers import load_benchmark
+
+    epipolar_px = load_benchmark("real").epipolar_distance  # checked against geometry below
     scene = json.loads((DATA / "pose2sim_demo_cameras.json").read_text())
     cams = {k: Camera.from_json(v) for k, v in scene["cameras"].items()}
     path = DATA / "pose2sim_demo_frames30-89.npz"
@@ -395,8 +386,8 @@ def test_repair_of_real_blazepose_swaps_agrees_with_the_second_view():
     frames = np.arange(45, 75) - 30
     for name in ("left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist"):
         i = d1.index(name)
-        raw = np.median(_epipolar_px(cams["cam01"], cams["cam02"], d1.uv[frames, i], d2.uv[frames, i]))
-        rep = np.median(_epipolar_px(cams["cam01"], cams["cam02"], d1.uv[frames, i], fixed.uv[frames, i]))
+        raw = np.median(epipolar_px(cams["cam01"], cams["cam02"], d1.uv[frames, i], d2.uv[frames, i]))
+        rep = np.median(epipolar_px(cams["cam01"], cams["cam02"], d1.uv[frames, i], fixed.uv[frames, i]))
         assert raw > 80 and rep < 16 and rep < raw / 5, (name, raw, rep)
 
 
