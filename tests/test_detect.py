@@ -5,11 +5,11 @@ second calibrated view), the prefetching iterator, the CLI, and MediaPipe itself
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
 import threading
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -367,7 +367,7 @@ def test_repair_without_pairs_or_person():
         repair_swaps(_walking_body(5, np.random.default_rng(0)), swap_cost=-1)
 
 
-def test_repair_of_real_blazepose_swaps_agrees_with_the_second_view():
+def test_repair_of_real_blazepose_swaps_agrees_with_the_second_view(demo_cameras):
     """BlazePose on cam02 of Pose2Sim's demo (frames 30-89 in tests/data, beside cam01's of the same frames)
     exchanges the person's left and right over frames 41-73. Reference: the epipolar geometry of the
     calibrated pair: a keypoint in cam02 lies on the epipolar line of the same keypoint in cam01 (no swap
@@ -376,8 +376,7 @@ def test_repair_of_real_blazepose_swaps_agrees_with_the_second_view():
     from helpers import load_benchmark
 
     epipolar_px = load_benchmark("real").epipolar_distance  # checked against geometry below
-    scene = json.loads((DATA / "pose2sim_demo_cameras.json").read_text())
-    cams = {k: Camera.from_json(v) for k, v in scene["cameras"].items()}
+    cams = demo_cameras
     path = DATA / "pose2sim_demo_frames30-89.npz"
     d1, d2 = read_keypoints2d(path, "cam01"), read_keypoints2d(path, "cam02")
     assert not repair_swaps(d1).swapped.any()
@@ -394,8 +393,13 @@ def test_repair_of_real_blazepose_swaps_agrees_with_the_second_view():
 # ---------------------------------------------------------------------------------------------- bench real
 @pytest.fixture(scope="module")
 def demo_cameras() -> dict[str, Camera]:
-    scene = json.loads((DATA / "pose2sim_demo_cameras.json").read_text())
-    return {k: Camera.from_json(v) for k, v in scene["cameras"].items()}
+    """cam01, cam02 of Pose2Sim's demo (tests/calib/pose2sim_demo.qca.txt) for its 1080x1920 videos."""
+    from humim.calib import read_calibration, to_camera
+
+    path = Path(__file__).resolve().parent / "calib" / "pose2sim_demo.qca.txt"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", HumimWarning)  # calibrated at 1088x1920: the videos' 1080 px are a crop
+        return {n: to_camera(c, path, size=(1080, 1920)) for n, c in read_calibration(path).cameras.items()}
 
 
 def _points_near_the_person(n: int, rng: np.random.Generator) -> np.ndarray:
