@@ -1,6 +1,7 @@
 """2-D detector benchmark: MediaPipe BlazePose ms/frame at 640x480 and 1080x1920, and whether it releases the GIL.
 
-Run: ``humim bench detect [--frames 30 --repeats 3 --video FILE ...]`` (needs ``pip install 'humim[detect]'``).
+Run: ``humim bench detect [--frames 30 --repeats 3 --video FILE ...]`` (needs ``pip install 'humim[detect]'``);
+writes ``benchmarks/results/detect.json`` (with the machine's load average: a shared machine is noisy).
 Frames are decoded beforehand (decoding is not timed). Per size: median ms/frame of the detector (a new
 one per repeat, so each repeat includes its first, full-image detection), with the person mask on, and a
 same-run reference: OpenCV's BGR->RGB conversion plus a resize to 256x256 of the same frames (the
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -152,7 +154,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--video", action="append", default=[], help="also time this video (repeatable)")
     p.add_argument("--work", type=float, default=25.0, help="consumer work per frame [ms] for the ahead test")
-    p.add_argument("--json", default=None, help="also write the results to this JSON file")
+    p.add_argument("--json", type=Path, default=Path(__file__).resolve().parent / "results" / "detect.json",
+                   help="write the results to this JSON file (default benchmarks/results/detect.json)")
     args = p.parse_args(argv)
 
     from humim.detect import DetectorUnavailable, detector_available, mediapipe_version
@@ -192,9 +195,12 @@ def main(argv: list[str] | None = None) -> int:
           "the GIL (sorted()): MediaPipe releases the GIL while it runs")
     print(f"consumer doing {args.work:g} ms of numpy work per frame: {pipe['ms_per_frame_ahead_0']} ms/frame with the "
           f"detector inline, {pipe['ms_per_frame_ahead_4']} with iter_detections(ahead=4) ({pipe['speedup']}x)")
-    res = {"detector": mediapipe_version(), "rows": rows, "gil": gil, "ahead": {"work_ms": args.work, **pipe}}
+    res = {"detector": mediapipe_version(), "cpus": os.cpu_count(), "load_average_1min": round(os.getloadavg()[0], 1),
+           "rows": rows, "gil": gil, "ahead": {"work_ms": args.work, **pipe}}
     if args.json:
-        Path(args.json).write_text(json.dumps(res, indent=2))
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(res, indent=2))
+        print(f"-> {args.json}")
     return 0
 
 
