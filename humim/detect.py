@@ -667,7 +667,8 @@ def detect_video(frames: Iterable[tuple[int, np.ndarray]] | str | Path, *, detec
     """Run the detector over a video (a path, or ``(index, frame)`` pairs such as a VideoReader).
 
     Frames with no person get confidence 0 and NaN pixels. ``progress`` prints frames done and frames/s
-    to stderr. The result is the detector's own output: see :func:`repair_swaps`.
+    to stderr. The result is the detector's own output: see :func:`repair_swaps`. Interrupted (Ctrl-C,
+    SIGTERM) after some frames, it raises :class:`DetectionInterrupted` holding the frames done.
     """
     from .io import open_video
 
@@ -681,6 +682,14 @@ def detect_video(frames: Iterable[tuple[int, np.ndarray]] | str | Path, *, detec
     if max_frames is not None:
         total = min(total, max_frames) if total else max_frames
     t0 = last = time.perf_counter()
+
+    def collected() -> Detections:
+        seg_size = (SEGMENTATION_WIDTH, masks[0].shape[0]) if masks else None
+        n = len(uv)  # (an interrupt may land between the appends of one frame)
+        return Detections(list(BLAZEPOSE_NAMES), np.array(uv[:n]), np.array(conf[:n]),
+                          np.array(wl[:n]) if wl else None, np.array(masks[:n]) if masks else None, seg_size,
+                          None, size, det.description)
+
     try:
         for i, img, fp in iter_detections(source, det):
             if len(uv) != i:
@@ -699,6 +708,12 @@ def detect_video(frames: Iterable[tuple[int, np.ndarray]] | str | Path, *, detec
                       file=sys.stderr, flush=True)
             if max_frames is not None and i + 1 >= max_frames:
                 break
+    except KeyboardInterrupt as e:
+        n = min(len(uv), len(conf), len(wl) if det.world else len(uv), len(masks) if det.segmentation else len(uv))
+        del uv[n:], conf[n:], wl[n:], masks[n:]
+        if n:
+            raise DetectionInterrupted(collected(), total) from e
+        raise
     finally:
         if progress:
             print(file=sys.stderr, flush=True)
@@ -708,11 +723,16 @@ def detect_video(frames: Iterable[tuple[int, np.ndarray]] | str | Path, *, detec
             reader.close()
     if not uv:
         raise ClipError("no frames to detect in")
-    seg_size = None
-    if det.segmentation and masks:
-        seg_size = (SEGMENTATION_WIDTH, masks[0].shape[0])
-    return Detections(list(BLAZEPOSE_NAMES), np.array(uv), np.array(conf), np.array(wl) if wl else None,
-                      np.array(masks) if masks else None, seg_size, None, size, det.description)
+    return collected()
+
+
+class DetectionInterrupted(KeyboardInterrupt):
+    """:func:`detect_video` was interrupted; ``detections`` holds the frames done (0 .. n-1 of ``total``)."""
+
+    def __init__(self, detections: Detections, total: int) -> None:
+        super().__init__(f"interrupted after {len(detections)} of {total or '?'} frames")
+        self.detections = detections
+        self.total = total
 
 
 # ---------------------------------------------------------------------------------------------- swaps

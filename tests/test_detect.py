@@ -472,14 +472,28 @@ class _FakeDetector:
     world = segmentation = False
     description = "fake"
 
-    def __init__(self, fail_at: int | None = None) -> None:
+    def __init__(self, fail_at: int | None = None, interrupt_at: int | None = None, **_) -> None:
         self.seen: list[int] = []
         self.fail_at = fail_at
+        self.interrupt_at = interrupt_at
+        self.calls = 0
+
+    def __enter__(self) -> _FakeDetector:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
 
     def __call__(self, img: np.ndarray) -> FramePose:
         v = int(img[0, 0, 0])
+        self.calls += 1
         if v == self.fail_at:
             raise ClipError(f"cannot detect in frame {v}")
+        if self.calls - 1 == self.interrupt_at:
+            raise KeyboardInterrupt
         self.seen.append(v)
         uv = np.full((33, 2), float(v))
         return FramePose(uv, np.ones(33))
@@ -512,6 +526,22 @@ def test_iter_detections_ahead_stops_and_raises():
     with pytest.raises(InvalidParameter, match="must increase"):
         list(iter_detections([(0, np.zeros((2, 2, 3), np.uint8)), (0, np.zeros((2, 2, 3), np.uint8))],
                              _FakeDetector()))
+
+
+def test_an_interrupted_detection_keeps_the_frames_done(tmp_path, monkeypatch, capsys):
+    import humim.detect as hd
+
+    with pytest.raises(hd.DetectionInterrupted) as e:
+        hd.detect_video(_frames(20), detector=_FakeDetector(interrupt_at=7))
+    assert len(e.value.detections) == 7 and e.value.detections.uv[6, 0, 0] == 6
+    # the command writes them, says so, and exits as interrupted
+    monkeypatch.setattr(hd, "PoseDetector", lambda **kw: _FakeDetector(interrupt_at=3))
+    video = tmp_path / "v.mp4"
+    _write_video(video, 6)
+    assert main(["detect", str(video), "--quiet"]) == 130
+    err = capsys.readouterr().err
+    assert "written with the frames done before the interrupt: 3 of 6" in err and "interrupted" in err
+    assert len(read_keypoints2d(tmp_path / "v.keypoints2d.npz")) == 3
 
 
 # ---------------------------------------------------------------------------------------------- CLI

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -39,8 +40,8 @@ def _videos(src: Path) -> tuple[dict[str | None, Path], Path]:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..detect import PoseDetector, detect_video, repair_swaps, write_keypoints2d
-    from ..exceptions import InvalidParameter
+    from ..detect import DetectionInterrupted, PoseDetector, detect_video, repair_swaps, write_keypoints2d
+    from ..exceptions import HumimWarning, InvalidParameter
 
     if args.max_frames is not None and args.max_frames <= 0:
         raise InvalidParameter(f"--max-frames must be a positive number of frames, got {args.max_frames}")
@@ -52,7 +53,15 @@ def _run(args: argparse.Namespace) -> int:
     for cam, video in videos.items():
         label = f"detect {cam}" if cam else "detect"
         with PoseDetector(segmentation=args.segmentation, world=not args.no_world) as det:
-            d = detect_video(video, detector=det, max_frames=args.max_frames, progress=not args.quiet, label=label)
+            try:
+                d = detect_video(video, detector=det, max_frames=args.max_frames, progress=not args.quiet,
+                                 label=label)
+            except DetectionInterrupted as e:  # keep what was done: frames 0 .. n-1
+                results[cam] = e.detections if args.no_repair else repair_swaps(e.detections)
+                write_keypoints2d(out, results[None] if list(results) == [None] else results)
+                warnings.warn(f"{out}: written with the frames done before the interrupt: {len(e.detections)} of "
+                              f"{e.total or '?'} of {video}", HumimWarning, stacklevel=1)
+                raise
         found = int((d.confidence.max(axis=1) > 0).sum())
         if not args.no_repair:
             d = repair_swaps(d)
