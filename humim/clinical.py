@@ -78,8 +78,9 @@ def normal_range(angle: str) -> NormalRange | None:
 
 
 # ---------------------------------------------------------------------------------------------- filtering
-def _fill_nan(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Linear interpolation over NaN gaps (ends held); returns (filled, nan mask)."""
+def fill_gaps(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """x (T,) with non-finite samples linearly interpolated from their neighbours (ends held); returns
+    (filled, mask of the samples filled). Needs at least one finite sample."""
     bad = ~np.isfinite(x)
     if not bad.any():
         return x.copy(), bad
@@ -123,7 +124,7 @@ def lowpass(x: np.ndarray, fs: float, cutoff: float = DEFAULT_CUTOFF_HZ, order: 
     finite = np.isfinite(x)
     if finite.sum() < 4:
         return x.copy()
-    y, bad = _fill_nan(x)
+    y, bad = fill_gaps(x)
     sos = signal.butter(order, cutoff, btype="low", fs=fs, output="sos")
     default_pad = 3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum()))
     padlen = min(default_pad, len(y) - 1)
@@ -147,9 +148,11 @@ def filter_angles(angles: AngleSeries, fs: float | None = None, cutoff: float = 
 def sampling_rate(time: np.ndarray) -> float:
     """Frames per second from a time column [s] (median spacing)."""
     t = np.asarray(time, dtype=float)
-    if len(t) < 2:
-        raise InvalidParameter("cannot infer a sampling rate from fewer than 2 time stamps")
-    dt = float(np.median(np.diff(t)))
+    steps = np.diff(t)
+    steps = steps[np.isfinite(steps)]  # a missing time stamp does not decide
+    if not steps.size:
+        raise InvalidParameter("cannot infer a sampling rate from fewer than 2 finite time stamps")
+    dt = float(np.median(steps))
     if not dt > 0:
         raise InvalidParameter(f"time column is not increasing (median step {dt} s)")
     return 1.0 / dt
@@ -220,7 +223,7 @@ def detect_repetitions(x: np.ndarray, fs: float, settings: RepetitionSettings | 
     if x.ndim != 1:
         raise ShapeError(f"detect_repetitions: x must be (T,), got {x.shape}")
     t = np.arange(len(x)) / fs if time is None else np.asarray(time, dtype=float)
-    y, _bad = _fill_nan(x) if np.isfinite(x).sum() >= 2 else (x, None)
+    y, _bad = fill_gaps(x) if np.isfinite(x).sum() >= 2 else (x, None)
     if len(x) < 3 or not np.isfinite(y).all():
         return []
     lo, hi = np.percentile(y, [5, 95])

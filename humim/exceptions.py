@@ -25,6 +25,15 @@ class ClipError(HumimError, ValueError):
     """A clip folder, video, scene.json or init.json is missing or malformed."""
 
 
+class ResultBusy(HumimError):
+    """Another humim run is writing the same result folder (it holds the folder's lock)."""
+
+
+class IncompleteResult(ClipError):
+    """A result folder whose run did not finish, or whose summary.json is missing or does not match
+    poses.csv; ``--allow-incomplete`` uses it anyway (with a warning)."""
+
+
 class HumimWarning(UserWarning):
     """Input humim accepted but doubts (clamped values, unknown keys, unreachable targets); the
     message names the file, field or joint. The ``humim`` command prints these as one line each."""

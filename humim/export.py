@@ -3,27 +3,70 @@
 ``poses.csv`` header: ``frame,time,<joint>...,<keypoint>_x,<keypoint>_y,<keypoint>_z...``; joint
 angles in radians (metres for prismatic joints) under their URDF names, keypoints in world
 metres, one row per frame. :class:`PosesWriter` writes and flushes row by row, so a run that
-fails midway keeps every frame already done.
+fails midway keeps every frame already done (:mod:`humim.results` keeps the folder consistent).
+Whole files (summary.json, :func:`write_poses`, the exports) are written with :func:`atomic_file`:
+a reader sees the previous file or the complete new one, never a part.
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import itertools
 import json
 import math
+import os
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
 from .exceptions import ClipError, HumimWarning
 
+if TYPE_CHECKING:
+    from .skeleton import Skeleton
+
 POSES_CSV = "poses.csv"
 SUMMARY_JSON = "summary.json"
+#: Name ending of the temporary files :func:`atomic_file` writes beside their destination.
+TMP_SUFFIX = ".humim-tmp"
+_tmp_counter = itertools.count()
+
+
+def _tmp_path(path: Path) -> Path:
+    """A temporary name beside ``path``, unique per process and call (hidden, ends in TMP_SUFFIX)."""
+    return path.with_name(f".{path.name}.{os.getpid()}-{next(_tmp_counter)}{TMP_SUFFIX}")
+
+
+@contextmanager
+def atomic_file(path: str | Path, mode: str = "w", **kwargs: Any) -> Iterator[IO[Any]]:
+    """Write ``path`` in one step: a temporary file beside it (same file system), moved over it with
+    ``os.replace`` when the block ends without an error, removed when it raises (``path`` untouched).
+
+    ``mode`` is ``"w"`` or ``"wb"``; ``kwargs`` go to :func:`open` (``newline``, ``encoding``). Not a
+    guard against a power cut (no fsync), only against a process that stops midway.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp_path(path)
+    try:
+        with tmp.open(mode, **kwargs) as f:
+            yield f
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_text(path: str | Path, text: str, encoding: str = "utf-8") -> Path:
+    """``path.write_text(text)`` through :func:`atomic_file`."""
+    with atomic_file(path, encoding=encoding) as f:
+        f.write(text)
+    return Path(path)
 
 
 @dataclass
@@ -109,10 +152,17 @@ class PosesWriter:
 
 
 def write_poses(path: str | Path, track: PoseTrack) -> None:
-    """Write a whole PoseTrack to poses.csv."""
-    with PosesWriter(path, track.joint_names, track.keypoint_names) as w:
-        for i in range(len(track)):
-            w.write(int(track.frame[i]), float(track.time[i]), track.q[i], track.keypoints[i])
+    """Write a whole PoseTrack to poses.csv (in one step: :func:`atomic_file`)."""
+    path = Path(path)
+    tmp = _tmp_path(path)
+    try:
+        with PosesWriter(tmp, track.joint_names, track.keypoint_names) as w:
+            for i in range(len(track)):
+                w.write(int(track.frame[i]), float(track.time[i]), track.q[i], track.keypoints[i])
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def read_summary(folder: str | Path) -> dict[str, Any]:
@@ -255,6 +305,66 @@ def read_poses(path: str | Path, *, joint_names: Sequence[str] | None = None,
     )
 
 
+#: Joint values up to this far outside the URDF limits are kept [rad, or m for prismatic joints]: rounding
+#: in an edited file; a tracker's output is within the limits exactly.
+LIMIT_TOLERANCE = 0.01
+#: Larger magnitudes are absurd: keypoint coordinates [m] (a camera films metres, not kilometres), joint
+#: values without finite limits [rad or m].
+ABSURD = 1e3
+
+
+def drop_implausible(track: PoseTrack, skeleton: Skeleton | None = None, source: str = POSES_CSV) -> PoseTrack:
+    """A copy of ``track`` with the values no pose can have set to NaN, said in one HumimWarning.
+
+    Dropped: non-finite cells (inf; NaN are counted); joint values outside the URDF limits of
+    ``skeleton`` (joints matched by name) by more than :data:`LIMIT_TOLERANCE`; joint values without
+    finite limits (or without a skeleton) and keypoint coordinates beyond +-:data:`ABSURD`. A keypoint
+    with one such coordinate is dropped whole. The warning names ``source`` and counts the cells
+    dropped per joint (with the limits and the worst value) and the keypoints dropped.
+    """
+    q = np.array(track.q, dtype=float)
+    kp = np.array(track.keypoints, dtype=float)
+    lo = np.full(q.shape[1], -ABSURD)
+    hi = np.full(q.shape[1], ABSURD)
+    if skeleton is not None:
+        for i, n in enumerate(track.joint_names):
+            if n in skeleton.joint_names:
+                j = skeleton.joint_index(n)
+                if np.isfinite(skeleton.lower[j]):
+                    lo[i] = skeleton.lower[j] - LIMIT_TOLERANCE
+                if np.isfinite(skeleton.upper[j]):
+                    hi[i] = skeleton.upper[j] + LIMIT_TOLERANCE
+    with np.errstate(invalid="ignore"):
+        bad_q = ~np.isfinite(q) | (q < lo) | (q > hi)
+        bad_kp = ~np.all(np.isfinite(kp) & (np.abs(kp) <= ABSURD), axis=-1)
+    if not (bad_q.any() or bad_kp.any()):
+        return track
+    parts = []
+    for i in np.flatnonzero(bad_q.any(axis=0)):
+        col, n = q[bad_q[:, i], i], int(bad_q[:, i].sum())
+        finite = col[np.isfinite(col)]
+        if not finite.size:
+            parts.append(f"{track.joint_names[i]} {n} not a number")
+            continue
+        worst = finite[np.argmax(np.abs(finite))]
+        limit = f"outside [{lo[i] + LIMIT_TOLERANCE:.3g}, {hi[i] - LIMIT_TOLERANCE:.3g}]" \
+            if abs(lo[i]) < ABSURD or abs(hi[i]) < ABSURD else f"beyond +-{ABSURD:g}"
+        parts.append(f"{track.joint_names[i]} {n} {limit} (e.g. {worst:.4g})")
+    shown = parts[:6] + ([f"{len(parts) - 6} more joint(s)"] if len(parts) > 6 else [])
+    if bad_kp.any():
+        names = [track.keypoint_names[k] for k in np.flatnonzero(bad_kp.any(axis=0))]
+        shown.append(f"{int(bad_kp.sum())} keypoint position(s) not finite or beyond {ABSURD:g} m "
+                     f"({', '.join(names[:4])}{', ...' if len(names) > 4 else ''})")
+    frames = int((bad_q.any(axis=1) | bad_kp.any(axis=1)).sum())
+    joints_text = f"{int(bad_q.sum())} joint value(s)" if bad_q.any() else "no joint value"
+    warnings.warn(f"{source}: dropped {joints_text} and {int(bad_kp.sum())} keypoint(s) that no pose can have, in "
+                  f"{frames} of {len(track)} frame(s) (set to NaN; limits from the URDF, +-{LIMIT_TOLERANCE:g}): "
+                  + "; ".join(shown), HumimWarning, stacklevel=2)
+    q[bad_q] = np.nan
+    kp[bad_kp] = np.nan
+    return PoseTrack(list(track.joint_names), list(track.keypoint_names), track.frame, track.time, q, kp)
+
+
 def _is_number(v: str) -> bool:
     try:
         float(v)
@@ -280,7 +390,5 @@ def _jsonable(obj: Any) -> Any:
 
 
 def write_json(path: str | Path, data: dict[str, Any]) -> None:
-    """Write a JSON file (numpy values converted, non-finite floats as null)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(_jsonable(data), indent=2) + "\n")
+    """Write a JSON file in one step (:func:`atomic_file`; numpy values converted, non-finite floats as null)."""
+    atomic_write_text(path, json.dumps(_jsonable(data), indent=2) + "\n")

@@ -24,7 +24,9 @@ import pinocchio as pin
 from scipy.spatial.transform import Rotation
 
 from .angles import AngleSeries
-from .exceptions import InvalidParameter, ShapeError
+from .clinical import fill_gaps
+from .exceptions import HumimWarning, InvalidParameter, ShapeError
+from .export import atomic_file, atomic_write_text
 from .skeleton import Skeleton
 
 #: p_yup = WORLD_TO_YUP @ p_world (rows: X = x, Y = z, Z = -y).
@@ -57,11 +59,12 @@ _UNIT_SCALE = {"m": 1.0, "cm": 100.0, "mm": 1000.0}
 
 # ---------------------------------------------------------------------------------------------- angles.csv
 def write_angles_csv(path: str | Path, angles: AngleSeries, frames: np.ndarray | None = None) -> Path:
-    """``frame,time,<angle>...`` with time in s and angles in degrees (empty cell = undefined)."""
+    """``frame,time,<angle>...`` with time in s and angles in degrees (empty cell = undefined), written whole."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     frames = np.arange(len(angles)) if frames is None else np.asarray(frames)
-    with path.open("w", newline="") as f:
+    if len(angles) == 0:
+        raise InvalidParameter(f"{path}: no frame to write")
+    with atomic_file(path, newline="") as f:
         w = csv.writer(f)
         w.writerow(["frame", "time", *angles.names])
         for i in range(len(angles)):
@@ -91,7 +94,9 @@ def write_trc(path: str | Path, keypoints: np.ndarray, names: Sequence[str], rat
 
     Header: ``PathFileType 4 (X/Y/Z) <file>``, the ``DataRate CameraRate NumFrames NumMarkers Units
     OrigDataRate OrigDataStartFrame OrigNumFrames`` line and its values, marker names, ``X1 Y1 Z1 ...``
-    and a blank line; then ``Frame#`` (1-based) and ``Time`` [s] per row. NaN -> empty cell.
+    and a blank line; then ``Frame#`` (1-based) and ``Time`` [s] per row. A missing (NaN) marker
+    position is left as empty cells, the TRC way of saying a marker was not seen in a frame (OpenSim's
+    IK leaves it out of that frame), with a HumimWarning counting them. Written whole (atomic).
     """
     if units not in ("mm", "m"):
         raise InvalidParameter(f"TRC units must be 'mm' or 'm', got {units!r}")
@@ -101,8 +106,13 @@ def write_trc(path: str | Path, keypoints: np.ndarray, names: Sequence[str], rat
     if not (math.isfinite(rate) and rate > 0):
         raise InvalidParameter(f"TRC rate must be a positive frame rate [Hz], got {rate}")
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     T, k = kp.shape[:2]
+    if T == 0:
+        raise InvalidParameter(f"{path}: no frame to write")
+    missing = ~np.isfinite(kp).all(axis=-1)
+    if missing.any():
+        warnings.warn(f"{path}: {int(missing.sum())} marker position(s) missing in {int(missing.any(axis=1).sum())} "
+                      "frame(s), left as empty cells (a missing marker)", HumimWarning, stacklevel=2)
     p = kp @ export_rotation(axes).T * _UNIT_SCALE[units]
     t = np.arange(T) / rate if time is None else np.asarray(time, dtype=float)
     lines = [
@@ -116,8 +126,7 @@ def write_trc(path: str | Path, keypoints: np.ndarray, names: Sequence[str], rat
     for i in range(T):
         vals = ("" if not math.isfinite(v) else f"{v:.5f}" for v in p[i].ravel())
         lines.append("\t".join([str(i + 1), f"{t[i]:.6f}", *vals]))
-    path.write_text("\n".join(lines) + "\n")
-    return path
+    return atomic_write_text(path, "\n".join(lines) + "\n")
 
 
 # ---------------------------------------------------------------------------------------------- BVH
@@ -224,6 +233,22 @@ def _euler(R: np.ndarray, order: str) -> np.ndarray:
     return np.unwrap(e, period=360.0, axis=0)
 
 
+def _filled(Q: np.ndarray, skeleton: Skeleton, path: Path) -> np.ndarray:
+    """Q (T, nq) with non-finite values interpolated per joint over time (rest value for a joint with none)."""
+    bad = ~np.isfinite(Q)
+    if not bad.any():
+        return Q
+    out = Q.copy()
+    rest = skeleton.rest()
+    for j in np.flatnonzero(bad.any(axis=0)):
+        out[:, j] = fill_gaps(Q[:, j])[0] if (~bad[:, j]).any() else rest[j]
+    frames = bad.any(axis=1)
+    warnings.warn(f"{path}: {int(bad.sum())} missing joint value(s) in {int(frames.sum())} of {len(Q)} frame(s) "
+                  "interpolated from the frames around them (BVH needs a value in every frame)", HumimWarning,
+                  stacklevel=3)
+    return out
+
+
 def write_bvh(path: str | Path, skeleton: Skeleton, Q: np.ndarray, rate: float, *, units: str = "cm",
               axes: np.ndarray | None = None) -> Path:
     """BVH animation of joint vectors Q (T, nq) on the skeleton's hierarchy (:func:`bvh_hierarchy`).
@@ -234,6 +259,9 @@ def write_bvh(path: str | Path, skeleton: Skeleton, Q: np.ndarray, rate: float, 
     over the clip. The root has ``Xposition Yposition Zposition`` and three rotations. OFFSETs
     and positions in ``units`` (``cm`` default, or ``m``/``mm``). ``Frame Time`` = 1 / rate.
     ``axes``: the body's forward, left, up directions in the world (:func:`export_rotation`; default z up).
+    A BVH has a value in every channel of every frame: missing (NaN) joint values are interpolated
+    between the frames around them (held at the ends; a joint with no value at all at its rest
+    value), with a HumimWarning counting them. Written whole (atomic).
     """
     if units not in _UNIT_SCALE:
         raise InvalidParameter(f"BVH units must be one of {sorted(_UNIT_SCALE)}, got {units!r}")
@@ -242,6 +270,9 @@ def write_bvh(path: str | Path, skeleton: Skeleton, Q: np.ndarray, rate: float, 
     Q = np.atleast_2d(np.asarray(Q, dtype=float))
     if Q.shape[1] != skeleton.nq:
         raise ShapeError(f"Q must have shape (T, {skeleton.nq}), got {Q.shape}")
+    if len(Q) == 0:
+        raise InvalidParameter(f"{path}: no frame to write")
+    Q = _filled(Q, skeleton, Path(path))
     nodes = bvh_hierarchy(skeleton)
     scale = _UNIT_SCALE[units]
     C = export_rotation(axes)
@@ -316,7 +347,4 @@ def write_bvh(path: str | Path, skeleton: Skeleton, Q: np.ndarray, rate: float, 
         for i in order_dfs:
             vals += list(eulers[i][t])
         lines.append(" ".join(f"{v:.6f}" for v in vals))
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(lines) + "\n")
-    return path
+    return atomic_write_text(path, "\n".join(lines) + "\n")

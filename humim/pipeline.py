@@ -20,10 +20,11 @@ import numpy as np
 
 from .camera import Camera
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidParameter
-from .export import POSES_CSV, SUMMARY_JSON, PosesWriter, write_json
+from .export import POSES_CSV, PosesWriter
 from .ik import PositionGoal, PostureGoal, solve_ik
 from .io import Clip, VideoWriter, load_clip, read_json
 from .observation import LikelihoodParams, ObservationModel, align_background, complete_background
+from .results import ResultFolder
 from .skeleton import Skeleton
 from .trackers import TrackerSettings, make_tracker, refine_initial_pose
 
@@ -207,22 +208,6 @@ def _progress(done: int, total: int, t0: float, final: bool = False) -> None:
     print(f"  frame {done}/{total}  {fps:5.1f} frames/s", end=end, file=sys.stderr, flush=True)
 
 
-#: files that other commands derive from a result folder's poses.csv (eval, report, export, --overlay)
-_DERIVED = ("metrics.json", "report.html", "clinical.json", "angles.csv", "markers.trc", "motion.bvh", "overlay.mp4")
-
-
-def _remove_stale_outputs(out: Path) -> None:
-    """Tracking again into a result folder: remove what described the earlier poses.csv (warned)."""
-    if not ((out / POSES_CSV).is_file() or (out / SUMMARY_JSON).is_file()):
-        return  # not a result folder: touch nothing
-    stale = [n for n in _DERIVED if (out / n).is_file()]
-    for n in stale:
-        (out / n).unlink()
-    if stale:
-        warnings.warn(f"{out}: removed {', '.join(stale)} of an earlier run (they described its poses.csv)",
-                      HumimWarning, stacklevel=3)
-
-
 def track_clip(
     clip: str | Path | Clip,
     out: str | Path,
@@ -254,8 +239,6 @@ def track_clip(
         raise InvalidParameter(f"max_frames must be a number of frames >= 1, got {max_frames!r}")
     c = clip if isinstance(clip, Clip) else load_clip(clip)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    _remove_stale_outputs(out)
     skeleton = c.skeleton()
     q0 = initial_pose(skeleton, c.require_init(), str(c.init_path or Path(c.folder) / "init.json"))
     keys: dict[int, np.ndarray] = {}
@@ -306,8 +289,13 @@ def track_clip(
     refined_keys: list[int] = []
     done = 0
     error: str | None = None
-    writer = PosesWriter(out / POSES_CSV, skeleton.joint_names, kp_names)
-    ov = VideoWriter(out / "overlay.mp4", c.fps, (c.camera.width, c.camera.height)) if overlay else None
+    result = ResultFolder(out)  # locked; an earlier result in ``out`` stays until this one is done (humim.results)
+    try:
+        writer = PosesWriter(result.path / POSES_CSV, skeleton.joint_names, kp_names)
+        ov = VideoWriter(result.path / "overlay.mp4", c.fps, (c.camera.width, c.camera.height)) if overlay else None
+    except BaseException:
+        result.close()
+        raise
     live = None
     if view:
         from .viewer import LiveViewer
@@ -376,5 +364,5 @@ def track_clip(
             joint_names=list(skeleton.joint_names),  # poses.csv's columns, named (read_poses splits by them)
             keypoint_names=kp_names,
         )
-        write_json(out / SUMMARY_JSON, asdict(summary))
+        result.close(asdict(summary))
     return summary

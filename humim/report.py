@@ -34,7 +34,16 @@ from .clinical import (
     session_summary,
 )
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidFrame
-from .export import PoseTrack, read_poses, read_summary
+from .export import (
+    ABSURD,
+    POSES_CSV,
+    PoseTrack,
+    atomic_write_text,
+    drop_implausible,
+    read_poses,
+    read_summary,
+    write_json,
+)
 from .skeleton import Skeleton
 
 REPORT_HTML = "report.html"
@@ -109,20 +118,26 @@ def result_fps(track: PoseTrack, summary: dict[str, Any]) -> float:
 FK_TOLERANCE = 0.01
 
 
-def keypoint_mismatch(skeleton: Skeleton, track: PoseTrack) -> float:
-    """Largest distance [m] between the skeleton's keypoints at the track's q and the track's keypoints,
-    over the first frame whose values are all finite (0 when nothing can be compared)."""
+def keypoint_mismatch(skeleton: Skeleton, track: PoseTrack, rows: int = 9) -> float:
+    """Distance [m] between the skeleton's keypoints at the track's q and the track's keypoints: the
+    largest over the keypoints, median over up to ``rows`` frames spread over the track whose values are
+    finite and plausible (a few edited or damaged rows do not decide); 0 when nothing can be compared."""
     common = [n for n in track.keypoint_names if n in skeleton.keypoints]
     if not common or not set(skeleton.joint_names) <= set(track.joint_names):
         return 0.0
     cols = [track.joint_names.index(n) for n in skeleton.joint_names]
-    rows = np.flatnonzero(np.isfinite(track.q).all(axis=1) & np.isfinite(track.keypoints).all(axis=(1, 2)))
-    if not rows.size:
+    kcols = [track.keypoint_names.index(n) for n in common]
+    Q, K = track.q[:, cols], track.keypoints[:, kcols]
+    with np.errstate(invalid="ignore"):
+        usable = np.isfinite(Q).all(axis=1) & (np.abs(Q) <= ABSURD).all(axis=1) \
+            & (np.isfinite(K) & (np.abs(K) <= ABSURD)).all(axis=(1, 2))
+    good = np.flatnonzero(usable)
+    if not good.size:
         return 0.0
-    i = int(rows[0])
-    fk = skeleton.frame_positions(track.q[i, cols], [skeleton.keypoints[n] for n in common])
-    ref = track.keypoints[i, [track.keypoint_names.index(n) for n in common]]
-    return float(np.max(np.linalg.norm(fk - ref, axis=1)))
+    picks = good[np.unique(np.linspace(0, good.size - 1, min(rows, good.size)).round().astype(int))]
+    frames = [skeleton.keypoints[n] for n in common]
+    off = [float(np.max(np.linalg.norm(skeleton.frame_positions(Q[i], frames) - K[i], axis=1))) for i in picks]
+    return float(np.median(off))
 
 
 def resolve_skeleton(track: PoseTrack, clip: str | Path | None = None, summary: dict[str, Any] | None = None,
@@ -198,6 +213,69 @@ MAPPING_HINT = ("give the skeleton's names with --segments '{\"thorax\": FRAME, 
                 "segment")
 
 
+#: A time cell this far from ``frame / fps`` (plus the file's own offset) is absurd and replaced [s].
+TIME_TOLERANCE = 1.0
+
+
+def _checked_time(track: PoseTrack, fps: float, source: str) -> PoseTrack:
+    """The track with time cells that are not finite or absurd (over :data:`TIME_TOLERANCE` from
+    ``frame / fps`` plus the median offset of the others) replaced by that value (HumimWarning)."""
+    t = np.asarray(track.time, dtype=float)
+    expected = track.frame / fps
+    finite = np.isfinite(t)
+    offset = float(np.median(t[finite] - expected[finite])) if finite.any() else 0.0
+    with np.errstate(invalid="ignore"):
+        bad = ~finite | (np.abs(t - expected - offset) > TIME_TOLERANCE)
+    if not bad.any():
+        return track
+    i = int(np.flatnonzero(bad)[0])
+    warnings.warn(f"{source}: {int(bad.sum())} time cell(s) not finite or absurd (e.g. frame {int(track.frame[i])}: "
+                  f"{t[i]:.4g} s) replaced by frame / fps ({fps:.4g} frames/s)", HumimWarning, stacklevel=3)
+    return PoseTrack(track.joint_names, track.keypoint_names, track.frame, np.where(bad, expected + offset, t),
+                     track.q, track.keypoints)
+
+
+def load_result(folder: str | Path, clip: str | Path | None = None
+                ) -> tuple[PoseTrack, dict[str, Any], float, Skeleton | None]:
+    """(track, summary, fps, skeleton) of a result folder for the report and the exports.
+
+    poses.csv without rows is a ClipError; values no pose can have (non-finite, absurd, outside the
+    URDF limits of the skeleton found by :func:`resolve_skeleton`) are set to NaN and warned about
+    (:func:`humim.export.drop_implausible`), as are absurd time cells (replaced by frame / fps).
+    """
+    folder = Path(folder)
+    source = str(folder / POSES_CSV)
+    track = read_poses(folder)
+    if len(track) == 0:
+        raise ClipError(f"{source}: a header but no rows, no frame to use")
+    summary = read_summary(folder)
+    fps = result_fps(track, summary)
+    track = _checked_time(track, fps, source)
+    skeleton = resolve_skeleton(track, clip, summary, folder)
+    return drop_implausible(track, skeleton, source), summary, fps, skeleton
+
+
+def track_angles(track: PoseTrack, skeleton: Skeleton | None, *, method: str = "auto",
+                 segments: SegmentMap | None = None, kmap: KeypointMap | None = None) -> AngleSeries:
+    """:func:`humim.angles.compute_angles` over the frames whose values are all finite; NaN at the
+    others (a frame with a missing or dropped value gets no angles rather than failing them all).
+
+    Raises:
+        ClipError: no frame has all its values finite.
+    """
+    ok = np.isfinite(track.q).all(axis=1) & np.isfinite(track.keypoints).all(axis=(1, 2))
+    if ok.all():
+        return compute_angles(track, skeleton, method=method, segments=segments, kmap=kmap)
+    if not ok.any():
+        raise ClipError("no frame of the result has all its joint values and keypoints finite: no angle to compute")
+    part = PoseTrack(track.joint_names, track.keypoint_names, track.frame[ok], track.time[ok], track.q[ok],
+                     track.keypoints[ok])
+    a = compute_angles(part, skeleton, method=method, segments=segments, kmap=kmap)
+    values = np.full((len(track), len(a.names)), np.nan)
+    values[ok] = a.values
+    return AngleSeries(np.asarray(track.time, dtype=float), a.names, values, a.method)
+
+
 def analyze(folder: str | Path, clip: str | Path | None = None, *, cutoff: float | None = DEFAULT_CUTOFF_HZ,
             method: str = "auto", repetitions: RepetitionSettings | None = None,
             segments: SegmentMap | None = None, kmap: KeypointMap | None = None) -> Analysis:
@@ -215,16 +293,11 @@ def analyze(folder: str | Path, clip: str | Path | None = None, *, cutoff: float
             a map that is given and does not fit is an InvalidFrame error.
     """
     folder = Path(folder)
-    track = read_poses(folder)
-    if len(track) == 0:
-        raise ClipError(f"{folder / 'poses.csv'}: no frames")
-    summary = read_summary(folder)
-    fps = result_fps(track, summary)
     with warnings.catch_warnings(record=True) as caught:  # shown in the report too
         warnings.simplefilter("always", HumimWarning)
-        skeleton = resolve_skeleton(track, clip, summary, folder)
+        track, summary, fps, skeleton = load_result(folder, clip)
         try:
-            raw = compute_angles(track, skeleton, method=method, segments=segments, kmap=kmap)
+            raw = track_angles(track, skeleton, method=method, segments=segments, kmap=kmap)
         except InvalidFrame as e:
             if segments is not None or kmap is not None:
                 raise
@@ -437,7 +510,13 @@ def input_notes(summary: dict[str, Any]) -> list[str]:
     """What the tracking run's summary.json says about input that limits trust in the result
     (plain-text sentences for the report; empty when there is nothing to say)."""
     notes = []
-    if summary.get("complete") is False:
+    if not summary:
+        notes.append("There is no summary.json: whether the tracking run finished, and how many frames the clip "
+                     "has, is not known; this report covers the frames in poses.csv.")
+    elif "running" in summary:
+        notes.append("summary.json says the tracking run had not finished (it was stopped, or is still running): "
+                     "this report covers the frames in poses.csv, perhaps only part of the clip.")
+    elif summary.get("complete") is False:
         done, total = summary.get("frames_done"), summary.get("frames_total")
         why = summary.get("error") or "no error recorded"
         notes.append(f"The tracking run stopped after {done} of {total} frames ({why}); this report covers "
@@ -549,9 +628,6 @@ def write_report(folder: str | Path, clip: str | Path | None = None, *, out: str
                  kmap=kmap)
     snaps = snapshots(an, clip, n_snapshots) if clip is not None else []
     out = Path(out) if out is not None else an.folder / REPORT_HTML
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(render_html(an, snaps), encoding="utf-8")
-    from .export import write_json
-
+    atomic_write_text(out, render_html(an, snaps))
     write_json(out.parent / CLINICAL_JSON, an.session.to_json())
     return out

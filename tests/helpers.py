@@ -58,3 +58,9 @@ def load_benchmark(name: str = "ik") -> ModuleType:
     sys.modules[key] = mod
     spec.loader.exec_module(mod)  # type: ignore[union-attr]
     return mod
+
+
+def finished(n: int, **fields: object) -> dict[str, object]:
+    """summary.json of a run that tracked all of its n frames (as ``humim track`` writes it), plus ``fields``:
+    what ``humim eval`` / ``report`` / ``export`` take as a complete result (humim.results)."""
+    return {"complete": True, "frames_done": n, "frames_total": n, **fields}

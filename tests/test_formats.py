@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import finished
 
 from humim.angles import compute_angles
 from humim.cli import main
@@ -35,7 +36,7 @@ def exercise_track(sk: Skeleton, rng: np.random.Generator, n: int = 100) -> Pose
 def result(tmp_path, upper_body, rng) -> Path:
     tr = exercise_track(upper_body, rng)
     write_poses(tmp_path / "poses.csv", tr)
-    write_json(tmp_path / "summary.json", {"tracker": "test", "fps_video": FPS})
+    write_json(tmp_path / "summary.json", finished(len(tr), tracker="test", fps_video=FPS))
     return tmp_path
 
 
@@ -223,7 +224,7 @@ def test_export_all_and_errors(result, tmp_path, capsys):
     assert main(["export", str(result), "--out", str(out)]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["angles.csv", "markers.trc", "motion.bvh"]
     assert main(["export", str(tmp_path / "nowhere")]) == 1
-    assert "no poses file" in capsys.readouterr().err
+    assert "nowhere/poses.csv does not exist" in capsys.readouterr().err
 
 
 TINY_URDF = """<?xml version="1.0"?>
@@ -283,7 +284,7 @@ def test_yup_world_exports_upright(tmp_path, upper_body, rng, capsys):
                    np.array([ysk.keypoint_positions(q) for q in tz.q]))
     for name, tr in (("z", tz), ("y", ty)):
         write_poses(tmp_path / name / "poses.csv", tr)
-        write_json(tmp_path / name / "summary.json", {"fps_video": FPS})
+        write_json(tmp_path / name / "summary.json", finished(len(tr), fps_video=FPS))
     clip = make_clip(tmp_path / "clip", 30, urdf=str(ysk.urdf_path))
     assert main(["export", str(tmp_path / "z")]) == 0
     assert main(["export", str(tmp_path / "y"), "--clip", str(clip)]) == 0
@@ -313,7 +314,7 @@ def test_export_all_writes_what_it_can(tmp_path, capsys):
     tr = exercise_track(sk, np.random.default_rng(3), 20)
     write_poses(tmp_path / "r" / "poses.csv", tr)
     clip = make_clip(tmp_path / "clip", 20, urdf=str(urdf), keypoints=kps)
-    write_json(tmp_path / "r" / "summary.json", {"fps_video": FPS, "clip": str(clip)})
+    write_json(tmp_path / "r" / "summary.json", finished(len(tr), fps_video=FPS, clip=str(clip)))
     assert main(["export", str(tmp_path / "r")]) == 0
     err = capsys.readouterr().err
     assert "angles.csv not written: clinical angles not computed: frame-based angles: SegmentMap.thorax: " \

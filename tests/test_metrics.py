@@ -9,6 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from helpers import finished
 
 from humim.camera import Camera
 from humim.cli import main
@@ -195,7 +196,7 @@ def test_errors_name_the_file(tmp_path, rng):
 
 def test_cli_prints_table_and_writes_metrics_json(tmp_path, rng, capsys):
     kp, q, _ = make_clip(tmp_path / "clip", rng)
-    write_result(tmp_path / "res", kp + [0.010, 0.0, 0.0], q, summary={"timing": {"seconds_per_frame": 0.25}})
+    write_result(tmp_path / "res", kp + [0.010, 0.0, 0.0], q, summary=finished(T, timing={"seconds_per_frame": 0.25}))
     assert main(["eval", str(tmp_path / "res"), str(tmp_path / "clip")]) == 0
     out = capsys.readouterr().out
     assert "left_elbow" in out and "10.0" in out and "frames/s: 4.00" in out
@@ -205,7 +206,7 @@ def test_cli_prints_table_and_writes_metrics_json(tmp_path, rng, capsys):
     assert data["fraction_tracked"] == 1.0 and data["fps"] == pytest.approx(4.0)
     assert "errors_3d_mm" not in data
     # --per-frame, --out, and CLIP taken from summary.json
-    write_json(tmp_path / "res" / "summary.json", {"clip": str(tmp_path / "clip")})
+    write_json(tmp_path / "res" / "summary.json", finished(T, clip=str(tmp_path / "clip")))
     out_path = tmp_path / "m.json"
     assert main(["eval", str(tmp_path / "res"), "--per-frame", "--out", str(out_path)]) == 0
     data = json.loads(out_path.read_text())
@@ -275,7 +276,7 @@ def test_cli_takes_negative_number_lists() -> None:
 def test_joint_angles_alone_are_scored_when_no_keypoint_matches(tmp_path, rng, capsys):
     """A skeleton without the standard frames has no keypoints to compare; its joint angles still are."""
     kp, q, _ = make_clip(tmp_path / "clip", rng)
-    write_result(tmp_path / "res", np.zeros((T, 0, 3)), q + np.radians(2.0), kp_names=[])
+    write_result(tmp_path / "res", np.zeros((T, 0, 3)), q + np.radians(2.0), kp_names=[], summary=finished(T))
     m = evaluate(tmp_path / "res", tmp_path / "clip")
     assert m.mean_joint_error_deg == pytest.approx(2.0, abs=1e-5) and not m.keypoints
     assert math.isnan(m.mean_3d_error_mm) and any("joint-angle errors only" in n for n in m.notes)

@@ -12,6 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from helpers import finished
 from test_angles import yup_urdf
 
 from humim.camera import Camera
@@ -49,8 +50,8 @@ def result_and_clip(tmp_path_factory) -> tuple[Path, Path]:
     clip.mkdir()
     tr = flexion_exercise(sk)
     write_poses(res / "poses.csv", tr)
-    write_json(res / "summary.json", {"tracker": "end_effector", "fps_video": FPS,
-                                      "settings": {"particles": 25, "seed": 7}})
+    write_json(res / "summary.json", finished(len(tr), tracker="end_effector", fps_video=FPS,
+                                               settings={"particles": 25, "seed": 7}))
     make_clip(clip, len(tr))
     return res, clip
 
@@ -221,7 +222,7 @@ def test_report_for_a_skeleton_without_humims_names(tmp_path, capsys):
     res = tmp_path / "result"
     write_poses(res / "poses.csv", tr)
     clip = make_clip(tmp_path / "clip", len(tr), urdf=str(urdf), keypoints=kps)
-    write_json(res / "summary.json", {"fps_video": FPS, "clip": str(clip)})
+    write_json(res / "summary.json", finished(len(tr), fps_video=FPS, clip=str(clip)))
     assert main(["report", str(res)]) == 0
     err = capsys.readouterr().err
     assert "warning: clinical angles not computed: frame-based angles: SegmentMap.thorax: unknown frame " \
@@ -246,7 +247,7 @@ def test_summary_clip_resolved_or_said(tmp_path, monkeypatch, capsys):
     tr = flexion_exercise(sk, 2)
     res = tmp_path / "work" / "clip_r"
     write_poses(res / "poses.csv", tr)
-    write_json(res / "summary.json", {"fps_video": FPS, "clip": "clip"})
+    write_json(res / "summary.json", finished(len(tr), fps_video=FPS, clip="clip"))
     make_clip(tmp_path / "work" / "clip", len(tr), urdf=str(urdf))
     monkeypatch.chdir(tmp_path)
     an = analyze(res)

@@ -159,7 +159,7 @@ def test_track_clip_rejects_bad_max_frames_and_clears_stale_outputs(clip: Path, 
     assert Path(summary["clip"]).is_absolute()  # the report finds the clip from any working directory
     (out / "metrics.json").write_text("{}")
     (out / "notes.txt").write_text("mine")
-    with pytest.warns(HumimWarning, match="removed metrics.json of an earlier run"):
+    with pytest.warns(HumimWarning, match="replaced the earlier result; removed its metrics.json"):
         track_clip(clip, out, max_frames=2, progress=False)
     assert not (out / "metrics.json").exists() and (out / "notes.txt").exists()
 

@@ -13,6 +13,7 @@ from pathlib import Path
 from ..exceptions import ClipError
 from ..export import SUMMARY_JSON, write_json
 from ..metrics import METRICS_JSON, TRACKED_THRESHOLD_MM, evaluate, format_table
+from .report import add_allow_incomplete
 
 
 def _clip_from_summary(result: Path) -> Path:
@@ -32,7 +33,10 @@ def _clip_from_summary(result: Path) -> Path:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from ..results import check_result
+
     result = Path(args.result)
+    check_result(result, allow_incomplete=args.allow_incomplete)
     clip = Path(args.clip) if args.clip else _clip_from_summary(result)
     metrics = evaluate(result, clip, tracked_threshold_mm=args.threshold_mm)
     print(format_table(metrics))
@@ -54,4 +58,5 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="head/hand error under which a frame counts as tracked [mm] (default %(default)s)")
     p.add_argument("--out", default=None, help="metrics file (default DIR/metrics.json)")
     p.add_argument("--per-frame", action="store_true", help="also store per-frame errors in metrics.json")
+    add_allow_incomplete(p)
     p.set_defaults(func=_run)

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 from ..clinical import DEFAULT_CUTOFF_HZ
 from ..exceptions import HumimError, HumimWarning, InvalidFrame
-from .report import MAPPING_HELP, add_mapping_options, mapping_args
+from .report import MAPPING_HELP, add_allow_incomplete, add_mapping_options, mapping_args
 
 if TYPE_CHECKING:
     from ..angles import KeypointMap, SegmentMap
@@ -25,20 +25,19 @@ def export_result(folder: str | Path, formats: list[str], *, clip: str | Path | 
     The world's up axis is read from the data (:func:`humim.angles.body_axes`), so a y-up URDF
     exports upright too. With several formats, one that cannot be written (angles.csv for a skeleton
     without humim's segment names, motion.bvh without the skeleton) is reported as a HumimWarning
-    and the others are still written; HumimError when none could be.
+    and the others are still written; HumimError when none could be. Values no pose can have are
+    dropped first (:func:`humim.report.load_result`, warned); each file is written whole or not at
+    all (a poses.csv without rows writes none). Frames with missing values: angles.csv has empty
+    cells there, markers.trc empty marker cells (missing markers), motion.bvh the gaps interpolated.
     """
-    from ..angles import body_axes, compute_angles, neutral_keypoints
+    from ..angles import body_axes, neutral_keypoints
     from ..clinical import filter_angles
-    from ..export import read_poses, read_summary
     from ..formats import ANGLES_CSV, MARKERS_TRC, MOTION_BVH, write_angles_csv, write_bvh, write_trc
-    from ..report import MAPPING_HINT, resolve_skeleton, result_fps
+    from ..report import MAPPING_HINT, load_result, track_angles
 
     folder = Path(folder)
     out = Path(out) if out is not None else folder
-    track = read_poses(folder)
-    summary = read_summary(folder)
-    fps = result_fps(track, summary)
-    skeleton = resolve_skeleton(track, clip, summary, folder)
+    track, _summary, fps, skeleton = load_result(folder, clip)
     neutral = neutral_keypoints(skeleton, track.keypoint_names) if skeleton is not None else None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", HumimWarning)  # compute_angles reports it
@@ -46,7 +45,7 @@ def export_result(folder: str | Path, formats: list[str], *, clip: str | Path | 
 
     def angles() -> Path:
         try:
-            a = compute_angles(track, skeleton, method=method, segments=segments, kmap=kmap)
+            a = track_angles(track, skeleton, method=method, segments=segments, kmap=kmap)
         except InvalidFrame as e:
             if segments is not None or kmap is not None:
                 raise
@@ -82,6 +81,9 @@ def export_result(folder: str | Path, formats: list[str], *, clip: str | Path | 
 
 
 def _run(args: argparse.Namespace) -> int:
+    from ..results import check_result
+
+    check_result(args.dir, allow_incomplete=args.allow_incomplete)
     formats = ["angles", "trc", "bvh"] if args.format == "all" else [args.format]
     cutoff = None if args.no_filter else args.cutoff
     paths = export_result(args.dir, formats, clip=args.clip, out=args.out, cutoff=cutoff, method=args.method,
@@ -110,4 +112,5 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--method", choices=("auto", "frames", "keypoints"), default="auto", help="angle method")
     add_mapping_options(p)
     p.add_argument("--units", choices=("cm", "m", "mm"), default="cm", help="BVH length unit (default cm)")
+    add_allow_incomplete(p)
     p.set_defaults(func=_run)

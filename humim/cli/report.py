@@ -18,6 +18,14 @@ MAPPING_HELP = ("For a URDF other than humim's model: --segments names the skele
                 "which frame or keypoint is missing.")
 
 
+def add_allow_incomplete(p: argparse.ArgumentParser) -> None:
+    """``--allow-incomplete`` of ``eval`` / ``report`` / ``export`` (see :func:`humim.results.check_result`)."""
+    p.add_argument("--allow-incomplete", action="store_true",
+                   help="use a result whose run did not finish, that has no summary.json, or whose summary.json "
+                        "does not match poses.csv, with a warning saying how many frames of how many it has "
+                        "(default: such a result is refused, exit 1)")
+
+
 def add_mapping_options(p: argparse.ArgumentParser) -> None:
     """``--segments`` / ``--keypoint-map`` (SegmentMap / KeypointMap as JSON or a JSON file)."""
     p.add_argument("--segments", default=None, metavar="JSON",
@@ -36,7 +44,9 @@ def mapping_args(args: argparse.Namespace) -> dict[str, object]:
 
 def _run(args: argparse.Namespace) -> int:
     from ..report import write_report
+    from ..results import check_result
 
+    check_result(args.dir, allow_incomplete=args.allow_incomplete)
     cutoff = None if args.no_filter else args.cutoff
     reps = RepetitionSettings(min_prominence=args.min_prominence, min_duration=args.min_duration,
                               min_excursion_deg=args.min_excursion)
@@ -69,4 +79,5 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--min-duration", type=float, default=RepetitionSettings.min_duration,
                    help="minimum repetition duration [s]")
     p.add_argument("--snapshots", type=int, default=4, help="number of video snapshots (with CLIP)")
+    add_allow_incomplete(p)
     p.set_defaults(func=_run)

@@ -58,7 +58,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``track`` subcommand."""
     p = sub.add_parser("track", help="track a clip (folder, or a video with --camera and --init)")
     p.add_argument("clip", help="clip folder (DESIGN.md contract) or a video file")
-    p.add_argument("--out", required=True, help="result folder (poses.csv, summary.json, overlay.mp4)")
+    p.add_argument("--out", required=True,
+                   help="result folder (poses.csv, summary.json, overlay.mp4). A result already in it stays until this "
+                        "run has finished, then is replaced; if this run stops early, a complete earlier result "
+                        "stays and this run's frames go to OUT.incomplete. A second run into OUT while one runs "
+                        "is refused (docs/results.md)")
     p.add_argument("--camera", default=None, help="scene.json for a plain video file")
     p.add_argument("--init", default=None, help="init.json for a plain video file")
     p.add_argument("--keyframes", default=None, metavar="JSON",
