@@ -29,6 +29,18 @@ CAMERA_FIELDS = ("K", "dist", "R", "t", "width", "height")
 R_TOLERANCE = 2.5e-3
 #: Relative tolerance of the fixed entries of ``K`` (bottom row [0, 0, 1], K[1][0] = 0).
 K_TOLERANCE = 1e-9
+#: Field of view [deg] (horizontal and vertical, through the lens) a camera may have; outside it the
+#: focal length (or the distortion) is wrong for the image size: a pinhole lens model cannot see 170 deg
+#: or more, and under 1 deg a person 3 m away would be 5 cm tall.
+FOV_RANGE_DEG = (1.0, 170.0)
+#: How far the principal point (cx, cy) may lie outside the image [fraction of its width / height]
+#: (outside the image itself: warned; beyond this margin: refused).
+PRINCIPAL_MARGIN = 0.25
+#: Radial scale of the lens at the image's corners (distorted / undistorted radius): outside the first
+#: range the distortion is refused, outside the second warned (calibrated lenses for which this pinhole
+#: model is meant stay within about 0.6-1.3).
+DISTORTION_REFUSED = (0.25, 4.0)
+DISTORTION_WARNED = (0.5, 2.0)
 
 
 def _bad_leaf(value: Any, where: str = "") -> str | None:
@@ -243,6 +255,84 @@ class Camera:
         roots = np.roots([7 * k3, 5 * k2, 3 * k1, 1.0]) if (k1, k2, k3) != (0.0, 0.0, 0.0) else []
         pos = [r.real for r in np.atleast_1d(roots) if abs(r.imag) < 1e-12 and r.real > 0]
         return min(pos) if pos else math.inf
+
+    def _radial(self, r: float) -> float:
+        """Distorted radius r (1 + k1 r² + k2 r⁴ + k3 r⁶) of an undistorted normalised radius r."""
+        k1, k2, _, _, k3 = (float(v) for v in self.dist) if self.dist is not None else (0.0,) * 5
+        u = r * r
+        return r * (1 + u * (k1 + u * (k2 + u * k3)))
+
+    def _undistorted_radius(self, rd: float) -> float:
+        """The undistorted normalised radius whose :meth:`_radial` is ``rd`` (within the fold radius;
+        call only when ``rd`` is reached there)."""
+        if self.dist is None:
+            return rd
+        hi = math.sqrt(self.fold_radius2) if math.isfinite(self.fold_radius2) else max(rd, 1.0)
+        while not math.isfinite(self.fold_radius2) and self._radial(hi) < rd:
+            hi *= 2.0
+        lo = 0.0
+        for _ in range(80):  # bisection: the radial map is increasing on [0, fold radius]
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if self._radial(mid) < rd else (lo, mid)
+        return 0.5 * (lo + hi)
+
+    def plausibility(self) -> list[str]:
+        """Check that the camera can be a real one for its image size; returns doubts to warn about.
+
+        Refused (InvalidParameter naming the field): a horizontal or vertical field of view through
+        the lens outside :data:`FOV_RANGE_DEG` (``K``, or ``dist`` when the distortion makes it so);
+        a principal point farther than :data:`PRINCIPAL_MARGIN` outside the image (``K``); a
+        distortion that folds back inside the image (beyond :attr:`fold_radius2` the model maps
+        farther points nearer the centre), or scales the image corners by a factor outside
+        :data:`DISTORTION_REFUSED` (``dist``). Warned: a principal point outside the image, a corner
+        scale outside :data:`DISTORTION_WARNED`, fx and fy more than 2x apart. Tangential terms
+        (p1, p2) are left out of the distortion checks.
+        """
+        K, W, H = self.K, self.width, self.height
+        fx, fy, s, cx, cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 1]), float(K[0, 2]), float(K[1, 2])
+        doubts = []
+        for c, size, axis in ((cx, W, "cx"), (cy, H, "cy")):
+            if not -0.5 - PRINCIPAL_MARGIN * size <= c <= size - 0.5 + PRINCIPAL_MARGIN * size:
+                raise InvalidParameter(f"camera field 'K': principal point {axis} = {c:g} px is far outside the "
+                                       f"{W}x{H} image (cx, cy are pixel coordinates, near the image centre)")
+            if not -0.5 <= c <= size - 0.5:
+                doubts.append(f"field 'K': principal point {axis} = {c:g} px is outside the {W}x{H} image")
+
+        def normalised(u: float, v: float) -> tuple[float, float]:
+            y = (v - cy) / fy
+            return (u - cx - s * y) / fx, y
+
+        corners = [normalised(u, v) for u in (-0.5, W - 0.5) for v in (-0.5, H - 0.5)]
+        r_corner = max(math.hypot(x, y) for x, y in corners)
+        if self.dist is not None:
+            rf = math.sqrt(self.fold_radius2)
+            if math.isfinite(rf) and r_corner >= self._radial(rf):
+                raise InvalidParameter(
+                    f"camera field 'dist' {self.dist.tolist()} folds back inside the image: the lens model "
+                    f"reaches at most {self._radial(rf):.3g} (normalised radius) and the image corners are at "
+                    f"{r_corner:.3g}; points beyond would be drawn nearer the centre (not a calibrated lens?)")
+            scale = r_corner / self._undistorted_radius(r_corner)
+            if not DISTORTION_REFUSED[0] <= scale <= DISTORTION_REFUSED[1]:
+                raise InvalidParameter(
+                    f"camera field 'dist' {self.dist.tolist()} scales the image corners by {scale:.3g} (a real "
+                    f"lens: about 0.6-1.3; at most {DISTORTION_REFUSED[0]:g}-{DISTORTION_REFUSED[1]:g} is accepted)")
+            if not DISTORTION_WARNED[0] <= scale <= DISTORTION_WARNED[1]:
+                doubts.append(f"field 'dist' scales the image corners by {scale:.3g}: a very strong distortion")
+        for name, a, b in (("horizontal", normalised(-0.5, cy)[0], normalised(W - 0.5, cy)[0]),
+                           ("vertical", normalised(cx, -0.5)[1], normalised(cx, H - 0.5)[1])):
+            rad = (math.atan(math.copysign(self._undistorted_radius(abs(b)), b))
+                   - math.atan(math.copysign(self._undistorted_radius(abs(a)), a)))
+            fov = math.degrees(rad)
+            if not FOV_RANGE_DEG[0] <= fov <= FOV_RANGE_DEG[1]:
+                field_ = "dist" if self.dist is not None and FOV_RANGE_DEG[0] <= math.degrees(
+                    math.atan(b) - math.atan(a)) <= FOV_RANGE_DEG[1] else "K"
+                raise InvalidParameter(
+                    f"camera field {field_!r}: {name} field of view {fov:.3g} deg for a {W}x{H} image (fx = {fx:g}, "
+                    f"fy = {fy:g} px); a camera sees {FOV_RANGE_DEG[0]:g}-{FOV_RANGE_DEG[1]:g} deg: focal lengths "
+                    "are in pixels of this image")
+        if not 0.5 <= fx / fy <= 2.0:
+            doubts.append(f"field 'K': fx = {fx:g} and fy = {fy:g} px are more than 2x apart (pixels are about square)")
+        return doubts
 
     def _distort(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """OpenCV's 5-coefficient model; beyond :attr:`fold_radius2` (far outside the view of a

@@ -640,8 +640,11 @@ def load_clip(
         warn_unknown_fields(scene["camera"], CAMERA_FIELDS, f"{scene_path}: 'camera'")
     try:
         camera = Camera.from_json(scene["camera"])
+        doubts = camera.plausibility()  # a focal length, principal point or lens no camera has
     except (ClipError, InvalidParameter) as e:
         raise ClipError(f"{scene_path}: 'camera': {e}") from e
+    for doubt in doubts:
+        _warn_once(f"{scene_path}: 'camera' {doubt}", stacklevel=2)
     video = plain_video if plain_video is not None else find_video(folder)
     reader = open_video(video)
     try:
