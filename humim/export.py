@@ -32,6 +32,17 @@ if TYPE_CHECKING:
 
 POSES_CSV = "poses.csv"
 SUMMARY_JSON = "summary.json"
+# The files other commands write into a result folder (named here, where humim.results can see them
+# without importing those commands' modules).
+OVERLAY_MP4 = "overlay.mp4"  #: humim track --overlay
+METRICS_JSON = "metrics.json"  #: humim eval (humim.metrics)
+REPORT_HTML = "report.html"  #: humim report (humim.report)
+CLINICAL_JSON = "clinical.json"  #: humim report
+ANGLES_CSV = "angles.csv"  #: humim export (humim.formats)
+MARKERS_TRC = "markers.trc"  #: humim export
+MOTION_BVH = "motion.bvh"  #: humim export
+#: Largest frame index read from poses.csv (a day at 1000 frames/s; beyond: not a frame index).
+MAX_FRAME = 10**8
 #: Name ending of the temporary files :func:`atomic_file` writes beside their destination.
 TMP_SUFFIX = ".humim-tmp"
 _tmp_counter = itertools.count()
@@ -284,7 +295,7 @@ def read_poses(path: str | Path, *, joint_names: Sequence[str] | None = None,
             what = "empty cell" if not v.strip() else f"{v.strip()!r} is not a number"
             raise ClipError(f"{path}: line {line}, column {header[j]!r}: {what}") from None
     frames = data[:, 0]
-    bad = np.flatnonzero(~np.isfinite(frames) | (frames != np.round(frames)) | (frames < 0))
+    bad = np.flatnonzero(~np.isfinite(frames) | (frames != np.round(frames)) | (frames < 0) | (frames > MAX_FRAME))
     if bad.size:
         raise ClipError(f"{path}: line {rows[bad[0]][0]}, column 'frame': {rows[bad[0]][1][0].strip()!r} is not a "
                         "frame index (0, 1, 2, ...)")
@@ -344,7 +355,7 @@ def drop_implausible(track: PoseTrack, skeleton: Skeleton | None = None, source:
         col, n = q[bad_q[:, i], i], int(bad_q[:, i].sum())
         finite = col[np.isfinite(col)]
         if not finite.size:
-            parts.append(f"{track.joint_names[i]} {n} not a number")
+            parts.append(f"{track.joint_names[i]} {n} not finite")
             continue
         worst = finite[np.argmax(np.abs(finite))]
         limit = f"outside [{lo[i] + LIMIT_TOLERANCE:.3g}, {hi[i] - LIMIT_TOLERANCE:.3g}]" \

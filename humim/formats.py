@@ -26,7 +26,7 @@ from scipy.spatial.transform import Rotation
 from .angles import AngleSeries
 from .clinical import fill_gaps
 from .exceptions import HumimWarning, InvalidParameter, ShapeError
-from .export import atomic_file, atomic_write_text
+from .export import ANGLES_CSV, MARKERS_TRC, MOTION_BVH, atomic_file, atomic_write_text  # noqa: F401 (re-exported)
 from .skeleton import Skeleton
 
 #: p_yup = WORLD_TO_YUP @ p_world (rows: X = x, Y = z, Z = -y).
@@ -47,10 +47,6 @@ def export_rotation(axes: np.ndarray | None = None) -> np.ndarray:
         raise InvalidParameter(f"axes must be a proper 3x3 rotation (columns forward, left, up), got {U.tolist()}")
     return WORLD_TO_YUP @ U.T
 
-
-ANGLES_CSV = "angles.csv"
-MARKERS_TRC = "markers.trc"
-MOTION_BVH = "motion.bvh"
 
 #: Euler orders tried for each BVH joint (BVH channel order; R = R_first R_second R_third).
 BVH_ORDERS = ("ZXY", "ZYX", "YXZ", "YZX", "XYZ", "XZY")

@@ -585,8 +585,10 @@ def _parse_init(path: Path) -> dict[str, Any]:
             raise ClipError(f"{path}: 'end_effectors' must be an object role -> [x, y, z]")
         ee = {}
         for k, v in e.items():
-            a = np.asarray(v, dtype=float) if isinstance(v, list) else None
-            if a is None or a.shape != (3,) or not np.all(np.isfinite(a)):
+            ok = isinstance(v, list) and len(v) == 3 and all(
+                isinstance(x, int | float) and not isinstance(x, bool) for x in v)
+            a = np.asarray(v, dtype=float) if ok else None
+            if a is None or not np.all(np.isfinite(a)):
                 raise ClipError(f"{path}: 'end_effectors'.{k} must be [x, y, z] in metres, got {v!r}")
             ee[str(k)] = a
         out["end_effectors"] = ee

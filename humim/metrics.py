@@ -33,7 +33,7 @@ import numpy as np
 
 from .camera import Camera
 from .exceptions import ClipError, InvalidParameter
-from .export import POSES_CSV, SUMMARY_JSON, PoseTrack, read_poses, read_summary
+from .export import METRICS_JSON, POSES_CSV, SUMMARY_JSON, PoseTrack, read_poses, read_summary
 from .io import Truth
 from .io import load_truth as _io_load_truth
 
@@ -52,7 +52,6 @@ __all__ = [
     "load_truth",
 ]
 
-METRICS_JSON = "metrics.json"
 TRUTH_NPZ = "truth.npz"
 SCENE_JSON = "scene.json"
 #: Keypoints that must all be within the threshold for a frame to count as tracked.

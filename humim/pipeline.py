@@ -289,7 +289,7 @@ def track_clip(
     refined_keys: list[int] = []
     done = 0
     error: str | None = None
-    result = ResultFolder(out)  # locked; an earlier result in ``out`` stays until this one is done (humim.results)
+    result = ResultFolder(out, frames_total=total)  # locked; an earlier result stays until this one is done
     try:
         writer = PosesWriter(result.path / POSES_CSV, skeleton.joint_names, kp_names)
         ov = VideoWriter(result.path / "overlay.mp4", c.fps, (c.camera.width, c.camera.height)) if overlay else None

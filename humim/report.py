@@ -28,6 +28,7 @@ from .clinical import (
     DEFAULT_CUTOFF_HZ,
     RepetitionSettings,
     SessionSummary,
+    fill_gaps,
     filter_angles,
     normal_range,
     sampling_rate,
@@ -36,7 +37,9 @@ from .clinical import (
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidFrame
 from .export import (
     ABSURD,
+    CLINICAL_JSON,
     POSES_CSV,
+    REPORT_HTML,
     PoseTrack,
     atomic_write_text,
     drop_implausible,
@@ -45,9 +48,6 @@ from .export import (
     write_json,
 )
 from .skeleton import Skeleton
-
-REPORT_HTML = "report.html"
-CLINICAL_JSON = "clinical.json"
 
 #: Keypoint pairs drawn as bones on the snapshots (those present in the track).
 BONES: tuple[tuple[str, str], ...] = (
@@ -257,22 +257,45 @@ def load_result(folder: str | Path, clip: str | Path | None = None
 
 def track_angles(track: PoseTrack, skeleton: Skeleton | None, *, method: str = "auto",
                  segments: SegmentMap | None = None, kmap: KeypointMap | None = None) -> AngleSeries:
-    """:func:`humim.angles.compute_angles` over the frames whose values are all finite; NaN at the
-    others (a frame with a missing or dropped value gets no angles rather than failing them all).
+    """:func:`humim.angles.compute_angles` of a track with missing (NaN) cells: NaN exactly where an
+    angle depends on a missing value, the other angles of that frame kept.
 
-    Raises:
-        ClipError: no frame has all its values finite.
+    Missing joint values and keypoint coordinates are interpolated over time for the computation
+    (:func:`humim.clinical.fill_gaps`), then every angle that depends on one of them is set back to
+    NaN in that frame. Which angles depend on which joint / keypoint is found by moving it (0.1 rad,
+    5 cm) in one frame and seeing which angles change, so it holds for any skeleton. A joint or
+    keypoint missing in every frame leaves the angles that depend on it NaN throughout.
     """
-    ok = np.isfinite(track.q).all(axis=1) & np.isfinite(track.keypoints).all(axis=(1, 2))
-    if ok.all():
+    q, kp = np.array(track.q, dtype=float), np.array(track.keypoints, dtype=float)
+    bad_q, bad_k = ~np.isfinite(q), ~np.isfinite(kp).all(axis=-1)
+    if not (bad_q.any() or bad_k.any()):
         return compute_angles(track, skeleton, method=method, segments=segments, kmap=kmap)
-    if not ok.any():
-        raise ClipError("no frame of the result has all its joint values and keypoints finite: no angle to compute")
-    part = PoseTrack(track.joint_names, track.keypoint_names, track.frame[ok], track.time[ok], track.q[ok],
-                     track.keypoints[ok])
-    a = compute_angles(part, skeleton, method=method, segments=segments, kmap=kmap)
-    values = np.full((len(track), len(a.names)), np.nan)
-    values[ok] = a.values
+    for j in np.flatnonzero(bad_q.any(axis=0)):
+        q[:, j] = fill_gaps(q[:, j])[0] if (~bad_q[:, j]).any() else 0.0
+    for k in np.flatnonzero(bad_k.any(axis=0)):
+        for c in range(3):
+            kp[:, k, c] = fill_gaps(np.where(bad_k[:, k], np.nan, kp[:, k, c]))[0] if (~bad_k[:, k]).any() else 0.0
+
+    def angles_of(Q: np.ndarray, K: np.ndarray, rows: slice) -> AngleSeries:
+        part = PoseTrack(track.joint_names, track.keypoint_names, track.frame[rows], track.time[rows], Q, K)
+        return compute_angles(part, skeleton, method=method, segments=segments, kmap=kmap)
+
+    a = angles_of(q, kp, slice(None))
+    values = a.values.copy()
+    i0 = slice(0, 1)
+    base = angles_of(q[i0], kp[i0], i0).values[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", HumimWarning)  # the probes repeat compute_angles' warnings
+        for j in np.flatnonzero(bad_q.any(axis=0)):
+            moved = q[i0].copy()
+            moved[0, j] += 0.1 if moved[0, j] <= 0 else -0.1
+            dep = ~np.isclose(angles_of(moved, kp[i0], i0).values[0], base, atol=1e-9, equal_nan=True)
+            values[np.ix_(bad_q[:, j], dep)] = np.nan
+        for k in np.flatnonzero(bad_k.any(axis=0)):
+            moved = kp[i0].copy()
+            moved[0, k] += 0.05
+            dep = ~np.isclose(angles_of(q[i0], moved, i0).values[0], base, atol=1e-9, equal_nan=True)
+            values[np.ix_(bad_k[:, k], dep)] = np.nan
     return AngleSeries(np.asarray(track.time, dtype=float), a.names, values, a.method)
 
 
@@ -506,9 +529,10 @@ th{background:#f0f3f7} td{text-align:right} td:first-child{text-align:left}
 """
 
 
-def input_notes(summary: dict[str, Any]) -> list[str]:
+def input_notes(summary: dict[str, Any], rows: int | None = None) -> list[str]:
     """What the tracking run's summary.json says about input that limits trust in the result
-    (plain-text sentences for the report; empty when there is nothing to say)."""
+    (plain-text sentences for the report; empty when there is nothing to say). ``rows``: the rows of
+    poses.csv, to say when summary.json counts others."""
     notes = []
     if not summary:
         notes.append("There is no summary.json: whether the tracking run finished, and how many frames the clip "
@@ -521,6 +545,9 @@ def input_notes(summary: dict[str, Any]) -> list[str]:
         why = summary.get("error") or "no error recorded"
         notes.append(f"The tracking run stopped after {done} of {total} frames ({why}); this report covers "
                      "the frames done.")
+    elif rows is not None and summary.get("complete") is True and summary.get("frames_done") != rows:
+        notes.append(f"summary.json says {summary.get('frames_done')} frames were tracked, but poses.csv has {rows} "
+                     "rows: the two may not belong together (an edited or copied file?).")
     bg = str(summary.get("background") or "")
     if bg.startswith("median"):
         notes.append("The clip had no background.png: the empty scene was estimated from the video "
@@ -557,7 +584,7 @@ def render_html(an: Analysis, snaps: Sequence[tuple[str, str]] = ()) -> str:
     parts.append(f"<p class='note'>{len(an.track)} frames at {an.fps:.3g} frames/s "
                  f"({an.session.duration:.1f} s); angles from {html.escape(an.raw.method)}; "
                  f"filter: {html.escape(_filter_text(an.settings.get('filter')))}.</p>")
-    notes = input_notes(an.summary)
+    notes = input_notes(an.summary, len(an.track))
     notes[:0] = [n[0].upper() + n[1:] + "." for n in an.notes]
     if notes:
         parts.append("<div class='warn'><b>About the input</b><ul>"

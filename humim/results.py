@@ -47,17 +47,26 @@ from pathlib import Path
 from typing import Any
 
 from .exceptions import ClipError, HumimWarning, IncompleteResult, ResultBusy
-from .export import POSES_CSV, SUMMARY_JSON, TMP_SUFFIX, read_summary, write_json
-from .formats import ANGLES_CSV, MARKERS_TRC, MOTION_BVH
-from .metrics import METRICS_JSON
-from .report import CLINICAL_JSON, REPORT_HTML
+from .export import (
+    ANGLES_CSV,
+    CLINICAL_JSON,
+    MARKERS_TRC,
+    METRICS_JSON,
+    MOTION_BVH,
+    OVERLAY_MP4,
+    POSES_CSV,
+    REPORT_HTML,
+    SUMMARY_JSON,
+    TMP_SUFFIX,
+    read_summary,
+    write_json,
+)
 
 try:
     import fcntl
 except ImportError:  # pragma: no cover - Windows: no flock; concurrent runs into one folder are not refused there
     fcntl = None  # type: ignore[assignment]
 
-OVERLAY_MP4 = "overlay.mp4"
 #: Files humim writes into a result folder. A re-run deletes the earlier run's copies of these (they
 #: describe its poses.csv) and moves anything else in the folder into the new result.
 RESULT_FILES = (POSES_CSV, SUMMARY_JSON, OVERLAY_MP4, METRICS_JSON, REPORT_HTML, CLINICAL_JSON, ANGLES_CSV,
@@ -312,6 +321,9 @@ class ResultFolder:
     """The folder one tracking run writes (see the module docstring). Open it, write into :attr:`path`,
     and :meth:`close` it with the final summary (or use it as a context manager).
 
+    ``frames_total`` (the frames the run means to track) goes into the first summary.json, so that a
+    killed run's folder says how many frames of how many it holds.
+
     Attributes:
         out: the result folder asked for.
         path: where to write now: ``out`` itself, or its staging folder while ``out`` holds an earlier result.
@@ -322,7 +334,7 @@ class ResultFolder:
         ClipError: ``out`` is a file, or a folder cannot be created or moved (the message names it).
     """
 
-    def __init__(self, out: str | Path) -> None:
+    def __init__(self, out: str | Path, *, frames_total: int | None = None) -> None:
         self.out = Path(out)
         if self.out.exists() and not self.out.is_dir():
             raise ClipError(f"{self.out}: exists and is not a folder (the result is a folder)")
@@ -339,6 +351,7 @@ class ResultFolder:
             write_json(self.path / SUMMARY_JSON, {
                 "complete": False,
                 "running": {"pid": os.getpid(), "host": socket.gethostname(), "started": _now()},
+                **({"frames_total": int(frames_total)} if frames_total is not None else {}),
                 "note": "a humim run is writing this folder; this file is replaced when the run ends"})
         except BaseException:
             self._lock.release()

@@ -201,3 +201,55 @@ def test_strong_distortion_never_folds_points_back_into_the_image() -> None:
     np.testing.assert_allclose(uv[inside], ref.reshape(-1, 2), atol=1e-9)
     assert Camera.look_at([2.0, 0.0, 1.0], [0.0, 0.0, 1.0], width=64, height=48, hfov_deg=60,
                           dist=[0.1, 0.0, 0.0, 0.0, 0.0]).fold_radius2 == math.inf
+
+
+@pytest.mark.parametrize(("hfov", "ok"), [(1.5, True), (60.0, True), (169.0, True), (0.5, False), (171.0, False)])
+def test_plausibility_field_of_view(hfov: float, ok: bool) -> None:
+    """hfov = 2 atan(W / 2 fx) for a centred principal point: 1-170 deg accepted, else 'K' refused."""
+    cam = Camera.look_at([2.0, 0.0, 1.0], [0.0, 0.0, 1.0], width=640, height=480, hfov_deg=hfov)
+    if ok:
+        assert cam.plausibility() == []
+    else:
+        with pytest.raises(InvalidParameter, match=rf"camera field 'K': horizontal field of view {hfov:.3g} deg"):
+            cam.plausibility()
+
+
+def test_plausibility_principal_point_and_aspect() -> None:
+    base = Camera.look_at([2.0, 0.0, 1.0], [0.0, 0.0, 1.0], width=640, height=480, hfov_deg=60)
+
+    def with_K(**entries: float) -> Camera:
+        K = base.K.copy()
+        for name, v in entries.items():
+            K[{"fx": (0, 0), "fy": (1, 1), "cx": (0, 2), "cy": (1, 2)}[name]] = v
+        return Camera(K, base.R, base.t, 640, 480)
+
+    assert with_K(cx=639.5, cy=0.0).plausibility() == []  # on the image's edge
+    assert "principal point cx = 700 px is outside the 640x480 image" in with_K(cx=700.0).plausibility()[0]
+    with pytest.raises(InvalidParameter, match=r"principal point cy = -130 px is far outside"):
+        with_K(cy=-130.0).plausibility()  # more than 25 % of 480 above the image
+    assert "more than 2x apart" in with_K(fy=base.K[1, 1] * 2.5).plausibility()[0]
+
+
+def test_plausibility_distortion_fold_and_scale() -> None:
+    """The radial map r -> r (1 + k1 r² + k2 r⁴ + k3 r⁶) must grow over the whole image (it peaks at the
+    fold radius) and scale the corners by 0.25-4."""
+    def cam(dist: list[float]) -> Camera:
+        return Camera.look_at([2.0, 0.0, 1.0], [0.0, 0.0, 1.0], width=640, height=480, hfov_deg=60, dist=dist)
+
+    assert cam(list(DIST)).plausibility() == [] and cam([-0.25, 0.08, 0, 0, 0]).plausibility() == []
+    corner = math.hypot(320, 240) / cam([0.1, 0, 0, 0, 0]).K[0, 0]  # normalised radius of the corners, 0.72
+    k1 = -0.8  # folds at r = sqrt(1 / (3 * 0.8)) = 0.645, where r_d = 0.43 < 0.72
+    assert math.sqrt(cam([k1, 0, 0, 0, 0]).fold_radius2) == pytest.approx(math.sqrt(1 / 2.4))
+    with pytest.raises(InvalidParameter, match=r"camera field 'dist' .* folds back inside the image: the lens model "
+                                               r"reaches at most 0.43 .* corners are at 0.722"):
+        cam([k1, 0, 0, 0, 0]).plausibility()
+    # k1 > 0 never folds; the corner's undistorted radius r solves r (1 + k1 r²) = 0.722
+    for k1, verdict in ((10.0, "warned"), (1e6, "refused")):
+        r = np.roots([k1, 0.0, 1.0, -corner])
+        scale = corner / float(r[np.abs(r.imag) < 1e-12].real[0])
+        if verdict == "warned":
+            assert 2.0 < scale < 4.0
+            assert f"scales the image corners by {scale:.3g}" in cam([k1, 0, 0, 0, 0]).plausibility()[0]
+        else:
+            with pytest.raises(InvalidParameter, match=rf"scales the image corners by {scale:.3g}"):
+                cam([k1, 0, 0, 0, 0]).plausibility()

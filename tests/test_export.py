@@ -96,3 +96,36 @@ def test_semicolon_file_is_named(tmp_path: Path):
     (tmp_path / "poses.csv").write_text("frame;time;a\n0;0;1\n")
     with pytest.raises(ClipError, match="separated by commas"):
         read_poses(tmp_path)
+
+
+def test_drop_implausible_values(upper_body):
+    """Outside the URDF limits by more than the tolerance, non-finite, or beyond +-ABSURD: set to NaN and
+    counted per joint in one warning; values within the tolerance and everything else kept as they are."""
+    from humim.export import ABSURD, LIMIT_TOLERANCE, drop_implausible
+
+    sk = upper_body
+    n = 5
+    q = np.tile(sk.rest(), (n, 1))
+    kp = np.array([sk.keypoint_positions(x) for x in q])
+    tr = PoseTrack(sk.joint_names + ["extra"], list(sk.keypoints), np.arange(n), np.arange(n) / 10.0,
+                   np.c_[q, np.zeros(n)], kp)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert drop_implausible(tr, sk) is tr  # nothing to drop: no warning, the same track
+    e, w = sk.joint_index("left_elbow_flexion"), sk.joint_index("right_wrist_flexion")
+    bad = PoseTrack(tr.joint_names, tr.keypoint_names, tr.frame, tr.time, tr.q.copy(), tr.keypoints.copy())
+    bad.q[1, e] = 4.0  # limit 2.62
+    bad.q[2, e] = sk.upper[e] + 0.5 * LIMIT_TOLERANCE  # rounding: kept
+    bad.q[3, w] = np.inf
+    bad.q[4, -1] = 2 * ABSURD  # no limits known: only absurd values go
+    bad.keypoints[0, 2, 1] = 1e308
+    with pytest.warns(HumimWarning, match=r"poses.csv: dropped 3 joint value\(s\) and 1 keypoint\(s\) that no pose "
+                                          r"can have, in 4 of 5 frame\(s\).*left_elbow_flexion 1 outside \[0, 2.62\] "
+                                          r"\(e.g. 4\); right_wrist_flexion 1 not finite; extra 1 beyond \+-1000 "
+                                          r"\(e.g. 2000\); 1 keypoint position\(s\) not finite or beyond 1000 m "
+                                          r"\(left_shoulder\)"):
+        got = drop_implausible(bad, sk)
+    dropped = ~np.isfinite(got.q)
+    assert sorted(zip(*np.nonzero(dropped), strict=True)) == [(1, e), (3, w), (4, len(sk.joint_names))]
+    assert got.q[2, e] == bad.q[2, e] and np.isnan(got.keypoints[0, 2]).all()
+    assert np.isfinite(got.keypoints[0, [0, 1, 3]]).all() and np.isfinite(bad.q[1, e])  # the input untouched

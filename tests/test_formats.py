@@ -11,6 +11,7 @@ from helpers import finished
 
 from humim.angles import compute_angles
 from humim.cli import main
+from humim.exceptions import HumimWarning, InvalidParameter
 from humim.export import PoseTrack, read_poses, write_json, write_poses
 from humim.formats import WORLD_TO_YUP, read_angles_csv, write_bvh, write_trc
 from humim.skeleton import Skeleton
@@ -326,3 +327,21 @@ def test_export_all_writes_what_it_can(tmp_path, capsys):
     assert main(["export", str(tmp_path / "r"), "--format", "angles", "--segments", '{"thorax": "chest"}']) == 0
     _, a = read_angles_csv(tmp_path / "r" / "angles.csv")
     assert np.isfinite(a["right_shoulder_flexion"]).all()
+
+
+def test_bvh_fills_missing_values_by_interpolation(tmp_path, upper_body, rng):
+    """NaN joint values (a lost or dropped frame) would make the BVH's rotations undefined: they are
+    interpolated linearly between the frames around them (np.interp as the reference), warned."""
+    tr = exercise_track(upper_body, rng, n=8)
+    Q = tr.q.copy()
+    j = upper_body.joint_index("left_elbow_flexion")
+    Q[3:5, j] = np.nan
+    ref = tr.q.copy()
+    ref[3:5, j] = np.interp([3, 4], [2, 5], tr.q[[2, 5], j])
+    with pytest.warns(HumimWarning, match=r"2 missing joint value\(s\) in 2 of 8 frame\(s\) interpolated"):
+        write_bvh(tmp_path / "gap.bvh", upper_body, Q, 25.0)
+    write_bvh(tmp_path / "ref.bvh", upper_body, ref, 25.0)
+    assert (tmp_path / "gap.bvh").read_text() == (tmp_path / "ref.bvh").read_text()
+    with pytest.raises(InvalidParameter, match="no frame to write"):
+        write_bvh(tmp_path / "none.bvh", upper_body, np.zeros((0, upper_body.nq)), 25.0)
+    assert not (tmp_path / "none.bvh").exists()

@@ -260,3 +260,21 @@ def test_summary_clip_resolved_or_said(tmp_path, monkeypatch, capsys):
     assert an.skeleton is None and "it was not found" in an.notes[0]
     assert main(["report", str(res), str(tmp_path / "work")]) == 1  # a given clip without scene.json
     assert "no scene.json" in capsys.readouterr().err
+
+
+def test_angles_are_missing_only_where_a_missing_value_counts():
+    """A dropped left elbow value blanks the left elbow flexion of that frame, not the right side's or
+    the shoulders' (which do not depend on it); every other value equals the clean track's angles."""
+    from humim.angles import compute_angles
+    from humim.report import track_angles
+
+    sk = Skeleton.default()
+    tr = flexion_exercise(sk, 1)
+    ref = compute_angles(tr, sk)
+    q = tr.q.copy()
+    q[10, sk.joint_index("left_elbow_flexion")] = np.nan
+    got = track_angles(PoseTrack(tr.joint_names, tr.keypoint_names, tr.frame, tr.time, q, tr.keypoints), sk)
+    blank = ~np.isfinite(got.values) & np.isfinite(ref.values)
+    assert sorted({got.names[j] for _, j in zip(*np.nonzero(blank), strict=True)}) == ["left_elbow_flexion"]
+    assert np.flatnonzero(blank.any(axis=1)).tolist() == [10]
+    np.testing.assert_allclose(got.values[~blank], ref.values[~blank], atol=1e-9, equal_nan=True)
