@@ -367,10 +367,11 @@ def drop_implausible(track: PoseTrack, skeleton: Skeleton | None = None, source:
         shown.append(f"{int(bad_kp.sum())} keypoint position(s) not finite or beyond {ABSURD:g} m "
                      f"({', '.join(names[:4])}{', ...' if len(names) > 4 else ''})")
     frames = int((bad_q.any(axis=1) | bad_kp.any(axis=1)).sum())
-    joints_text = f"{int(bad_q.sum())} joint value(s)" if bad_q.any() else "no joint value"
-    warnings.warn(f"{source}: dropped {joints_text} and {int(bad_kp.sum())} keypoint(s) that no pose can have, in "
-                  f"{frames} of {len(track)} frame(s) (set to NaN; limits from the URDF, +-{LIMIT_TOLERANCE:g}): "
-                  + "; ".join(shown), HumimWarning, stacklevel=2)
+    what = " and ".join(t for t in (f"{int(bad_q.sum())} joint value(s)" if bad_q.any() else "",
+                                    f"{int(bad_kp.sum())} keypoint position(s)" if bad_kp.any() else "") if t)
+    limits = f"limits from the URDF, +-{LIMIT_TOLERANCE:g}" if skeleton is not None else "no skeleton to give limits"
+    warnings.warn(f"{source}: dropped {what} that no pose can have, in {frames} of {len(track)} frame(s) (set to "
+                  f"NaN; {limits}): " + "; ".join(shown), HumimWarning, stacklevel=2)
     q[bad_q] = np.nan
     kp[bad_kp] = np.nan
     return PoseTrack(list(track.joint_names), list(track.keypoint_names), track.frame, track.time, q, kp)

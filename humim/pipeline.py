@@ -232,6 +232,9 @@ def track_clip(
 
     Raises ClipError for bad input; a failure after the first frame still leaves poses.csv with
     the frames done and a summary.json with ``complete = false`` and the error, then re-raises.
+    ``out`` is written through :class:`humim.results.ResultFolder`: a second run into it is refused
+    (ResultBusy), and a result already in it stays until this run has finished (when this run stops
+    early, a complete earlier result stays and this run's frames go to ``<out>.incomplete``).
     """
     settings = settings if settings is not None else TrackerSettings()
     if max_frames is not None and (isinstance(max_frames, bool) or not isinstance(max_frames, int | np.integer)

@@ -109,15 +109,17 @@ def _fs(action: str, path: Path) -> Iterator[None]:
 
 # ---------------------------------------------------------------------------------------------- state
 def count_rows(poses: Path) -> int:
-    """Complete data rows of a poses.csv: non-blank lines after the header that end with a newline
-    (a last line cut off by a stopped run is not counted, as :func:`humim.export.read_poses` drops it)."""
-    n = 0
-    with _fs("read", poses), poses.open("rb") as f:
-        f.readline()  # header
-        for line in f:
-            if line.endswith(b"\n") and line.strip():
-                n += 1
-    return n
+    """Data rows of a poses.csv as :func:`humim.export.read_poses` reads them: non-blank lines after the
+    header (LF, CRLF or CR endings); a last line without a newline only when it has every column
+    (a line cut off by a stopped run is dropped)."""
+    with _fs("read", poses):
+        data = poses.read_bytes()
+    lines = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n").split(b"\n")
+    if len(lines) < 2:
+        return 0
+    body, last = lines[1:-1], lines[-1]
+    whole = last.strip() and last.count(b",") == lines[0].count(b",") and not last.rstrip().endswith(b",")
+    return sum(1 for ln in body if ln.strip()) + (1 if whole else 0)
 
 
 def _summary(folder: Path) -> dict[str, Any] | None:
@@ -336,6 +338,8 @@ class ResultFolder:
 
     def __init__(self, out: str | Path, *, frames_total: int | None = None) -> None:
         self.out = Path(out)
+        if self.out.is_symlink():  # the folder it points to is the result (the link is left as it is)
+            self.out = self.out.resolve()
         if self.out.exists() and not self.out.is_dir():
             raise ClipError(f"{self.out}: exists and is not a folder (the result is a folder)")
         with _fs("create the folder", self.out.parent):
@@ -345,6 +349,9 @@ class ResultFolder:
         try:
             _recover(self.out)
             self.replacing = holds_result(self.out)
+            if self.replacing and os.path.ismount(self.out):
+                raise ClipError(f"{self.out}: is a mount point holding a result, which a new run cannot replace in "
+                                f"one step; choose a folder inside it (e.g. --out {self.out / 'run2'})")
             self.path = staging_path(self.out) if self.replacing else self.out
             with _fs("create the folder", self.path):
                 self.path.mkdir(exist_ok=not self.replacing)

@@ -119,11 +119,11 @@ def test_drop_implausible_values(upper_body):
     bad.q[3, w] = np.inf
     bad.q[4, -1] = 2 * ABSURD  # no limits known: only absurd values go
     bad.keypoints[0, 2, 1] = 1e308
-    with pytest.warns(HumimWarning, match=r"poses.csv: dropped 3 joint value\(s\) and 1 keypoint\(s\) that no pose "
-                                          r"can have, in 4 of 5 frame\(s\).*left_elbow_flexion 1 outside \[0, 2.62\] "
-                                          r"\(e.g. 4\); right_wrist_flexion 1 not finite; extra 1 beyond \+-1000 "
-                                          r"\(e.g. 2000\); 1 keypoint position\(s\) not finite or beyond 1000 m "
-                                          r"\(left_shoulder\)"):
+    expected = [r"poses.csv: dropped 3 joint value\(s\) and 1 keypoint position\(s\) that no pose can have, ",
+                r"in 4 of 5 frame\(s\).*: left_elbow_flexion 1 outside \[0, 2.62\] \(e.g. 4\); ",
+                r"right_wrist_flexion 1 not finite; extra 1 beyond \+-1000 \(e.g. 2000\); ",
+                r"1 keypoint position\(s\) not finite or beyond 1000 m \(left_shoulder\)"]
+    with pytest.warns(HumimWarning, match="".join(expected)):
         got = drop_implausible(bad, sk)
     dropped = ~np.isfinite(got.q)
     assert sorted(zip(*np.nonzero(dropped), strict=True)) == [(1, e), (3, w), (4, len(sk.joint_names))]

@@ -165,7 +165,7 @@ def test_export_writes_what_it_can_and_nothing_for_no_rows(result: Path, tmp_pat
                                (9, column(r / POSES_CSV, "head_x"), "inf")])
     rc, _, warns = run_cli(capsys, "export", str(r), "--format", "all")
     assert rc == 0 and {"angles.csv", "markers.trc", "motion.bvh"} <= {p.name for p in r.iterdir()}
-    assert any("dropped 1 joint value(s) and 1 keypoint(s)" in w for w in warns)
+    assert any("dropped 1 joint value(s) and 1 keypoint position(s)" in w for w in warns)
     assert any("motion.bvh: 1 missing joint value(s) in 1 of 15 frame(s) interpolated" in w for w in warns)
     assert any("markers.trc: 1 marker position(s) missing in 1 frame(s), left as empty cells" in w for w in warns)
     frames, angles = read_angles_csv(r / "angles.csv")

@@ -200,10 +200,20 @@ def test_check_result_says_what_is_wrong(tmp_path):
         check_result(tmp_path / "nowhere")
 
 
-def test_count_rows_ignores_a_cut_off_line(tmp_path):
+@pytest.mark.parametrize(("text", "rows"), [
+    (b"frame,time,a\n0,0,1\n\n1,0.1,2\n2,0.2", 2),  # a cut-off last line
+    (b"frame,time,a\n0,0,1\n1,0.1,2\n2,0.2,", 2),  # cut just after a comma
+    (b"frame,time,a\r\n0,0,1\r\n1,0.1,2", 2),  # CRLF, a whole last line without its newline
+    (b"frame,time,a\r0,0,1\r1,0.1,2\r", 2),  # CR endings
+    (b"frame,time,a\n", 0),
+])
+def test_count_rows_counts_what_read_poses_reads(tmp_path, text, rows):
     p = tmp_path / POSES_CSV
-    p.write_bytes(b"frame,time,a\n0,0,1\n\n1,0.1,2\n2,0.2")
-    assert count_rows(p) == 2
+    p.write_bytes(text)
+    assert count_rows(p) == rows
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", HumimWarning)
+        assert len(read_poses(p)) == rows
 
 
 def test_out_that_is_a_file_is_refused(tmp_path):
@@ -216,3 +226,13 @@ def test_initial_summary_is_json(tmp_path):
     rf = ResultFolder(tmp_path / "r")
     assert json.loads((tmp_path / "r" / SUMMARY_JSON).read_text())["complete"] is False
     rf.close()
+
+
+def test_a_symlinked_folder_is_replaced_where_it_points(tmp_path):
+    """--out LINK -> real folder: the re-run replaces the real folder; the link still points to it."""
+    real, link = tmp_path / "real", tmp_path / "link"
+    run(real, 2, value=1.0)
+    link.symlink_to(real)
+    run(link, 3, value=2.0)
+    assert link.is_symlink() and link.resolve() == real.resolve()
+    assert frames_and_value(link) == (3, 2.0) and check_result(real).complete and leftovers(real) == []
