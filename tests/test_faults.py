@@ -349,6 +349,7 @@ def _humim(*args: str) -> subprocess.Popen:
 
 
 def _until(cond, proc: subprocess.Popen, timeout: float = 90.0) -> None:
+    """Wait until cond() or the process ends."""
     t0 = time.monotonic()
     while not cond() and proc.poll() is None and time.monotonic() - t0 < timeout:
         time.sleep(0.01)
@@ -365,20 +366,27 @@ def test_kill_9_at_random_points_leaves_a_true_folder(clip: Path, result: Path, 
     readers say which, and the next run settles what the killed one left."""
     rng = np.random.default_rng(20)
     earlier = (result / POSES_CSV).read_bytes()
-    cases = []
+    cases, kills = [], []
     for i, (when, rerun) in enumerate((("any", True), ("rows", True), ("rows", False), ("any", False))):
         out = tmp_path / f"r{i}"
         if rerun:
             copy_of(result, out)  # a complete result of seed 0; the re-run uses seed 1 (other poses)
         proc = _humim("track", str(clip), "--out", str(out), *TRACK_ARGS, "--seed", "1")
         cases.append((out, proc, when, rerun))
-    for out, proc, when, rerun in cases:
-        if when == "any":
-            time.sleep(float(rng.uniform(0.0, 6.0)))  # start-up, validation or tracking
+        writing = staging_path(out) if rerun else out
+        if when == "any":  # a moment of start-up, validation or tracking
+            at = time.monotonic() + float(rng.uniform(0.5, 5.0))
+            kills.append((proc, lambda at=at: time.monotonic() >= at))
         else:  # in the middle of tracking, after k rows
-            k, writing = int(rng.integers(1, FRAMES)), staging_path(out) if rerun else out
-            _until(lambda w=writing, k=k: _rows(w) >= k, proc)
-        proc.send_signal(signal.SIGKILL)
+            k = int(rng.integers(1, FRAMES))
+            kills.append((proc, lambda w=writing, k=k: _rows(w) >= k))
+    t0 = time.monotonic()
+    while kills and time.monotonic() - t0 < 120:
+        for proc, due in list(kills):
+            if proc.poll() is not None or due():
+                proc.send_signal(signal.SIGKILL)
+                kills.remove((proc, due))
+        time.sleep(0.01)
     for out, proc, when, rerun in cases:
         proc.wait(60)
         what = f"{out.name} ({when}, {'re-run' if rerun else 'fresh'}, exit {proc.returncode})"
