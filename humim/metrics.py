@@ -18,8 +18,9 @@ keypoints and joints matched by name):
   below ``tracked_threshold_mm`` (100 mm by default).
 * Joint-angle error: ``|wrap(q_est - q_true)|`` in degrees, wrapped to [-180, 180) (correct for
   revolute joints, meaningless for prismatic ones, which the default model does not have).
-* Non-finite estimates (a tracker may write NaN for a lost frame) are left out of the means and
-  count as not tracked; ``n_nonfinite`` counts them.
+* Non-finite estimates (a tracker may write NaN for a lost frame), and absurd ones (a coordinate
+  beyond :data:`humim.export.ABSURD` = 1 km), are left out of the means and count as not tracked;
+  ``n_nonfinite`` counts them.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ import numpy as np
 
 from .camera import Camera
 from .exceptions import ClipError, InvalidParameter
-from .export import METRICS_JSON, POSES_CSV, SUMMARY_JSON, PoseTrack, read_poses, read_summary
+from .export import ABSURD, METRICS_JSON, POSES_CSV, SUMMARY_JSON, PoseTrack, read_poses, read_summary
 from .io import Truth
 from .io import load_truth as _io_load_truth
 
@@ -234,12 +235,13 @@ def evaluate_tracks(
     ti = [truth.keypoint_names.index(k) for k in names]
     p_est = est.keypoints[er][:, ei]  # (F, k, 3)
     p_true = truth.keypoints[tr][:, ti]
+    with np.errstate(invalid="ignore"):
+        finite = np.all(np.isfinite(p_est) & (np.abs(p_est) <= ABSURD), axis=-1)
+    p_est = np.where(finite[..., None], p_est, np.nan)
     err3 = 1000.0 * np.linalg.norm(p_est - p_true, axis=-1)  # (F, k) mm, NaN where the estimate is
-    finite = np.all(np.isfinite(p_est), axis=-1)
-    err3[~finite] = np.nan
     n_nonfinite = int((~finite).sum())
     if n_nonfinite:
-        notes.append(f"{n_nonfinite} non-finite keypoint estimate(s) left out of the means")
+        notes.append(f"{n_nonfinite} non-finite (or beyond {ABSURD:g} m) keypoint estimate(s) left out of the means")
     if names:
         uv_est = camera.project(np.where(finite[..., None], p_est, 0.0))
         uv_true = camera.project(p_true)

@@ -295,3 +295,15 @@ def test_evaluating_against_another_clip_than_the_tracked_one_is_noted(tmp_path,
     assert "was tracked on" in m.notes[0] and str(tmp_path / "other") in m.notes[0]
     write_result(tmp_path / "res2", kp, q, summary={"clip": str((tmp_path / "clip").resolve())})
     assert not any("tracked on" in n for n in evaluate(tmp_path / "res2", tmp_path / "clip").notes)
+
+
+def test_absurd_estimates_count_as_not_tracked(tmp_path, rng):
+    """A keypoint at 1e308 m made a mean error of inf (metrics.json: null); it is left out and counted,
+    like a NaN estimate."""
+    kp, q, _ = make_clip(tmp_path / "clip", rng)
+    est = kp.copy()
+    est[3, 0, 1] = 1e308
+    write_result(tmp_path / "res", est, q, summary=finished(T))
+    m = evaluate(tmp_path / "res", tmp_path / "clip")
+    assert m.n_nonfinite == 1 and m.mean_3d_error_mm == pytest.approx(0.0, abs=TOL_MM)
+    assert any("1 non-finite (or beyond 1000 m) keypoint estimate(s) left out" in n for n in m.notes)
