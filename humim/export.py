@@ -41,6 +41,10 @@ CLINICAL_JSON = "clinical.json"  #: humim report
 ANGLES_CSV = "angles.csv"  #: humim export (humim.formats)
 MARKERS_TRC = "markers.trc"  #: humim export
 MOTION_BVH = "motion.bvh"  #: humim export
+KEYPOINTS2D_NPZ = "keypoints2d.npz"  #: humim track: the detections it made (reused by a re-run)
+BODY_JSON = "body.json"  #: humim track: the body it fitted
+SCENE_ESTIMATED_JSON = "scene_estimated.json"  #: humim track: a plain video's camera, placed
+INIT_ESTIMATED_JSON = "init_estimated.json"  #: humim track: the first pose it found
 #: Largest frame index read from poses.csv (a day at 1000 frames/s; beyond: not a frame index).
 MAX_FRAME = 10**8
 #: Name ending of the temporary files :func:`atomic_file` writes beside their destination.

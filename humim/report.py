@@ -16,7 +16,7 @@ import io
 import json
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,6 +37,7 @@ from .clinical import (
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidFrame
 from .export import (
     ABSURD,
+    BODY_JSON,
     CLINICAL_JSON,
     POSES_CSV,
     REPORT_HTML,
@@ -47,7 +48,7 @@ from .export import (
     read_summary,
     write_json,
 )
-from .skeleton import Skeleton
+from .skeleton import DEFAULT_END_EFFECTORS, DEFAULT_REST, DEFAULT_URDF, Skeleton
 
 #: Keypoint pairs drawn as bones on the snapshots (those present in the track).
 BONES: tuple[tuple[str, str], ...] = (
@@ -140,9 +141,24 @@ def keypoint_mismatch(skeleton: Skeleton, track: PoseTrack, rows: int = 9) -> fl
     return float(np.median(off))
 
 
+def _tracked(make: Callable[[str], Skeleton], summary: dict[str, Any] | None, folder: str | Path | None) -> Skeleton:
+    """The skeleton as the run tracked it: ``make(root)`` with summary.json's root mode (``root.mode``:
+    fixed or free), and the fitted body of the folder's body.json when there is one."""
+    root = (summary or {}).get("root")
+    mode = root.get("mode") if isinstance(root, dict) else root
+    sk = make(mode if mode in ("fixed", "free") else "fixed")
+    body = Path(folder) / BODY_JSON if folder is not None else None
+    if body is not None and body.is_file():
+        from .body import BodyShape, apply_body
+
+        sk = apply_body(sk, BodyShape.load(body))
+    return sk
+
+
 def resolve_skeleton(track: PoseTrack, clip: str | Path | None = None, summary: dict[str, Any] | None = None,
                      folder: str | Path | None = None) -> Skeleton | None:
-    """The skeleton of a result: the clip's (scene.json ``urdf``), else the default model if joints match.
+    """The skeleton of a result: the clip's (scene.json ``urdf``), else the default model if joints match;
+    with the root mode summary.json names and the body fitted by the run (``folder``/body.json).
 
     Without ``clip``, summary.json's ``clip`` path is tried as given (relative to the working
     directory), then relative to ``folder`` and to ``folder``'s parent (where ``humim track`` puts a
@@ -169,7 +185,7 @@ def resolve_skeleton(track: PoseTrack, clip: str | Path | None = None, summary: 
         from .io import load_clip
 
         try:
-            sk = load_clip(c, validate=False).skeleton()
+            sk = _tracked(load_clip(c, validate=False).skeleton, summary, folder)
         except HumimError as e:
             if clip is not None:
                 raise
@@ -190,7 +206,8 @@ def resolve_skeleton(track: PoseTrack, clip: str | Path | None = None, summary: 
         if named is not None:
             tried = list(dict.fromkeys(str(c.absolute()) for c in candidates))
             problem = f"it was not found (tried {', '.join(tried)})"
-    sk = Skeleton.default()
+    sk = _tracked(lambda root: Skeleton.from_urdf(DEFAULT_URDF, end_effectors=DEFAULT_END_EFFECTORS,
+                                                  rest=DEFAULT_REST, root=root), summary, folder)
     ok = set(sk.joint_names) <= set(track.joint_names)
     off = keypoint_mismatch(sk, track) if ok else 0.0
     where = f"{Path(folder) / 'summary.json'}" if folder is not None else "summary.json"

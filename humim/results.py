@@ -34,28 +34,34 @@ many the result has, and the command goes on.
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import datetime
 import errno
+import functools
 import os
 import shutil
 import socket
 import time
 import warnings
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from .exceptions import ClipError, HumimWarning, IncompleteResult, ResultBusy
 from .export import (
     ANGLES_CSV,
+    BODY_JSON,
     CLINICAL_JSON,
+    INIT_ESTIMATED_JSON,
+    KEYPOINTS2D_NPZ,
     MARKERS_TRC,
     METRICS_JSON,
     MOTION_BVH,
     OVERLAY_MP4,
     POSES_CSV,
     REPORT_HTML,
+    SCENE_ESTIMATED_JSON,
     SUMMARY_JSON,
     TMP_SUFFIX,
     read_summary,
@@ -69,8 +75,8 @@ except ImportError:  # pragma: no cover - Windows: no flock; concurrent runs int
 
 #: Files humim writes into a result folder. A re-run deletes the earlier run's copies of these (they
 #: describe its poses.csv) and moves anything else in the folder into the new result.
-RESULT_FILES = (POSES_CSV, SUMMARY_JSON, OVERLAY_MP4, METRICS_JSON, REPORT_HTML, CLINICAL_JSON, ANGLES_CSV,
-                MARKERS_TRC, MOTION_BVH)
+RESULT_FILES = (POSES_CSV, SUMMARY_JSON, OVERLAY_MP4, KEYPOINTS2D_NPZ, BODY_JSON, SCENE_ESTIMATED_JSON,
+                INIT_ESTIMATED_JSON, METRICS_JSON, REPORT_HTML, CLINICAL_JSON, ANGLES_CSV, MARKERS_TRC, MOTION_BVH)
 #: Files derived from poses.csv by other commands (named when a re-run deletes them).
 DERIVED_FILES = (METRICS_JSON, REPORT_HTML, CLINICAL_JSON, ANGLES_CSV, MARKERS_TRC, MOTION_BVH, OVERLAY_MP4)
 INCOMPLETE_SUFFIX = ".incomplete"
@@ -324,7 +330,9 @@ class ResultFolder:
     and :meth:`close` it with the final summary (or use it as a context manager).
 
     ``frames_total`` (the frames the run means to track) goes into the first summary.json, so that a
-    killed run's folder says how many frames of how many it holds.
+    killed run's folder says how many frames of how many it holds. ``reuse``: files of an earlier result
+    the new run may read again (its detections): linked into the staging folder, where the new run
+    finds them (and may replace them).
 
     Attributes:
         out: the result folder asked for.
@@ -336,7 +344,7 @@ class ResultFolder:
         ClipError: ``out`` is a file, or a folder cannot be created or moved (the message names it).
     """
 
-    def __init__(self, out: str | Path, *, frames_total: int | None = None) -> None:
+    def __init__(self, out: str | Path, *, frames_total: int | None = None, reuse: Sequence[str] = ()) -> None:
         self.out = Path(out)
         if self.out.is_symlink():  # the folder it points to is the result (the link is left as it is)
             self.out = self.out.resolve()
@@ -355,14 +363,20 @@ class ResultFolder:
             self.path = staging_path(self.out) if self.replacing else self.out
             with _fs("create the folder", self.path):
                 self.path.mkdir(exist_ok=not self.replacing)
-            write_json(self.path / SUMMARY_JSON, {
+            if self.replacing:
+                _carry(self.out, self.path, reuse)
+            self._first = {
                 "complete": False,
                 "running": {"pid": os.getpid(), "host": socket.gethostname(), "started": _now()},
                 **({"frames_total": int(frames_total)} if frames_total is not None else {}),
-                "note": "a humim run is writing this folder; this file is replaced when the run ends"})
+                "note": "a humim run is writing this folder; this file is replaced when the run ends"}
+            write_json(self.path / SUMMARY_JSON, self._first)
         except BaseException:
             self._lock.release()
             raise
+        guarded = _open_folders.get()
+        if guarded is not None:
+            guarded.append(self)
 
     def close(self, summary: Mapping[str, Any] | None = None) -> Path:
         """Write the final ``summary`` (its ``complete`` and ``frames_done`` must be true to poses.csv),
@@ -379,11 +393,62 @@ class ResultFolder:
         finally:
             self._lock.release()
 
+    def abandon(self, error: str) -> Path:
+        """Close a run that ends before its final summary (an error while setting up): unless already
+        closed, summary.json says the run stopped, with ``error``, after the frames poses.csv holds."""
+        if self._closed:
+            return self.out
+        first = {k: v for k, v in self._first.items() if k not in ("running", "note")}
+        return self.close({**first, "complete": False, "frames_done": _rows(self.path), "error": error})
+
     def __enter__(self) -> ResultFolder:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: object) -> None:
+        if exc_type is not None:
+            self.abandon(f"{exc_type.__name__}: {exc}")
+        else:
+            self.close()
+
+
+def _carry(old: Path, new: Path, names: Sequence[str]) -> None:
+    """Hard-link (else copy) the files ``names`` of ``old`` into ``new``; ``old`` keeps them."""
+    for name in names:
+        src = old / name
+        if src.is_file():
+            try:
+                os.link(src, new / name)
+            except OSError:
+                with _fs("copy", src):
+                    shutil.copy2(src, new / name)
+
+
+_open_folders: contextvars.ContextVar[list[ResultFolder] | None] = contextvars.ContextVar("humim_result_folders",
+                                                                                           default=None)
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def closes_result_folders(fn: F) -> F:
+    """Decorator: every :class:`ResultFolder` opened during a call of ``fn`` and still open when it ends
+    (an error raised between opening and writing the final summary) is closed, so its lock is released
+    and its folder settled (a run that wrote no frame changes nothing) at once, not when the traceback
+    is freed."""
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        token = _open_folders.set([])
+        error = None
+        try:
+            return fn(*args, **kwargs)
+        except BaseException as e:
+            error = f"{type(e).__name__}: {e}"
+            raise
+        finally:
+            opened = _open_folders.get() or []
+            _open_folders.reset(token)
+            for folder in opened:
+                folder.abandon(error or "the run ended without writing its summary")
+
+    return wrapper  # type: ignore[return-value]
 
 
 # ---------------------------------------------------------------------------------------------- reading
@@ -425,6 +490,9 @@ def result_status(folder: str | Path) -> ResultStatus:
             state = f"is being written by a humim run ({who})" if who else \
                 "was being written by a run that stopped before its first frame"
             raise IncompleteResult(f"{folder} {state}: no poses.csv yet")
+        if s is not None and s.get("complete") is not True:
+            raise IncompleteResult(f"{folder}: the run stopped before its first frame "
+                                   f"({s.get('error') or 'no error recorded'}): no poses.csv")
         raise ClipError(f"no result: {poses} does not exist")
     rows = count_rows(poses)
     total = s.get("frames_total") if s else None

@@ -45,10 +45,12 @@ from humim.trackers import InitRefinement, TrackerSettings
 pytestmark = pytest.mark.slow
 
 FRAMES = 15
-TRACK_ARGS = ["--particles", "5", "--no-refine-init"]
+TRACK_ARGS = ["--particles", "5", "--no-refine-init", "--no-detect"]
 SETTINGS = TrackerSettings(n_particles=5, init_refinement=InitRefinement(iterations=0))
+#: track_clip's keyword arguments of the runs here: no 2-D detector (it would take most of the time)
+FAST = {"settings": SETTINGS, "progress": False, "detections": False}
 #: Lines a command may print to stderr besides its warnings and its one error: progress and "wrote X".
-INFO = re.compile(r"^(\s+frame \d+/\d+|\s+initial pose|wrote |tracked )")
+INFO = re.compile(r"^(\s+frame \d+/\d+|\s+initial pose|\s+detect(ing 2-D keypoints|: \d+/)|wrote |tracked )")
 
 
 @pytest.fixture(scope="module")
@@ -64,7 +66,7 @@ def clip(root: Path) -> Path:
 @pytest.fixture(scope="module")
 def result(clip: Path, root: Path) -> Path:
     """A complete result of the clip (seed 0), to copy and damage."""
-    track_clip(clip, root / "result", settings=SETTINGS, progress=False)
+    track_clip(clip, root / "result", **FAST)
     return root / "result"
 
 
@@ -108,11 +110,12 @@ def test_result_without_summary_or_incomplete_is_said(result: Path, clip: Path, 
     """#10: poses.csv without summary.json (kill -9 of an older humim, a copied file) is not 'finished'."""
     r = copy_of(result, tmp_path / "r")
     (r / SUMMARY_JSON).unlink()
+    files = sorted(p.name for p in r.iterdir())
     for cmd in (["eval", str(r), str(clip)], ["report", str(r)], ["export", str(r)]):
         rc, errors, _ = run_cli(capsys, *cmd)
         assert rc == 1 and "has no summary.json: not a finished humim result" in errors[0]
         assert f"{FRAMES} frame(s) of an unknown total; --allow-incomplete uses it anyway" in errors[0]
-    assert sorted(p.name for p in r.iterdir()) == [POSES_CSV]  # nothing derived from it
+    assert sorted(p.name for p in r.iterdir()) == files  # nothing derived from it
     rc, _, warns = run_cli(capsys, "eval", str(r), str(clip), "--allow-incomplete")
     assert rc == 0 and any(f"{FRAMES} frame(s) of an unknown total; used anyway" in w for w in warns)
     # a run that stopped at frame 8 of 15
@@ -274,12 +277,14 @@ def _track_edited(clip: Path, capsys: pytest.CaptureFixture[str], docs: dict[str
         for name, doc in docs.items():
             (c / name).write_text(json.dumps(doc))  # NaN / Infinity written as JSON's common extension
         out = Path(tmp) / "out"
-        rc, _, _ = run_cli(capsys, "track", str(c), "--out", str(out), "--max-frames", "1", "--particles", "3",
-                           "--no-refine-init")
+        rc, _, _ = run_cli(capsys, "track", str(c), "--out", str(out), "--max-frames", "1", *TRACK_ARGS)
         if rc == 0:
             assert result_status(out).complete
-        else:
-            assert not (out / SUMMARY_JSON).exists() or not result_status(out).complete
+        elif (out / POSES_CSV).exists():
+            assert not result_status(out).complete
+        elif (out / SUMMARY_JSON).exists():  # stopped while setting up, after the folder was locked
+            with pytest.raises(HumimError, match="the run stopped before its first frame"):
+                result_status(out)
 
 
 def test_every_field_of_scene_and_init_once(clip: Path, clip_files, capsys):
@@ -404,7 +409,7 @@ def test_kill_9_at_random_points_leaves_a_true_folder(clip: Path, result: Path, 
     for out, _, _, rerun in cases:  # the next run settles it and the folder is true again
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", HumimWarning)
-            track_clip(clip, out, settings=SETTINGS, max_frames=3, progress=False)
+            track_clip(clip, out, max_frames=3, **FAST)
         assert result_status(out).complete and result_status(out).rows == 3
         assert not staging_path(out).exists() and not previous_path(out).exists()
         if incomplete_path(out).exists():  # a killed re-run's frames, kept beside and said to be partial
@@ -416,7 +421,7 @@ def test_two_runs_into_one_folder_never_both_succeed(clip: Path, tmp_path: Path,
     """#4: two runs into one folder both reported success, leaving NUL bytes and mixed files. The second
     is refused with one line naming the folder and the first run's pid; the first completes."""
     out = tmp_path / "r"
-    first = _humim("track", str(clip), "--out", str(out), "--particles", "30", "--no-refine-init")
+    first = _humim("track", str(clip), "--out", str(out), "--particles", "30", "--no-refine-init", "--no-detect")
     _until(lambda: running_holder(out) is not None, first)
     assert first.poll() is None, first.stderr.read() if first.stderr else ""
     rc, errors, _ = run_cli(capsys, "track", str(clip), "--out", str(out), *TRACK_ARGS)

@@ -236,3 +236,43 @@ def test_a_symlinked_folder_is_replaced_where_it_points(tmp_path):
     run(link, 3, value=2.0)
     assert link.is_symlink() and link.resolve() == real.resolve()
     assert frames_and_value(link) == (3, 2.0) and check_result(real).complete and leftovers(real) == []
+
+
+def test_a_run_that_fails_while_setting_up_is_closed_at_once(tmp_path):
+    """track_clip opens its folder before the (long) set-up: an error there releases the lock and
+    settles the folder when the call ends (closes_result_folders), not when the traceback is freed."""
+    from humim.results import closes_result_folders
+
+    out = tmp_path / "r"
+
+    @closes_result_folders
+    def failing_run() -> None:
+        ResultFolder(out, frames_total=9)
+        raise ClipError("keyframe 99 is beyond the video's 9 frames")
+
+    with pytest.raises(ClipError) as caught:  # the traceback (and its frames) still referenced here
+        failing_run()
+    assert running_holder(out) is None
+    with pytest.raises(IncompleteResult, match=r"stopped before its first frame \(ClipError: keyframe 99"):
+        check_result(out)
+    del caught
+    run(out, 3)
+    assert check_result(out).complete
+    rf = ResultFolder(out)  # a re-run failing while setting up leaves the earlier result as it was
+    rf.abandon("ClipError: no")
+    assert check_result(out).complete and leftovers(out) == []
+
+
+def test_detections_of_the_earlier_result_are_there_for_the_rerun(tmp_path):
+    """reuse=(keypoints2d.npz,): linked into the staging folder, so a re-run finds the detections (and the
+    earlier result keeps its copy until it is replaced)."""
+    out = tmp_path / "r"
+    run(out, 2)
+    (out / "keypoints2d.npz").write_bytes(b"detections")
+    rf = ResultFolder(out, reuse=("keypoints2d.npz", "absent.npz"))
+    assert (rf.path / "keypoints2d.npz").read_bytes() == b"detections"
+    assert (out / "keypoints2d.npz").read_bytes() == b"detections"
+    with PosesWriter(rf.path / POSES_CSV, JOINTS, KEYPOINTS) as w:
+        w.write(0, 0.0, [0, 0], np.zeros((1, 3)))
+    rf.close({"complete": True, "frames_done": 1, "frames_total": 1})
+    assert (out / "keypoints2d.npz").read_bytes() == b"detections" and leftovers(out) == []
