@@ -278,3 +278,24 @@ def test_angles_are_missing_only_where_a_missing_value_counts():
     assert sorted({got.names[j] for _, j in zip(*np.nonzero(blank), strict=True)}) == ["left_elbow_flexion"]
     assert np.flatnonzero(blank.any(axis=1)).tolist() == [10]
     np.testing.assert_allclose(got.values[~blank], ref.values[~blank], atol=1e-9, equal_nan=True)
+
+
+def test_the_tracked_body_is_the_results_skeleton(tmp_path):
+    """A run that fitted a body (body.json in the result) moved the keypoints off the bare URDF's: the
+    skeleton is rebuilt with it, so the limits, the frame-based angles and the BVH still apply."""
+    from humim.body import BodyShape, apply_body
+    from humim.report import resolve_skeleton
+
+    body = BodyShape(scale=1.12)
+    sk = apply_body(Skeleton.default(), body)
+    tr = flexion_exercise(sk, 1)
+    res = tmp_path / "r"
+    write_poses(res / "poses.csv", tr)
+    summary = finished(len(tr), fps_video=FPS, root={"mode": "fixed", "decided_by": "given"})
+    write_json(res / "summary.json", summary)
+    with pytest.warns(HumimWarning, match="not its skeleton"):
+        assert resolve_skeleton(tr, None, summary, res) is None  # the bare model: keypoints 12 % off
+    body.save(res / "body.json")
+    got = resolve_skeleton(tr, None, summary, res)
+    assert got is not None
+    np.testing.assert_allclose(got.keypoint_positions(tr.q[5]), tr.keypoints[5], atol=1e-9)
