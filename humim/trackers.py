@@ -38,6 +38,8 @@ from .skeleton import Skeleton
 EE_ROLES = ("head", "left_hand", "right_hand")
 #: The end-effector tracker's extra role for a free root: the pelvis (the root link) is tracked beside them.
 ROOT_ROLE = "pelvis"
+#: A particle whose end-effector projects within this many σ of its detection does not jump to it.
+_JUMP_GATE = 3.0
 
 
 class Observation(Protocol):
@@ -255,6 +257,9 @@ class TrackerSettings:
             per-clip medians): at 0.2 without the re-lift (``jump_from_rest`` = 0), 2-D error 20.3
             -> 9.0 px and 3-D error 221 -> 168 mm against 0 (4 seeds); with the re-lift, 0.3 against
             0.2 gives 120 vs 123 mm and 6.9 vs 7.1 px (8 seeds; 0.5: 122 mm, 6.7 px on 4 seeds).
+        keypoint_fraction: end-effector tracker: fraction of the particles whose end-effector jumps to the
+            camera ray of its 2-D detection (when the frame has one; the colour blobs are used where it has
+            none; :meth:`EndEffectorTracker._keypoint_jumps`).
         jump_from_rest: end-effector tracker: fraction of those hand jumps that re-lift the arm from
             the image instead of keeping the particle's depth and arm: the hand goes onto the blob's
             camera ray at whatever depth the IK reaches with that arm's joints started from, and
@@ -270,6 +275,9 @@ class TrackerSettings:
         estimate: "mean" (weighted mean of the joint vectors) or "map" (maximum-weight particle).
         resampling: resampling scheme name; ess_threshold: resample when ESS < threshold * N.
         ik: IK options for the end-effector tracker.
+        batch_ik: end-effector tracker: each round's solves of all particles in one
+            :meth:`~humim.ik.IKSolver.solve_batch` (the same answers within the IK tolerance as one
+            :meth:`~humim.ik.IKSolver.solve` per particle, which ``False`` selects; faster).
         layers: weighing rounds per frame; each extra round resamples and jitters the particles with
             the motion noise times ``layer_decay ** round`` (annealed search, as Deutscher et al. 2000);
             costs ``layers`` times the likelihood and IK work.
@@ -296,11 +304,13 @@ class TrackerSettings:
     layer_decay: float = 0.5
     depth_weight: float = 1.0
     detection_fraction: float = 0.3
+    keypoint_fraction: float = 0.3
     jump_from_rest: float = 0.5
     estimate: str = "mean"
     resampling: str = "systematic"
     ess_threshold: float = 0.5
     ik: IKOptions = field(default_factory=lambda: IKOptions(max_iterations=30, restarts=0))
+    batch_ik: bool = True
     init_refinement: InitRefinement = field(default_factory=InitRefinement)
 
     def __post_init__(self) -> None:
@@ -315,6 +325,8 @@ class TrackerSettings:
             raise InvalidParameter(f"layers must be an int >= 1, got {self.layers!r}")
         if not 0.0 <= self.detection_fraction <= 1.0:
             raise InvalidParameter(f"detection_fraction must be in [0, 1], got {self.detection_fraction!r}")
+        if not 0.0 <= self.keypoint_fraction <= 1.0:
+            raise InvalidParameter(f"keypoint_fraction must be in [0, 1], got {self.keypoint_fraction!r}")
         if not 0.0 <= self.jump_from_rest <= 1.0:
             raise InvalidParameter(f"jump_from_rest must be in [0, 1], got {self.jump_from_rest!r}")
         if not 0 < self.layer_decay <= 1:
@@ -506,7 +518,8 @@ class EndEffectorTracker(_Tracker):
         self._fids = skeleton.frame_ids(self.frames)
         self.solver = IKSolver(skeleton, options=settings.ik)
         a = camera.axis
-        self._W = np.eye(3) + (settings.depth_weight - 1.0) * np.outer(a, a)
+        # the goals' weight: 1 (a scalar, the cheap case) or a smaller one along the optical axis
+        self._W = 1.0 if settings.depth_weight == 1.0 else np.eye(3) + (settings.depth_weight - 1.0) * np.outer(a, a)
         E = len(self.frames)
         sigma = np.tile([settings.ee_sigma, settings.ee_sigma, settings.ee_depth_sigma], E)
         self.motion = SecondOrderMotion(sigma, damping=settings.velocity_damping)
@@ -566,15 +579,15 @@ class EndEffectorTracker(_Tracker):
         """(3E,) camera-frame state -> (E, 3) world positions."""
         return (state.reshape(-1, 3) - self.camera.t) @ self.camera.R
 
-    def _solve(self, state: np.ndarray, q_prev: np.ndarray, lift: dict[int, np.ndarray] | None = None,
-               elbows: dict[int, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """IK of one particle: end-effectors to ``state`` (camera frame), warm start and posture ``q_prev``.
+    def _goals(self, state: np.ndarray, q_prev: np.ndarray, lift: dict[int, np.ndarray] | None = None,
+               elbows: dict[int, np.ndarray] | None = None) -> tuple[list, np.ndarray]:
+        """IK goals of one particle: end-effectors to ``state`` (camera frame), posture toward ``q_prev``.
 
         ``lift`` (hand index -> world ray direction from the camera centre): those hands go onto
         their ray at whatever depth the IK reaches, their arm's joints starting from, and pulled
         toward, the rest pose instead of ``q_prev`` (a re-lift of the arm from the image); ``elbows``
         (hand index -> world ray direction): that arm's elbow goes onto its detected ray as well.
-        Returns the joint vector and the reached state.
+        Returns the goals and the warm start (nq,) [rad].
         """
         targets = self._to_world(state)
         q_ref = q_prev
@@ -590,7 +603,12 @@ class EndEffectorTracker(_Tracker):
         goals.append(PostureGoal(q_ref, self.settings.posture_weight))
         if self._rest_goal is not None:
             goals.append(self._rest_goal)
-        res = self.solver.solve(goals, q_ref)
+        return goals, q_ref
+
+    def _solve(self, state: np.ndarray, q_prev: np.ndarray, lift: dict[int, np.ndarray] | None = None,
+               elbows: dict[int, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """IK of one particle (goals of :meth:`_goals`). Returns the joint vector and the reached state."""
+        res = self.solver.solve(*self._goals(state, q_prev, lift, elbows))
         self.ik_iterations += res.iterations
         self.ik_calls += 1
         reached = self.skeleton.frame_positions(res.q, self._fids)
@@ -660,7 +678,7 @@ class EndEffectorTracker(_Tracker):
         N = len(proposal)
         jumps: dict[int, dict[int, np.ndarray]] = {}
         elbows: dict[int, dict[int, np.ndarray]] = {}
-        detected = self._keypoint_jumps(rng, proposal, moved, jumps, elbows)
+        proposal, detected = self._keypoint_jumps(rng, proposal, moved, jumps, elbows)
         hands = [k for k in moved if k in self._hand_k and k not in detected] \
             if self._detect and self._prepared is not None else []
         if hands:
@@ -673,18 +691,30 @@ class EndEffectorTracker(_Tracker):
                         c = self._pick_blob(rng, uv, score, proposal[i], k)
                         if c is not None:
                             jumps.setdefault(int(i), {})[k] = dirs[c]
-        Qn = np.empty_like(Qp)
-        Sn = np.empty_like(proposal)
         f_rest = self.settings.jump_from_rest
+        problems = []
         for i in range(N):
             if i in jumps and f_rest > 0 and rng.random() < f_rest:
                 lift = {k: d for k, d in jumps[i].items() if k in self._arm_idx}
                 rays = {k: d for k, d in jumps[i].items() if k not in lift}
                 target = self._onto_rays(proposal[i], rays) if rays else proposal[i]
-                Qn[i], Sn[i] = self._solve(target, Qp[i], lift=lift, elbows=elbows.get(i))
+                problems.append(self._goals(target, Qp[i], lift=lift, elbows=elbows.get(i)))
             else:
                 target = self._onto_rays(proposal[i], jumps[i]) if i in jumps else proposal[i]
-                Qn[i], Sn[i] = self._solve(target, Qp[i])
+                problems.append(self._goals(target, Qp[i]))
+        if self.settings.batch_ik:  # every particle's solve advanced together
+            res = self.solver.solve_batch([g for g, _ in problems], np.array([q for _, q in problems]))
+            Qn = np.array(res.q)
+            self.ik_iterations += int(res.iterations.sum())
+        else:
+            Qn = np.empty_like(Qp)
+            for i, (g, q) in enumerate(problems):
+                r = self.solver.solve(g, q)
+                Qn[i] = r.q
+                self.ik_iterations += r.iterations
+        self.ik_calls += N
+        reached = self.skeleton.frame_placements_batch(Qn, self._fids)[1]  # (N, E, 3) world
+        Sn = self.camera.to_camera(reached).reshape(N, -1)
         self.detection_jumps += len(jumps)
         if jumps:
             prev = prev.copy()
@@ -694,21 +724,26 @@ class EndEffectorTracker(_Tracker):
         return Qn, Sn, prev
 
     def _keypoint_jumps(self, rng: np.random.Generator, proposal: np.ndarray, moved: list[int],
-                        jumps: dict[int, dict[int, np.ndarray]], elbows: dict[int, dict[int, np.ndarray]]) -> set[int]:
+                        jumps: dict[int, dict[int, np.ndarray]], elbows: dict[int, dict[int, np.ndarray]]
+                        ) -> tuple[np.ndarray, set[int]]:
         """Data-driven moves from the frame's 2-D detections, for the end-effectors in ``moved``.
 
-        ``detection_fraction`` of the particles jump end-effector k onto the camera ray of its detected
+        ``keypoint_fraction`` of the particles jump end-effector k onto the camera ray of its detected
         keypoint (or, with a quarter of the weight, of the mirrored one: detectors swap left and right),
         chosen per particle with probability ~ weight * exp(-d² / (2 s²)), d = distance to the
         particle's own projection, s = a quarter of the image width; a hand jump also takes that side's
-        detected elbow ray, used when the jump re-lifts the arm. Fills ``jumps`` / ``elbows`` (particle
-        -> k -> world ray direction) and returns the end-effectors that had detections (the colour blobs
-        are the fallback for the others).
+        detected elbow ray, used when the jump re-lifts the arm. The pelvis of a person standing on a known
+        floor jumps instead to the point of its ray above where the feet stand (``floor_point``): its
+        depth too. Fills ``jumps`` / ``elbows`` (particle -> k -> world ray direction) and returns the
+        proposal (with the pelvis jumps in it) and the end-effectors that had detections (the colour
+        blobs are the fallback for the others). A particle whose end-effector already projects within
+        :data:`_JUMP_GATE` σ of a detection does not jump (the jumps find what was lost; near the
+        detection the likelihood's keypoint term is the better judge of a detector's few pixels of error).
         """
         det = getattr(self._prepared, "keypoints", None)
-        m = int(round(self.settings.detection_fraction * len(proposal)))
+        m = int(round(self.settings.keypoint_fraction * len(proposal)))
         if det is None or m <= 0 or not self._det_index:
-            return set()
+            return proposal, set()
         cam = self.camera
         done: set[int] = set()
         s2 = 2.0 * (0.25 * cam.width) ** 2
@@ -732,9 +767,28 @@ class EndEffectorTracker(_Tracker):
                     ew = det.weight_swapped[e] if swapped else det.weight[e]
                     if ew > 0:
                         e_dirs[c] = cam.ray((det.uv_swapped[e] if swapped else det.uv[e])[None])[1][0]
+            if self.roles[k] == ROOT_ROLE and det.floor_point is not None and len(cands) and not cands[0][2]:
+                # the pelvis above the feet: the point of the hips' ray nearest the floor point's vertical
+                up = self.skeleton.up
+                o, d = cam.center, dirs[0]
+                f = det.floor_point
+                a = d - (d @ up) * up
+                s_ = float((f - o) @ a / max(float(a @ a), 1e-9))
+                if s_ > 0.1:
+                    target = cam.to_camera((o + s_ * d)[None])[0]
+                    proposal = proposal.copy()
+                    for i in rng.choice(len(proposal), size=min(m, len(proposal)), replace=False):
+                        proposal[i, 3 * k:3 * k + 3] = target
+                        self.keypoint_jumps += 1
+                    continue
+            spread = det.spread[j] if det.spread is not None else 0.0
+            near = (_JUMP_GATE ** 2) * (det.sigma ** 2 + spread ** 2)  # [px²]
             for i in rng.choice(len(proposal), size=min(m, len(proposal)), replace=False):
                 px = cam.project_camera(proposal[i, 3 * k:3 * k + 3][None])[0]
-                p = w * np.exp(-np.sum((uv - px) ** 2, axis=1) / s2)
+                d2 = np.sum((uv - px) ** 2, axis=1)
+                if d2.min() < near:
+                    continue  # the particle already explains a detection: a jump would only add its error
+                p = w * np.exp(-d2 / s2)
                 if not p.sum() > 0:
                     continue
                 c = int(rng.choice(len(p), p=p / p.sum()))
@@ -742,7 +796,7 @@ class EndEffectorTracker(_Tracker):
                 if e_dirs[c] is not None:
                     elbows.setdefault(int(i), {})[k] = e_dirs[c]
                 self.keypoint_jumps += 1
-        return done
+        return proposal, done
 
     def sample(self, rng: np.random.Generator, particles: Particles) -> Particles:
         """Eq. 7 in end-effector space, then IK per particle from its own joint vector."""
