@@ -29,6 +29,9 @@ CAMERA_FIELDS = ("K", "dist", "R", "t", "width", "height")
 R_TOLERANCE = 2.5e-3
 #: Relative tolerance of the fixed entries of ``K`` (bottom row [0, 0, 1], K[1][0] = 0).
 K_TOLERANCE = 1e-9
+#: Largest r² = (x/z)² + (y/z)² where a fold of the distortion is looked for (r = 1e4: 89.994 deg off the
+#: axis); beyond, no lens is calibrated and a fold there is taken as none.
+FOLD_U_MAX = 1e8
 #: Field of view [deg] (horizontal and vertical, through the lens) a camera may have; outside it the
 #: focal length (or the distortion) is wrong for the image size: a pinhole lens model cannot see 170 deg
 #: or more, and under 1 deg a person 3 m away would be 5 cm tall.
@@ -263,8 +266,11 @@ class Camera:
         if self.dist is None:
             return math.inf
         k1, k2, _, _, k3 = (float(v) for v in self.dist)
-        roots = np.roots([7 * k3, 5 * k2, 3 * k1, 1.0]) if (k1, k2, k3) != (0.0, 0.0, 0.0) else []
-        pos = [r.real for r in np.atleast_1d(roots) if abs(r.imag) < 1e-12 and r.real > 0]
+        # a term that stays under 1e-12 up to u = FOLD_U_MAX cannot place a root there: dropped, so that
+        # tiny coefficients (1e-300) do not overflow the companion matrix of np.roots
+        coef = [c if abs(c) * FOLD_U_MAX**n >= 1e-12 else 0.0 for n, c in ((3, 7 * k3), (2, 5 * k2), (1, 3 * k1))]
+        roots = np.roots([*coef, 1.0]) if any(coef) else []
+        pos = [r.real for r in np.atleast_1d(roots) if abs(r.imag) < 1e-12 and 0 < r.real <= FOLD_U_MAX]
         return min(pos) if pos else math.inf
 
     def _radial(self, r: float) -> float:

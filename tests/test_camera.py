@@ -253,3 +253,15 @@ def test_plausibility_distortion_fold_and_scale() -> None:
         else:
             with pytest.raises(InvalidParameter, match=rf"scales the image corners by {scale:.3g}"):
                 cam([k1, 0, 0, 0, 0]).plausibility()
+
+
+def test_tiny_distortion_coefficients_do_not_overflow_the_fold_search() -> None:
+    """k = 1e-310 (a calibration file's round-off, or a generated one) made np.roots' companion matrix
+    overflow (LinAlgError from project); such terms cannot fold the lens within 90 deg: no fold."""
+    cam = Camera.look_at([2.0, 0.0, 1.0], [0.0, 0.0, 1.0], width=640, height=480, hfov_deg=60,
+                         dist=[5e-157, 1e-310, 0.0, 0.0, -1e-315])
+    assert cam.fold_radius2 == math.inf and cam.plausibility() == []
+    assert np.isfinite(cam.project(np.array([[0.0, 0.3, 1.2]]))).all()
+    folding = Camera.look_at([2.0, 0.0, 1.0], [0.0, 0.0, 1.0], width=640, height=480, hfov_deg=60,
+                             dist=[-0.35, 0.12, 0.0, 0.0, -0.02])
+    assert folding.fold_radius2 < 10  # a real fold is still found
