@@ -21,7 +21,7 @@ import numpy as np
 from .body import BodyShape, apply_body
 from .camera import Camera
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidParameter
-from .export import POSES_CSV, SUMMARY_JSON, PosesWriter, write_json
+from .export import KEYPOINTS2D_NPZ, POSES_CSV, PosesWriter, write_json
 from .fitting import (
     FitSettings,
     body_frames,
@@ -41,6 +41,7 @@ from .observation import (
     align_background,
     complete_background,
 )
+from .results import ResultFolder, closes_result_folders
 from .skeleton import Skeleton
 from .trackers import TrackerSettings, make_tracker, refine_initial_pose
 
@@ -232,22 +233,6 @@ def _progress(done: int, total: int, t0: float, final: bool = False) -> None:
     fps = done / el if el > 0 else 0.0
     end = "\n" if final else "\r"
     print(f"  frame {done}/{total}  {fps:5.1f} frames/s", end=end, file=sys.stderr, flush=True)
-
-
-#: files that other commands derive from a result folder's poses.csv (eval, report, export, --overlay)
-_DERIVED = ("metrics.json", "report.html", "clinical.json", "angles.csv", "markers.trc", "motion.bvh", "overlay.mp4")
-
-
-def _remove_stale_outputs(out: Path) -> None:
-    """Tracking again into a result folder: remove what described the earlier poses.csv (warned)."""
-    if not ((out / POSES_CSV).is_file() or (out / SUMMARY_JSON).is_file()):
-        return  # not a result folder: touch nothing
-    stale = [n for n in _DERIVED if (out / n).is_file()]
-    for n in stale:
-        (out / n).unlink()
-    if stale:
-        warnings.warn(f"{out}: removed {', '.join(stale)} of an earlier run (they described its poses.csv)",
-                      HumimWarning, stacklevel=3)
 
 
 #: The body is fitted on this many frames (:func:`humim.fitting.fit_body`), chosen among the first
@@ -569,6 +554,7 @@ def _hfov(camera: Camera) -> float:
     return float(np.degrees(2 * np.arctan(0.5 * camera.width / camera.K[0, 0])))
 
 
+@closes_result_folders  # the result folder opened below is settled and unlocked however track_clip ends
 def track_clip(
     clip: str | Path | Clip,
     out: str | Path,
@@ -606,6 +592,9 @@ def track_clip(
 
     Raises ClipError for bad input; a failure after the first frame still leaves poses.csv with
     the frames done and a summary.json with ``complete = false`` and the error, then re-raises.
+    ``out`` is written through :class:`humim.results.ResultFolder`: a second run into it is refused
+    (ResultBusy), and a result already in it stays until this run has finished (when this run stops
+    early, a complete earlier result stays and this run's frames go to ``<out>.incomplete``).
     """
     settings = settings if settings is not None else TrackerSettings()
     if max_frames is not None and (isinstance(max_frames, bool) or not isinstance(max_frames, int | np.integer)
@@ -613,19 +602,19 @@ def track_clip(
         raise InvalidParameter(f"max_frames must be a number of frames >= 1, got {max_frames!r}")
     c = clip if isinstance(clip, Clip) else load_clip(clip)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    _remove_stale_outputs(out)
     reader = c.frames()
     total = len(reader)
     if max_frames is not None:
         total = min(total, int(max_frames))
+    # locked; an earlier result stays until this one is done; its detections are reused (humim.results)
+    result = ResultFolder(out, frames_total=total, reuse=(KEYPOINTS2D_NPZ,))
     it = iter(reader)
     try:
         _, first = next(it)
     except StopIteration:
         raise ClipError(f"{c.video}: the video has no frames") from None
     params = observation_params if observation_params is not None else LikelihoodParams()
-    person = setup_person(c, first, params, detections=detections, out=out, root=root, body=body, height=height,
+    person = setup_person(c, first, params, detections=detections, out=result.path, root=root, body=body, height=height,
                           progress=progress, max_frames=max_frames)
     c = replace(c, camera=person.camera)  # placed, for a plain video
     skeleton, q0, evidence, targets = person.skeleton, person.q0, person.evidence, person.targets
@@ -637,7 +626,7 @@ def track_clip(
     late = sorted(t for t in keys if t >= len(reader))
     if late:
         raise InvalidParameter(f"keyframe {late[0]} is beyond the video's {len(reader)} frames ({c.video})")
-    _write_estimates(out, c, person)
+    _write_estimates(result.path, c, person)
 
     def frame_keypoints(t: int) -> FrameKeypoints | None:
         return targets[t] if t < len(targets) else None
@@ -677,8 +666,8 @@ def track_clip(
     refined_keys: list[int] = []
     done = 0
     error: str | None = None
-    writer = PosesWriter(out / POSES_CSV, skeleton.joint_names, kp_names)
-    ov = VideoWriter(out / "overlay.mp4", c.fps, (c.camera.width, c.camera.height)) if overlay else None
+    writer = PosesWriter(result.path / POSES_CSV, skeleton.joint_names, kp_names)
+    ov = VideoWriter(result.path / "overlay.mp4", c.fps, (c.camera.width, c.camera.height)) if overlay else None
     overlay_note = ("estimated, not given: " + "; ".join(e.split(" (")[0] for e in person.estimated)) \
         if person.estimated else ""
     live = None
@@ -754,5 +743,5 @@ def track_clip(
             detections=person.detection_note,
             estimated=person.estimated,
         )
-        write_json(out / SUMMARY_JSON, asdict(summary))
+        result.close(asdict(summary))
     return summary

@@ -12,6 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from helpers import finished
 from test_angles import yup_urdf
 
 from humim.camera import Camera
@@ -49,8 +50,8 @@ def result_and_clip(tmp_path_factory) -> tuple[Path, Path]:
     clip.mkdir()
     tr = flexion_exercise(sk)
     write_poses(res / "poses.csv", tr)
-    write_json(res / "summary.json", {"tracker": "end_effector", "fps_video": FPS,
-                                      "settings": {"particles": 25, "seed": 7}})
+    write_json(res / "summary.json", finished(len(tr), tracker="end_effector", fps_video=FPS,
+                                               settings={"particles": 25, "seed": 7}))
     make_clip(clip, len(tr))
     return res, clip
 
@@ -221,7 +222,7 @@ def test_report_for_a_skeleton_without_humims_names(tmp_path, capsys):
     res = tmp_path / "result"
     write_poses(res / "poses.csv", tr)
     clip = make_clip(tmp_path / "clip", len(tr), urdf=str(urdf), keypoints=kps)
-    write_json(res / "summary.json", {"fps_video": FPS, "clip": str(clip)})
+    write_json(res / "summary.json", finished(len(tr), fps_video=FPS, clip=str(clip)))
     assert main(["report", str(res)]) == 0
     err = capsys.readouterr().err
     assert "warning: clinical angles not computed: frame-based angles: SegmentMap.thorax: unknown frame " \
@@ -246,7 +247,7 @@ def test_summary_clip_resolved_or_said(tmp_path, monkeypatch, capsys):
     tr = flexion_exercise(sk, 2)
     res = tmp_path / "work" / "clip_r"
     write_poses(res / "poses.csv", tr)
-    write_json(res / "summary.json", {"fps_video": FPS, "clip": "clip"})
+    write_json(res / "summary.json", finished(len(tr), fps_video=FPS, clip="clip"))
     make_clip(tmp_path / "work" / "clip", len(tr), urdf=str(urdf))
     monkeypatch.chdir(tmp_path)
     an = analyze(res)
@@ -259,3 +260,42 @@ def test_summary_clip_resolved_or_said(tmp_path, monkeypatch, capsys):
     assert an.skeleton is None and "it was not found" in an.notes[0]
     assert main(["report", str(res), str(tmp_path / "work")]) == 1  # a given clip without scene.json
     assert "no scene.json" in capsys.readouterr().err
+
+
+def test_angles_are_missing_only_where_a_missing_value_counts():
+    """A dropped left elbow value blanks the left elbow flexion of that frame, not the right side's or
+    the shoulders' (which do not depend on it); every other value equals the clean track's angles."""
+    from humim.angles import compute_angles
+    from humim.report import track_angles
+
+    sk = Skeleton.default()
+    tr = flexion_exercise(sk, 1)
+    ref = compute_angles(tr, sk)
+    q = tr.q.copy()
+    q[10, sk.joint_index("left_elbow_flexion")] = np.nan
+    got = track_angles(PoseTrack(tr.joint_names, tr.keypoint_names, tr.frame, tr.time, q, tr.keypoints), sk)
+    blank = ~np.isfinite(got.values) & np.isfinite(ref.values)
+    assert sorted({got.names[j] for _, j in zip(*np.nonzero(blank), strict=True)}) == ["left_elbow_flexion"]
+    assert np.flatnonzero(blank.any(axis=1)).tolist() == [10]
+    np.testing.assert_allclose(got.values[~blank], ref.values[~blank], atol=1e-9, equal_nan=True)
+
+
+def test_the_tracked_body_is_the_results_skeleton(tmp_path):
+    """A run that fitted a body (body.json in the result) moved the keypoints off the bare URDF's: the
+    skeleton is rebuilt with it, so the limits, the frame-based angles and the BVH still apply."""
+    from humim.body import BodyShape, apply_body
+    from humim.report import resolve_skeleton
+
+    body = BodyShape(scale=1.12)
+    sk = apply_body(Skeleton.default(), body)
+    tr = flexion_exercise(sk, 1)
+    res = tmp_path / "r"
+    write_poses(res / "poses.csv", tr)
+    summary = finished(len(tr), fps_video=FPS, root={"mode": "fixed", "decided_by": "given"})
+    write_json(res / "summary.json", summary)
+    with pytest.warns(HumimWarning, match="not its skeleton"):
+        assert resolve_skeleton(tr, None, summary, res) is None  # the bare model: keypoints 12 % off
+    body.save(res / "body.json")
+    got = resolve_skeleton(tr, None, summary, res)
+    assert got is not None
+    np.testing.assert_allclose(got.keypoint_positions(tr.q[5]), tr.keypoints[5], atol=1e-9)

@@ -112,7 +112,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                        epilog="The files a clip is made of (scene.json, init.json, keypoints2d.npz, ...) and what "
                               "a result folder holds: docs/clip-format.md in the repository.")
     p.add_argument("clip", help="clip folder (docs/clip-format.md) or a video file (nothing else needed)")
-    p.add_argument("--out", required=True, help="result folder (poses.csv, summary.json, overlay.mp4)")
+    p.add_argument("--out", required=True,
+                   help="result folder (poses.csv, summary.json, overlay.mp4). A result already in it stays until this "
+                        "run has finished, then is replaced; if this run stops early, a complete earlier result "
+                        "stays and this run's frames go to OUT.incomplete. A second run into OUT while one runs "
+                        "is refused (docs/results.md)")
     p.add_argument("--camera", default=None, metavar="FILE[:NAME]",
                    help="for a plain video file: scene.json, or a calibration (OpenCV .yml/.xml, Pose2Sim/anipose "
                         ".toml, Qualisys .qca.txt; docs/calibration.md); :NAME picks one of several cameras "
