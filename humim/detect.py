@@ -56,20 +56,23 @@ COCO_NAMES: tuple[str, ...] = (
 )
 
 #: humim's keypoint names (skeleton.STANDARD_KEYPOINTS) -> the detector landmarks that stand for them:
-#: the mean of those present in a file (its confidence: the smallest of theirs). The same choices as the
-#: tracker's keypoint term (observation.keypoints.DETECTION_MAP): a hand is its index and pinky knuckles.
+#: the mean of those present (its confidence: the smallest of theirs). A model keypoint of these names is
+#: matched to them by the tracker's keypoint term (:mod:`humim.observation.keypoints`) and by the
+#: benchmarks. The head is the ears' midpoint (the head's centre, unlike the nose in front of it), a hand
+#: its index and pinky knuckles (the palm's far edge, where the models put the hand frame), the pelvis
+#: the hips' midpoint (used for a model without hip frames). ``neck`` has no landmark: the shoulders'
+#: midpoint lies a few cm below a model's neck frame.
 KEYPOINT_LANDMARKS: dict[str, tuple[str, ...]] = {
     "head": ("left_ear", "right_ear"),
-    "neck": ("left_shoulder", "right_shoulder"),
-    "left_shoulder": ("left_shoulder",),
-    "left_elbow": ("left_elbow",),
-    "left_wrist": ("left_wrist",),
-    "left_hand": ("left_index", "left_pinky"),
-    "right_shoulder": ("right_shoulder",),
-    "right_elbow": ("right_elbow",),
-    "right_wrist": ("right_wrist",),
-    "right_hand": ("right_index", "right_pinky"),
+    "left_shoulder": ("left_shoulder",), "right_shoulder": ("right_shoulder",),
+    "left_elbow": ("left_elbow",), "right_elbow": ("right_elbow",),
+    "left_wrist": ("left_wrist",), "right_wrist": ("right_wrist",),
+    "left_hand": ("left_index", "left_pinky"), "right_hand": ("right_index", "right_pinky"),
     "pelvis": ("left_hip", "right_hip"),
+    "left_hip": ("left_hip",), "right_hip": ("right_hip",),
+    "left_knee": ("left_knee",), "right_knee": ("right_knee",),
+    "left_ankle": ("left_ankle",), "right_ankle": ("right_ankle",),
+    "left_foot": ("left_foot_index",), "right_foot": ("right_foot_index",),
 }
 
 #: Arrays of a keypoints2d.npz kept per camera (``<array>`` for one camera, ``<array>_<camera>`` for several).

@@ -259,7 +259,14 @@ class TrackerSettings:
             0.2 gives 120 vs 123 mm and 6.9 vs 7.1 px (8 seeds; 0.5: 122 mm, 6.7 px on 4 seeds).
         keypoint_fraction: end-effector tracker: fraction of the particles whose end-effector jumps to the
             camera ray of its 2-D detection (when the frame has one; the colour blobs are used where it has
-            none; :meth:`EndEffectorTracker._keypoint_jumps`).
+            none; :meth:`EndEffectorTracker._keypoint_jumps`). None: ``detection_fraction`` when the scene
+            has no background image (:func:`humim.pipeline.track_clip` decides), else 0. Measured (two seeds
+            each, medians): on real footage without a background plate (pose2sim cam01, checked in cam02)
+            74 px with 0.3 against 97-109 px with 0; on a synthetic clip with its background.png and exact
+            2-D keypoints 99-103 mm against 68-72 mm (the jumps put hands on their rays at a depth the clean
+            silhouette would not have chosen). A hand that jumps so, with its elbow detected
+            too, goes onto both rays from the particle's own arm (the IK keeps its configuration), or with
+            probability ``keypoint_from_rest`` from the rest pose's arm.
         jump_from_rest: end-effector tracker: fraction of those hand jumps that re-lift the arm from
             the image instead of keeping the particle's depth and arm: the hand goes onto the blob's
             camera ray at whatever depth the IK reaches with that arm's joints started from, and
@@ -304,7 +311,8 @@ class TrackerSettings:
     layer_decay: float = 0.5
     depth_weight: float = 1.0
     detection_fraction: float = 0.3
-    keypoint_fraction: float = 0.3
+    keypoint_fraction: float | None = None
+    keypoint_from_rest: float = 0.5
     jump_from_rest: float = 0.5
     estimate: str = "mean"
     resampling: str = "systematic"
@@ -325,8 +333,10 @@ class TrackerSettings:
             raise InvalidParameter(f"layers must be an int >= 1, got {self.layers!r}")
         if not 0.0 <= self.detection_fraction <= 1.0:
             raise InvalidParameter(f"detection_fraction must be in [0, 1], got {self.detection_fraction!r}")
-        if not 0.0 <= self.keypoint_fraction <= 1.0:
-            raise InvalidParameter(f"keypoint_fraction must be in [0, 1], got {self.keypoint_fraction!r}")
+        if not 0.0 <= self.keypoint_from_rest <= 1.0:
+            raise InvalidParameter(f"keypoint_from_rest must be in [0, 1], got {self.keypoint_from_rest!r}")
+        if self.keypoint_fraction is not None and not 0.0 <= self.keypoint_fraction <= 1.0:
+            raise InvalidParameter(f"keypoint_fraction must be in [0, 1] or None, got {self.keypoint_fraction!r}")
         if not 0.0 <= self.jump_from_rest <= 1.0:
             raise InvalidParameter(f"jump_from_rest must be in [0, 1], got {self.jump_from_rest!r}")
         if not 0 < self.layer_decay <= 1:
@@ -580,18 +590,19 @@ class EndEffectorTracker(_Tracker):
         return (state.reshape(-1, 3) - self.camera.t) @ self.camera.R
 
     def _goals(self, state: np.ndarray, q_prev: np.ndarray, lift: dict[int, np.ndarray] | None = None,
-               elbows: dict[int, np.ndarray] | None = None) -> tuple[list, np.ndarray]:
+               elbows: dict[int, np.ndarray] | None = None, *, from_rest: bool = True) -> tuple[list, np.ndarray]:
         """IK goals of one particle: end-effectors to ``state`` (camera frame), posture toward ``q_prev``.
 
         ``lift`` (hand index -> world ray direction from the camera centre): those hands go onto
         their ray at whatever depth the IK reaches, their arm's joints starting from, and pulled
-        toward, the rest pose instead of ``q_prev`` (a re-lift of the arm from the image); ``elbows``
-        (hand index -> world ray direction): that arm's elbow goes onto its detected ray as well.
-        Returns the goals and the warm start (nq,) [rad].
+        toward, the rest pose instead of ``q_prev`` (a re-lift of the arm from the image; with
+        ``from_rest`` False the arm starts from, and is pulled toward, ``q_prev``: it keeps its own
+        configuration); ``elbows`` (hand index -> world ray direction): that arm's elbow goes onto its
+        detected ray as well. Returns the goals and the warm start (nq,) [rad].
         """
         targets = self._to_world(state)
         q_ref = q_prev
-        if lift:
+        if lift and from_rest:
             q_ref = q_prev.copy()
             for k in lift:
                 q_ref[self._arm_idx[k]] = self._rest[self._arm_idx[k]]
@@ -679,6 +690,7 @@ class EndEffectorTracker(_Tracker):
         jumps: dict[int, dict[int, np.ndarray]] = {}
         elbows: dict[int, dict[int, np.ndarray]] = {}
         proposal, detected = self._keypoint_jumps(rng, proposal, moved, jumps, elbows)
+        from_kp = set(jumps)  # particles that jumped to a detection (the blob jumps are added below)
         hands = [k for k in moved if k in self._hand_k and k not in detected] \
             if self._detect and self._prepared is not None else []
         if hands:
@@ -694,11 +706,17 @@ class EndEffectorTracker(_Tracker):
         f_rest = self.settings.jump_from_rest
         problems = []
         for i in range(N):
-            if i in jumps and f_rest > 0 and rng.random() < f_rest:
+            if i in from_kp and elbows.get(i):  # hand and elbow onto their detected rays, from the particle's arm
                 lift = {k: d for k, d in jumps[i].items() if k in self._arm_idx}
                 rays = {k: d for k, d in jumps[i].items() if k not in lift}
                 target = self._onto_rays(proposal[i], rays) if rays else proposal[i]
-                problems.append(self._goals(target, Qp[i], lift=lift, elbows=elbows.get(i)))
+                rest = self.settings.keypoint_from_rest > 0 and rng.random() < self.settings.keypoint_from_rest
+                problems.append(self._goals(target, Qp[i], lift=lift, elbows=elbows[i], from_rest=rest))
+            elif i in jumps and i not in from_kp and f_rest > 0 and rng.random() < f_rest:
+                lift = {k: d for k, d in jumps[i].items() if k in self._arm_idx}
+                rays = {k: d for k, d in jumps[i].items() if k not in lift}
+                target = self._onto_rays(proposal[i], rays) if rays else proposal[i]
+                problems.append(self._goals(target, Qp[i], lift=lift))
             else:
                 target = self._onto_rays(proposal[i], jumps[i]) if i in jumps else proposal[i]
                 problems.append(self._goals(target, Qp[i]))
@@ -741,7 +759,7 @@ class EndEffectorTracker(_Tracker):
         detection the likelihood's keypoint term is the better judge of a detector's few pixels of error).
         """
         det = getattr(self._prepared, "keypoints", None)
-        m = int(round(self.settings.keypoint_fraction * len(proposal)))
+        m = int(round((self.settings.keypoint_fraction or 0.0) * len(proposal)))
         if det is None or m <= 0 or not self._det_index:
             return proposal, set()
         cam = self.camera

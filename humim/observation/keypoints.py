@@ -43,34 +43,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..camera import Camera
+from ..detect import KEYPOINT_LANDMARKS
+from ..detect import mirror_name as _mirror
 from ..exceptions import InvalidParameter
 from ..skeleton import Skeleton
 
-#: Model keypoint name -> detector landmark names whose mean it is (BlazePose names; the COCO
-#: names nose, left_eye, left_ear, left_shoulder, left_elbow, left_wrist, left_hip, left_knee,
-#: left_ankle are a subset). A model keypoint is used when the skeleton reports it and every
-#: landmark is detected. ``pelvis`` <- the hips is used only when the skeleton has no hip frames.
-DETECTION_MAP: dict[str, tuple[str, ...]] = {
-    "head": ("left_ear", "right_ear"),
-    "left_shoulder": ("left_shoulder",), "right_shoulder": ("right_shoulder",),
-    "left_elbow": ("left_elbow",), "right_elbow": ("right_elbow",),
-    "left_wrist": ("left_wrist",), "right_wrist": ("right_wrist",),
-    "left_hand": ("left_index", "left_pinky"), "right_hand": ("right_index", "right_pinky"),
-    "pelvis": ("left_hip", "right_hip"),
-    "left_hip": ("left_hip",), "right_hip": ("right_hip",),
-    "left_knee": ("left_knee",), "right_knee": ("right_knee",),
-    "left_ankle": ("left_ankle",), "right_ankle": ("right_ankle",),
-    "left_foot": ("left_foot_index",), "right_foot": ("right_foot_index",),
-}
+#: Model keypoint name -> the detector landmarks whose mean it is (:data:`humim.detect.KEYPOINT_LANDMARKS`).
+#: A model keypoint is used when the skeleton reports it and every landmark is detected; ``pelvis`` (the
+#: hips' midpoint) only when the skeleton has no hip frames.
+DETECTION_MAP = KEYPOINT_LANDMARKS
 
 
 def mirror_name(name: str) -> str:
-    """``left_x`` <-> ``right_x`` (other names unchanged)."""
-    if name.startswith("left_"):
-        return "right_" + name[5:]
-    if name.startswith("right_"):
-        return "left_" + name[6:]
-    return name
+    """``left_x`` <-> ``right_x`` (a name with no side unchanged)."""
+    return _mirror(name) or name
 
 
 #: A person stands when the ankles are detected this many torso lengths or more below the hips and the
