@@ -22,8 +22,14 @@ where both views see it):
    projected into the OTHER view against the detector there [px], and against the triangulation [mm];
    first 20 vs last 20 frames beside.
 
+4. ``humim_<config>_<view>`` (``--track SEEDS``, default 2): humim itself, tracking each view alone as a
+   user would (``humim track <view>.mp4 --camera Calib.qca.txt:<view>``: its detector, root decision,
+   first pose, body fit; and again without detections), scored like the peer: in the OTHER view against
+   the detector there [px] and against the triangulation [mm], medians over seeds, first 20 vs last 20
+   frames, and frames/s.
+
 :func:`score_track` scores any 3-D keypoint track the same way; :func:`score_result` reads a humim result
-folder (poses.csv, world metres) tracked on one view: the rows humim's own tracker adds (``--result``).
+folder (poses.csv, world metres) tracked on one view (``--result``).
 """
 
 from __future__ import annotations
@@ -224,9 +230,56 @@ def load_cameras(path: Path, sizes: Mapping[str, tuple[int, int]]) -> dict[str, 
             for n, c in cams.items()}
 
 
+def track_views(data: Path, out: Path, views: tuple[str, str], seeds: int, particles: int,
+                configs: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, list[Path]]]:
+    """humim's own runs: each view tracked alone (``humim track <view>.mp4 --camera Calib.qca.txt:<view>``,
+    its detector and everything else as a user gets them), per configuration (name -> track_clip
+    options) and seed; returns config -> view -> result folders. The detections of a view's first run
+    are reused by its other runs (the same video)."""
+    from humim.pipeline import track_clip
+    from humim.trackers import TrackerSettings
+
+    done: dict[str, dict[str, list[Path]]] = {}
+    for name, options in configs.items():
+        for v in views:
+            for seed in range(seeds):
+                res = out / f"humim_{name}_{v}_seed{seed}"
+                cached = out / f"humim_{v}_keypoints2d.npz"
+                opts = dict(options)
+                if cached.is_file() and "detections" not in opts:
+                    opts["detections"] = cached
+                t0 = time.perf_counter()
+                from humim.io import load_clip
+
+                clip = load_clip(data / f"{v}.mp4", scene=f"{data / 'Calib.qca.txt'}:{v}")
+                track_clip(clip, res, settings=TrackerSettings(n_particles=particles, seed=seed), progress=False,
+                           **opts)
+                if not cached.is_file() and (res / "keypoints2d.npz").is_file():
+                    cached.write_bytes((res / "keypoints2d.npz").read_bytes())
+                print(f"  humim {name} {v} seed {seed}: {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+                done.setdefault(name, {}).setdefault(v, []).append(res)
+    return done
+
+
+def _median_rows(rows: list[dict[str, dict[str, Any]]]) -> dict[str, dict[str, Any]]:
+    """Per keypoint, the median over runs of each statistic of :func:`score_track`'s rows."""
+    out: dict[str, dict[str, Any]] = {}
+    for kp in rows[0]:
+        out[kp] = {}
+        for what in rows[0][kp]:
+            out[kp][what] = {stat: (round(float(np.median([r[kp][what][stat] for r in rows
+                                                            if r[kp][what][stat] is not None])), 1)
+                                    if any(r[kp][what][stat] is not None for r in rows) else None)
+                             for stat in rows[0][kp][what]}
+    return out
+
+
 def run(data: Path, out: Path, views: tuple[str, str], *, cameras: Mapping[str, Any] | None = None,
-        redetect: bool = False, result: Path | None = None, result_view: str | None = None) -> dict[str, Any]:
-    """The whole comparison; ``cameras`` (name -> Camera) defaults to :func:`load_cameras` of Calib.qca.txt."""
+        redetect: bool = False, result: Path | None = None, result_view: str | None = None,
+        track: int = 0, particles: int = 25) -> dict[str, Any]:
+    """The whole comparison; ``cameras`` (name -> Camera) defaults to :func:`load_cameras` of Calib.qca.txt.
+    ``track``: seeds of humim's own runs on each view (0: none), scored in the other view; medians over
+    seeds beside each seed's overall numbers."""
     from humim.detect import repair_swaps
     from humim.exceptions import ClipError
     from humim.io import open_video
@@ -302,7 +355,25 @@ def run(data: Path, out: Path, views: tuple[str, str], *, cameras: Mapping[str, 
         if result_view not in cams:
             raise ClipError(f"--result-view must be one of {list(views)}, got {result_view!r}")
         res[f"humim_{result_view}"] = score_result(result, result_view, cams, rep, tri)
+    if track:
+        runs = track_views(data, out, views, track, particles, TRACK_CONFIGS)
+        for name, per_view in runs.items():
+            for v, folders in per_view.items():
+                rows = [score_result(f, v, cams, rep, tri) for f in folders]
+                med = _median_rows(rows)
+                med["overall"]["seeds"] = [{k: r["overall"][k]["median"] for k in ("px_other_view", "mm_3d")}
+                                           for r in rows]
+                med["overall"]["frames_per_second"] = [
+                    round(json.loads((f / "summary.json").read_text())["frames_per_second"], 1) for f in folders]
+                res[f"humim_{name}_{v}"] = med
     return res
+
+
+#: humim's own configurations tracked by ``--track``: name -> track_clip options.
+TRACK_CONFIGS: dict[str, dict[str, Any]] = {
+    "default": {},  # what `humim track <view>.mp4 --camera Calib.qca.txt:<view>` does
+    "no_detections": {"detections": False},
+}
 
 
 def _print(res: dict[str, Any]) -> None:
@@ -332,8 +403,14 @@ def _print(res: dict[str, Any]) -> None:
         print(f"{kp:15s} | {cells[0]:30s} | " + " | ".join(cells[1:]))
     for key in res:
         if key.startswith("humim_"):
-            print(f"\n{key}: " + ", ".join(f"{kp} {m['px_other_view']['median']} px / {m['mm_3d']['median']} mm"
-                                           for kp, m in res[key].items()))
+            rows = res[key]
+            o = rows["overall"]
+            print(f"\n{key}: overall {o['px_other_view']['median']} px in the other view "
+                  f"(first20 {o['px_other_view']['first20']} -> last20 {o['px_other_view']['last20']}), "
+                  f"{o['mm_3d']['median']} mm 3-D (first20 {o['mm_3d']['first20']} -> last20 {o['mm_3d']['last20']})"
+                  + (f"; per seed {o['seeds']}, {o.get('frames_per_second')} frames/s" if "seeds" in o else ""))
+            print("  " + ", ".join(f"{kp} {m['px_other_view']['median']} px / {m['mm_3d']['median']} mm"
+                                   for kp, m in rows.items() if kp != "overall"))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -348,6 +425,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--result", type=Path, default=None, help="a humim result folder tracked on one view")
     p.add_argument("--result-view", default=None, help="the view --result was tracked on")
     p.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "real.json")
+    p.add_argument("--track", type=int, default=2, metavar="SEEDS",
+                   help="track each view with humim (its default set-up and without detections), this many seeds "
+                        "(0: only the detector's rows; default 2)")
+    p.add_argument("--particles", type=int, default=25, help="particles of humim's runs (default 25)")
     args = p.parse_args(argv)
     from humim.exceptions import HumimError
 
@@ -366,7 +447,8 @@ def main(argv: list[str] | None = None) -> int:
         if not f.is_file():
             raise HumimError(f"humim bench real: {f} not found (--data must hold Calib.qca.txt and "
                              f"{', '.join(v + '.mp4' for v in views)})")
-    res = run(data, args.out, views, redetect=args.redetect, result=args.result, result_view=args.result_view)
+    res = run(data, args.out, views, redetect=args.redetect, result=args.result, result_view=args.result_view,
+              track=args.track, particles=args.particles)
     _print(res)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
