@@ -75,6 +75,8 @@ class TrackSummary:
     body: dict[str, Any] = field(default_factory=dict)
     detections: dict[str, Any] = field(default_factory=dict)
     estimated: list[str] = field(default_factory=list)
+    video: str = ""
+    urdf: str = ""
 
 
 #: an init.json end-effector this far from where the IK could put it is reported [m]
@@ -744,6 +746,8 @@ def track_clip(
             body=person.body,
             detections=person.detection_note,
             estimated=person.estimated,
+            video=str(Path(c.video).resolve()),
+            urdf=str(Path(c.urdf).resolve()),
         )
         result.close(asdict(summary))
     return summary

@@ -203,7 +203,8 @@ def resolve_skeleton(track: PoseTrack, clip: str | Path | None = None, summary: 
         problem = why
         break
     else:
-        if named is not None:
+        plain = bool(summary) and str(summary.get("urdf", "")) == str(DEFAULT_URDF.resolve())
+        if named is not None and not plain:  # a plain video's folder has no scene.json: the default model
             tried = list(dict.fromkeys(str(c.absolute()) for c in candidates))
             problem = f"it was not found (tried {', '.join(tried)})"
     sk = _tracked(lambda root: Skeleton.from_urdf(DEFAULT_URDF, end_effectors=DEFAULT_END_EFFECTORS,

@@ -181,3 +181,32 @@ def test_keypoint_evidence_floor_point_and_directions(clip: Path) -> None:
     flipped[sk.joint_index("left_elbow_flexion")] += 1.0
     costs = ev.cost(t, np.stack([pts[0], sk.frame_positions(flipped, ev.frame_ids)]))
     assert costs[1] > costs[0] + 1.0
+
+
+@pytest.mark.skipif(not __import__("humim.detect", fromlist=["x"]).detector_available(),
+                    reason="MediaPipe is not installed (optional extra: pip install 'humim[detect]')")
+def test_a_plain_video_alone_gives_joint_angles(tmp_path: Path) -> None:
+    """`humim track VIDEO --out DIR` with nothing but the video of a person raising both arms forward and up
+    to 150 deg: the camera is placed, the first pose and the body found, and angles.csv reaches a
+    shoulder elevation of at least 140 deg on both sides (the issue's target for a real video of arms
+    raised overhead); summary.json lists what was estimated."""
+    from humim.cli import main
+
+    clip = make_clip(tmp_path / "flex", SynthSettings(seconds=4.0, fps=15, width=480, height=360,
+                                                      motion="shoulder_flexion", seed=31), progress=False)
+    video = tmp_path / "alone" / "patient.mp4"
+    video.parent.mkdir()
+    video.write_bytes((clip / "video.mp4").read_bytes())
+    out = tmp_path / "res"
+    assert main(["track", str(video), "--out", str(out)]) == 0
+    assert main(["export", str(out), "--format", "angles"]) == 0
+    import csv
+
+    rows = list(csv.DictReader((out / "angles.csv").open()))
+    for side in ("left", "right"):
+        values = [float(r[f"{side}_shoulder_elevation"]) for r in rows if r[f"{side}_shoulder_elevation"]]
+        assert max(values) >= 140.0, (side, max(values))
+    s = json.loads((out / "summary.json").read_text())
+    assert {"first pose", "body (segment lengths)"} <= set(s["estimated"])
+    assert any(e.startswith("camera placement") for e in s["estimated"])
+    assert (out / "scene_estimated.json").is_file() and (out / "init_estimated.json").is_file()
