@@ -5,6 +5,10 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 PIP := $(PY) -m pip
+# editable installs in "compat" mode put the source folder on sys.path (a .pth file), so that a folder
+# named humim in the working directory (the checkout itself, seen from its parent) is never imported
+# in its place as an empty namespace package
+EDITABLE := --config-settings editable_mode=compat
 
 .PHONY: demo test lint bench clean
 
@@ -13,11 +17,11 @@ $(VENV)/bin/python:
 	$(PIP) install -q --upgrade pip
 
 $(VENV)/.installed: pyproject.toml | $(VENV)/bin/python
-	$(PIP) install -q -e ".[report]"
+	$(PIP) install -q -e ".[report]" $(EDITABLE)
 	touch $@
 
 $(VENV)/.installed-test: pyproject.toml | $(VENV)/bin/python
-	$(PIP) install -q -e ".[test,detect]"
+	$(PIP) install -q -e ".[test,detect]" $(EDITABLE)
 	touch $@ $(VENV)/.installed
 
 demo: $(VENV)/.installed

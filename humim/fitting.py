@@ -24,7 +24,6 @@ priors: joints around a start pose, body factors (log) around 1.
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -34,7 +33,7 @@ from scipy.optimize import least_squares
 
 from .body import FACTOR_RANGE, BodyScaler, BodyShape, segment_lengths
 from .camera import Camera
-from .exceptions import HumimWarning, InvalidParameter
+from .exceptions import InvalidParameter
 from .observation.keypoints import FrameKeypoints, KeypointEvidence, landmark_mid, standing
 from .skeleton import Skeleton
 
@@ -494,9 +493,6 @@ def fit_body(skeleton: Skeleton, camera: Camera, evidence: KeypointEvidence, fra
     b, Q = res.x[:nb], res.x[nb:].reshape(K, nq)
     after = np.linalg.norm(project_all(b, Q)[0] - U, axis=-1)[used]
     body = body_of(b)
-    if not res.success and res.status == 0:
-        warnings.warn(f"body fit stopped after {res.nfev} evaluations (median error {np.median(after):.1f} px)",
-                      HumimWarning, stacklevel=2)
     fitted = scaler.skeleton(body)
     return BodyFit(body, list(frames), np.array([base.clamp(x) for x in Q]),
                    float(np.median(before)) if before.size else float("nan"),

@@ -976,8 +976,13 @@ class Skeleton:
 
     @property
     def up(self) -> np.ndarray:
-        """World 'up' of this skeleton: the axis nearest to root -> head (or neck) at rest; +z by default."""
-        top = next((self.keypoints[k] for k in ("head", "neck") if k in self.keypoints), None)
+        """World 'up' of this skeleton: the axis nearest to root -> head at rest; the head is the ``head``
+        end-effector or keypoint, else the ``neck`` keypoint, else a frame named like a head or neck
+        (:func:`body_part`); +z when there is none."""
+        top = self.end_effectors.get("head") or next((self.keypoints[k] for k in ("head", "neck")
+                                                      if k in self.keypoints), None)
+        if top is None:
+            top = next((n for n in self.frame_names if body_part(n) in ("head", "neck")), None)
         if top is None:
             return np.array([0.0, 0.0, 1.0])
         self.forward(self._rest)

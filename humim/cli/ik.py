@@ -45,6 +45,16 @@ def _run(args: argparse.Namespace) -> int:
         sk = Skeleton.from_urdf(args.urdf, end_effectors=ee, locked_joints=locked)
     else:
         sk = Skeleton.default()
+    if args.show:
+        given = {k: float(v) for k, v in _parse_pairs(args.q0, "--q0").items()}
+        q = sk.q_from_dict(given) if given else sk.rest()
+        names = list(dict.fromkeys([*sk.end_effector_frames(), *sk.keypoints.values()]))
+        print(f"frames at the {'given' if args.q0 else 'rest'} pose (world metres; up = {sk.up.tolist()}):")
+        for name, p in zip(names, sk.frame_positions(q, names), strict=True):
+            roles = [r for r, f in sk.end_effectors.items() if f == name]
+            print(f"  {name:<28} {p[0]:+.4f} {p[1]:+.4f} {p[2]:+.4f}" + (f"   ({', '.join(roles)})" if roles else ""))
+        if not args.goal:
+            return 0
     if not args.goal:
         raise InvalidParameter(
             "give at least one --goal FRAME=X,Y,Z (frames: "
@@ -116,4 +126,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--restarts", type=int, default=8)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--show", action="store_true",
+                   help="print where the end-effector and keypoint frames are (rest pose, or --q0) before solving: "
+                        "goals are world positions near them")
     p.set_defaults(func=_run)
