@@ -118,8 +118,8 @@ def load_setup(
     frame: int = 0,
 ) -> InitSetup:
     """Read the video (or clip folder), its camera (``camera`` scene.json, the folder's, else the default) and init."""
+    from ..initpose import initial_pose
     from ..io import VIDEO_NAMES, find_video, load_clip, read_json
-    from ..pipeline import initial_pose
 
     video = Path(video)
     folder_scene = video.is_dir() and (video / "scene.json").is_file()

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
-from ..pipeline import read_keyframes, track_clip
+from ..initpose import read_keyframes
+from ..pipeline import track_clip
 from ..trackers import TRACKERS, InitRefinement, TrackerSettings
 
 

@@ -346,7 +346,7 @@ class ObservationModel:
 
         clip = load_clip(clip_dir)
         skeleton = clip.skeleton()
-        from ..pipeline import initial_pose  # lazy: pipeline imports this module
+        from ..initpose import initial_pose
 
         q0 = initial_pose(skeleton, clip.require_init(), str(clip.init_path or Path(clip.folder) / "init.json"))
         with clip.frames() as reader:
