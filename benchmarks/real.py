@@ -24,7 +24,8 @@ where both views see it):
 
 4. ``humim_<config>_<view>`` (``--track SEEDS``, default 2): humim itself, tracking each view alone as a
    user would (``humim track <view>.mp4 --camera Calib.qca.txt:<view>``: its detector, root decision,
-   first pose, body fit; and again without detections), scored like the peer: in the OTHER view against
+   first pose, body fit; and with one use of the detections turned off at a time, :data:`TRACK_CONFIGS`),
+   scored like the peer: in the OTHER view against
    the detector there [px] and against the triangulation [mm], medians over seeds, first 20 vs last 20
    frames, and frames/s.
 
@@ -236,6 +237,10 @@ def track_views(data: Path, out: Path, views: tuple[str, str], seeds: int, parti
     its detector and everything else as a user gets them), per configuration (name -> track_clip
     options) and seed; returns config -> view -> result folders. The detections of a view's first run
     are reused by its other runs (the same video)."""
+    from dataclasses import replace
+
+    from humim.io import load_clip
+    from humim.observation import KeypointParams, LikelihoodParams
     from humim.pipeline import track_clip
     from humim.trackers import TrackerSettings
 
@@ -245,15 +250,14 @@ def track_views(data: Path, out: Path, views: tuple[str, str], seeds: int, parti
             for seed in range(seeds):
                 res = out / f"humim_{name}_{v}_seed{seed}"
                 cached = out / f"humim_{v}_keypoints2d.npz"
-                opts = dict(options)
+                opts = {k: o for k, o in options.items() if k not in ("settings", "keypoints")}
                 if cached.is_file() and "detections" not in opts:
                     opts["detections"] = cached
+                settings = TrackerSettings(n_particles=particles, seed=seed, **options.get("settings", {}))
+                params = replace(LikelihoodParams(), keypoints=KeypointParams(**options.get("keypoints", {})))
                 t0 = time.perf_counter()
-                from humim.io import load_clip
-
                 clip = load_clip(data / f"{v}.mp4", scene=f"{data / 'Calib.qca.txt'}:{v}")
-                track_clip(clip, res, settings=TrackerSettings(n_particles=particles, seed=seed), progress=False,
-                           **opts)
+                track_clip(clip, res, settings=settings, observation_params=params, progress=False, **opts)
                 if not cached.is_file() and (res / "keypoints2d.npz").is_file():
                     cached.write_bytes((res / "keypoints2d.npz").read_bytes())
                 print(f"  humim {name} {v} seed {seed}: {time.perf_counter() - t0:.0f} s", file=sys.stderr)
@@ -276,7 +280,7 @@ def _median_rows(rows: list[dict[str, dict[str, Any]]]) -> dict[str, dict[str, A
 
 def run(data: Path, out: Path, views: tuple[str, str], *, cameras: Mapping[str, Any] | None = None,
         redetect: bool = False, result: Path | None = None, result_view: str | None = None,
-        track: int = 0, particles: int = 25) -> dict[str, Any]:
+        track: int = 0, particles: int = 25, configs: tuple[str, ...] = ("default",)) -> dict[str, Any]:
     """The whole comparison; ``cameras`` (name -> Camera) defaults to :func:`load_cameras` of Calib.qca.txt.
     ``track``: seeds of humim's own runs on each view (0: none), scored in the other view; medians over
     seeds beside each seed's overall numbers."""
@@ -356,7 +360,7 @@ def run(data: Path, out: Path, views: tuple[str, str], *, cameras: Mapping[str, 
             raise ClipError(f"--result-view must be one of {list(views)}, got {result_view!r}")
         res[f"humim_{result_view}"] = score_result(result, result_view, cams, rep, tri)
     if track:
-        runs = track_views(data, out, views, track, particles, TRACK_CONFIGS)
+        runs = track_views(data, out, views, track, particles, {c: TRACK_CONFIGS[c] for c in configs})
         for name, per_view in runs.items():
             for v, folders in per_view.items():
                 rows = [score_result(f, v, cams, rep, tri) for f in folders]
@@ -369,10 +373,16 @@ def run(data: Path, out: Path, views: tuple[str, str], *, cameras: Mapping[str, 
     return res
 
 
-#: humim's own configurations tracked by ``--track``: name -> track_clip options.
+#: humim's own configurations tracked by ``--track``: name -> track_clip options, ``settings``
+#: (TrackerSettings fields) and ``keypoints`` (KeypointParams fields). Each but the first turns one use of
+#: the detections off, to measure its effect (the detections themselves are needed: without init.json
+#: the first pose is found from them).
 TRACK_CONFIGS: dict[str, dict[str, Any]] = {
     "default": {},  # what `humim track <view>.mp4 --camera Calib.qca.txt:<view>` does
-    "no_detections": {"detections": False},
+    "model_body": {"body": "model"},  # the URDF's own body, not fitted
+    "no_keypoint_term": {"keypoints": {"alpha": 0.0}},  # the 2-D keypoints out of the likelihood
+    "no_directions": {"keypoints": {"alpha_direction": 0.0}},  # the detector's 3-D arm directions out
+    "no_keypoint_jumps": {"settings": {"keypoint_fraction": 0.0}},  # no proposals on the detected rays
 }
 
 
@@ -413,6 +423,16 @@ def _print(res: dict[str, Any]) -> None:
                                    for kp, m in rows.items() if kp != "overall"))
 
 
+def _configs(text: str) -> tuple[str, ...]:
+    from humim.exceptions import HumimError
+
+    names = tuple(c.strip() for c in text.split(",") if c.strip())
+    bad = [c for c in names if c not in TRACK_CONFIGS]
+    if bad:
+        raise HumimError(f"--configs: unknown {bad}; known: {', '.join(TRACK_CONFIGS)}")
+    return names
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point (``humim bench real``)."""
     p = argparse.ArgumentParser(prog="humim bench real", description=__doc__.splitlines()[0])
@@ -429,6 +449,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="track each view with humim (its default set-up and without detections), this many seeds "
                         "(0: only the detector's rows; default 2)")
     p.add_argument("--particles", type=int, default=25, help="particles of humim's runs (default 25)")
+    p.add_argument("--configs", default=",".join(TRACK_CONFIGS),
+                   help=f"humim's configurations to track (default all: {', '.join(TRACK_CONFIGS)})")
     args = p.parse_args(argv)
     from humim.exceptions import HumimError
 
@@ -448,7 +470,7 @@ def main(argv: list[str] | None = None) -> int:
             raise HumimError(f"humim bench real: {f} not found (--data must hold Calib.qca.txt and "
                              f"{', '.join(v + '.mp4' for v in views)})")
     res = run(data, args.out, views, redetect=args.redetect, result=args.result, result_view=args.result_view,
-              track=args.track, particles=args.particles)
+              track=args.track, particles=args.particles, configs=_configs(args.configs))
     _print(res)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
