@@ -136,14 +136,10 @@ class BodyShape:
     @classmethod
     def load(cls, path: str | Path) -> BodyShape:
         """Read body.json; ClipError naming the file."""
+        from .io import read_json
+
         path = Path(path)
-        try:
-            data = json.loads(path.read_text())
-        except OSError as e:
-            raise ClipError(f"{path}: cannot read ({e})") from None
-        except json.JSONDecodeError as e:
-            raise ClipError(f"{path}: invalid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
-        return cls.from_json(data, str(path))
+        return cls.from_json(read_json(path), str(path))
 
 
 def _snap(u: np.ndarray) -> np.ndarray:

@@ -72,7 +72,8 @@ class FitSettings:
     max_nfev: int = 60
 
     def __post_init__(self) -> None:
-        for name in ("pose_sigma", "root_sigma", "torso_sigma", "length_sigma", "scale_sigma"):
+        for name in ("pose_sigma", "root_sigma", "torso_sigma", "flat_sigma", "posture_sigma", "fit_sigma_px",
+                     "length_sigma", "scale_sigma"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise InvalidParameter(f"FitSettings.{name} must be finite and > 0, got {v!r}")

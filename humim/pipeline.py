@@ -160,9 +160,8 @@ def _progress(done: int, total: int, t0: float, final: bool = False) -> None:
     print(f"  frame {done}/{total}  {fps:5.1f} frames/s", end=end, file=sys.stderr, flush=True)
 
 
-#: The body is fitted on this many frames (:func:`humim.fitting.fit_body`), chosen among the first
-#: :data:`_BODY_SECONDS` seconds.
-_BODY_FRAMES = 8
+#: The body is fitted on ``FitSettings.frames`` frames (:func:`humim.fitting.fit_body`), chosen among the
+#: first :data:`_BODY_SECONDS` seconds.
 _BODY_SECONDS = 10.0
 #: The default model's height [m] (``scripts/make_upper_body_urdf.py``): a plain video's scale prior.
 MODEL_HEIGHT = 1.75
@@ -367,7 +366,7 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
         limit = min(len(targets), int(_BODY_SECONDS * c.fps) if c.fps else len(targets))
         if max_frames is not None:
             limit = min(limit, max_frames)
-        frames = body_frames(evidence, targets[:limit], _BODY_FRAMES)
+        frames = body_frames(evidence, targets[:limit], fit.frames)
         if 0 not in frames or len(frames) < 2:
             body_note = {"fitted": False, "source": "the model's own (URDF): too few frames with detections"}
         else:

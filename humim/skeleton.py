@@ -353,7 +353,11 @@ def _model_up(model: pin.Model, top_frames: Sequence[str]) -> np.ndarray:
         return np.array([0.0, 0.0, 1.0])
     data = model.createData()
     pin.framesForwardKinematics(model, data, pin.neutral(model))
-    v = data.oMf[model.getFrameId(top)].translation - data.oMi[min(1, model.njoints - 1)].translation
+    return _nearest_axis(data.oMf[model.getFrameId(top)].translation - data.oMi[min(1, model.njoints - 1)].translation)
+
+
+def _nearest_axis(v: np.ndarray) -> np.ndarray:
+    """The signed world axis nearest to ``v`` (+z for a zero vector)."""
     if np.linalg.norm(v) < 1e-6:
         return np.array([0.0, 0.0, 1.0])
     k = int(np.argmax(np.abs(v)))
@@ -986,13 +990,7 @@ class Skeleton:
         if top is None:
             return np.array([0.0, 0.0, 1.0])
         self.forward(self._rest)
-        v = self.data.oMf[self.frame_id(top)].translation - self.data.oMi[0].translation
-        if np.linalg.norm(v) < 1e-6:
-            return np.array([0.0, 0.0, 1.0])
-        k = int(np.argmax(np.abs(v)))
-        e = np.zeros(3)
-        e[k] = math.copysign(1.0, v[k])
-        return e
+        return _nearest_axis(self.data.oMf[self.frame_id(top)].translation - self.data.oMi[0].translation)
 
     def __repr__(self) -> str:
         return (f"Skeleton({self.urdf_path.name if self.urdf_path else 'model'}, nq={self.nq}, "
