@@ -29,7 +29,7 @@ import numpy as np
 from .calib import calibration_scene, is_calibration, select_camera, split_camera_arg
 from .camera import CAMERA_FIELDS, Camera
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidFrame, InvalidParameter
-from .skeleton import DEFAULT_END_EFFECTORS, DEFAULT_REST, DEFAULT_URDF, ROOT_JOINTS, Skeleton
+from .skeleton import DEFAULT_END_EFFECTORS, DEFAULT_REST, DEFAULT_URDF, FULL_BODY_URDF, ROOT_JOINTS, Skeleton
 
 #: File suffixes read from a folder of frames.
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
@@ -580,7 +580,7 @@ def _build_skeleton(clip: Clip, root: str = "fixed") -> Skeleton:
     init_path = clip.init_path or clip.folder / "init.json"
     joints = clip.init.get("joints", {})
     locked = {n: (float(joints[n]) if n in joints else None) for n in clip.locked_joints}
-    default = clip.urdf.resolve() == DEFAULT_URDF.resolve()
+    default = clip.urdf.resolve() in (DEFAULT_URDF.resolve(), FULL_BODY_URDF.resolve())  # the bundled bodies
     try:
         sk = Skeleton.from_urdf(
             clip.urdf,

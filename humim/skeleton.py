@@ -29,6 +29,8 @@ import pinocchio as pin
 from .exceptions import HumimWarning, InvalidFrame, InvalidJoint, InvalidParameter, ShapeError, URDFError
 
 DEFAULT_URDF = Path(__file__).resolve().parent / "models" / "upper_body.urdf"
+#: The bundled standing full body: the default upper body on legs (``scripts/make_upper_body_urdf.py``).
+FULL_BODY_URDF = Path(__file__).resolve().parent / "models" / "full_body.urdf"
 
 #: End-effector roles of the default model -> frame names.
 DEFAULT_END_EFFECTORS: dict[str, str] = {"head": "head", "left_hand": "left_hand", "right_hand": "right_hand"}
