@@ -29,6 +29,7 @@ from .fitting import (
     detector_body_prior,
     first_pose,
     fit_body,
+    fit_pose,
     place_camera,
 )
 from .initpose import initial_pose as initial_pose  # humim.pipeline.initial_pose, as before
@@ -316,9 +317,12 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
         q0 = initial_pose(skeleton, c.init, str(init_path))
         init_source = str(init_path)
         if c.camera_estimated:
-            raise ClipError(f"{init_path}: an init.json needs the camera it was made for: pass it with --camera "
-                            "(a scene.json or calibration), or leave init.json out to have the first pose found")
-        if evidence is not None and targets[0] is not None and targets[0].n_detected:
+            camera, q0 = _place_at_given_pose(c, det, targets, q0, params, fit, str(init_path))
+            estimated += ["camera placement (the world at the pelvis at frame 0, for init.json's pose)",
+                          f"camera intrinsics (horizontal field of view {_hfov(camera):.0f} deg)"]
+            evidence = KeypointEvidence(skeleton, camera, det.names, params.keypoints, up=skeleton.up)
+            targets = [_targets(evidence, det, t) if t < n else None for t in range(max(n, 1))]
+        elif evidence is not None and targets[0] is not None and targets[0].n_detected:
             # init.json's pose is known: how far the detector is off on this video is measured there
             bias = evidence.calibrate(targets[0], skeleton.frame_positions(q0, evidence.frame_ids))
             targets = [_targets(evidence, det, t) if t < n else None for t in range(max(n, 1))]
@@ -480,6 +484,28 @@ def _write_estimates(out: Path, c: Clip, person: Person) -> None:
         q = person.q0
         joints = {n: float(v) for n, v in zip(sk.joint_names, q, strict=True)}
         write_json(out / "init_estimated.json", {"joints": joints})
+
+
+def _place_at_given_pose(c: Clip, det: Any, targets: list[FrameKeypoints | None], q0: np.ndarray,
+                         params: LikelihoodParams, fit: FitSettings, source: str) -> tuple[Camera, np.ndarray]:
+    """A plain video with an init.json (joints, e.g. from ``humim init``): the person placed in front of
+    the uncalibrated camera where frame 0's detections say, in init.json's pose (the free root alone
+    fitted, the joints held), then the world put at their pelvis (:func:`humim.fitting.place_camera`).
+    Returns the camera and the pose (nq,) of the clip's skeleton."""
+    if det is None or targets[0] is None or targets[0].n_detected < 4:
+        raise ClipError(f"{source}: a plain video's camera is placed from frame 0's 2-D detections, and there are "
+                        "none: pass the camera with --camera (a scene.json or calibration), or install the detector "
+                        "(pip install 'humim[detect]')")
+    free = c.skeleton("free")
+    joints = np.setdiff1d(np.arange(free.nq), free.root_joints)
+    q = np.zeros(free.nq)
+    q[joints] = q0[:len(joints)] if len(q0) == len(joints) else np.delete(q0, free.root_joints)
+    sigma = np.full(free.nq, 1e-3)  # the joints as init.json gives them
+    sigma[free.root_joints] = fit.root_sigma
+    ev = KeypointEvidence(free, c.camera, det.names, params.keypoints, up=free.up)
+    placed = fit_pose(free, c.camera, ev, _targets(ev, det, 0), q, fit, sigma=sigma)
+    camera, q_world = place_camera(free, c.camera, placed.q)
+    return camera, (q_world if q0.shape == (free.nq,) else np.delete(q_world, free.root_joints))
 
 
 def _targets(evidence: KeypointEvidence, det: Any, t: int) -> FrameKeypoints:
