@@ -42,8 +42,9 @@ ROOT_ROLE = "pelvis"
 _JUMP_GATE = 3.0
 
 
-class Observation(Protocol):
-    """What a tracker needs of an observation model.
+class ImageObservation(Protocol):
+    """What a tracker needs of an observation model (an image likelihood over joint vectors; not the
+    filter's generic :class:`humim.filter.Observation`).
 
     The end-effector tracker also uses ``colour_blobs(prepared, limbs, max_blobs=...)`` (see
     :meth:`humim.observation.ObservationModel.colour_blobs`) when the model has it.
@@ -158,7 +159,7 @@ def body_chains(skeleton: Skeleton, head_frame: int, hand_frames: Sequence[int])
     return idx(head_support), arms
 
 
-def refine_initial_pose(skeleton: Skeleton, silhouette: Observation, image: object, q_init: np.ndarray,
+def refine_initial_pose(skeleton: Skeleton, silhouette: ImageObservation, image: object, q_init: np.ndarray,
                         settings: InitRefinement, rng: np.random.Generator) -> InitRefinementResult:
     """Search the pose near ``q_init`` (nq,) [rad] that best explains ``image``'s silhouette (a frame, or
     one the observation prepared, e.g. with its 2-D detections and masks).
@@ -362,10 +363,14 @@ class TrackStep:
     keypoints_detected: int = 0
 
 
-class _Tracker:
+class Tracker:
+    """A particle-filter tracker: :meth:`step` one frame at a time (prepared by its observation model),
+    :meth:`reset` at a known pose. :class:`FullPoseTracker` and :class:`EndEffectorTracker` are the two
+    kinds; :func:`make_tracker` builds one by name."""
+
     kind = "base"
 
-    def __init__(self, skeleton: Skeleton, camera: Camera, observation: Observation,
+    def __init__(self, skeleton: Skeleton, camera: Camera, observation: ImageObservation,
                  q0: np.ndarray, settings: TrackerSettings) -> None:
         self.skeleton = skeleton
         self.camera = camera
@@ -474,13 +479,13 @@ class _Tracker:
         raise NotImplementedError
 
 
-class FullPoseTracker(_Tracker):
+class FullPoseTracker(Tracker):
     """Particle filter over all joint angles (the paper's baseline)."""
 
     kind = "full-pose"
 
-    def __init__(self, skeleton: Skeleton, camera: Camera, observation: Observation, q0: np.ndarray,
-                 settings: TrackerSettings = TrackerSettings(n_particles=1000)) -> None:
+    def __init__(self, skeleton: Skeleton, camera: Camera, observation: ImageObservation, q0: np.ndarray,
+                 settings: TrackerSettings = TrackerSettings()) -> None:
         super().__init__(skeleton, camera, observation, q0, settings)
         sigma = np.full(skeleton.nq, settings.joint_sigma)
         if skeleton.root_joints.size:  # a free root: translations move like the end-effectors [m]
@@ -510,12 +515,12 @@ class FullPoseTracker(_Tracker):
         return self.pf.state
 
 
-class EndEffectorTracker(_Tracker):
+class EndEffectorTracker(Tracker):
     """Particle filter over end-effector positions; IK recovers the joint angles of each particle."""
 
     kind = "end-effector"
 
-    def __init__(self, skeleton: Skeleton, camera: Camera, observation: Observation, q0: np.ndarray,
+    def __init__(self, skeleton: Skeleton, camera: Camera, observation: ImageObservation, q0: np.ndarray,
                  settings: TrackerSettings = TrackerSettings()) -> None:
         super().__init__(skeleton, camera, observation, q0, settings)
         self.frames = skeleton.require_end_effectors(EE_ROLES)
@@ -851,14 +856,14 @@ class EndEffectorTracker(_Tracker):
         return self.pf.aux["q"]
 
 
-TRACKERS: dict[str, Callable[..., _Tracker]] = {
+TRACKERS: dict[str, Callable[..., Tracker]] = {
     "end-effector": EndEffectorTracker,
     "full-pose": FullPoseTracker,
 }
 
 
-def make_tracker(kind: str, skeleton: Skeleton, camera: Camera, observation: Observation, q0: np.ndarray,
-                 settings: TrackerSettings) -> _Tracker:
+def make_tracker(kind: str, skeleton: Skeleton, camera: Camera, observation: ImageObservation, q0: np.ndarray,
+                 settings: TrackerSettings) -> Tracker:
     """A tracker by name ("end-effector" or "full-pose")."""
     try:
         cls = TRACKERS[kind]
