@@ -661,9 +661,13 @@ def track_clip(
                     if rk.applied:
                         refined_keys.append(index)
                 trk.reset(qk, keys.get(index - 1))
-            st = trk.step(obs.prepare(image, frame_keypoints(index), **masks(index)))
+            t_prep = time.perf_counter()
+            prepared = obs.prepare(image, frame_keypoints(index), **masks(index))
+            t_prep = time.perf_counter() - t_prep
+            st = trk.step(prepared)
             for k, v in st.seconds.items():
                 stage[k] = stage.get(k, 0.0) + v
+            stage["prepare"] = stage.get("prepare", 0.0) + t_prep
             writer.write(index, index / c.fps, st.q, skeleton.keypoint_positions(st.q))
             if ov is not None:
                 ov.write(draw_skeleton(image, c.camera, skeleton, st.q, note=overlay_note))
@@ -673,7 +677,7 @@ def track_clip(
                     truth_q = c.truth.q[index]
                 live.update(image, st.q, truth_q=truth_q)
             done += 1
-            stage["output"] = stage.get("output", 0.0) + (time.perf_counter() - t_dec - st.seconds["total"])
+            stage["output"] = stage.get("output", 0.0) + (time.perf_counter() - t_dec - st.seconds["total"] - t_prep)
             if progress and done % 10 == 0 and done < total:
                 _progress(done, total, t0)
     except (HumimError, KeyboardInterrupt) as e:
