@@ -26,6 +26,10 @@ import threading
 import time
 from pathlib import Path
 
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
 
 def _frames(width: int, height: int, n: int, tmp: Path) -> list:
     from humim.io import open_video
@@ -158,6 +162,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="write the results to this JSON file (default benchmarks/results/detect.json)")
     args = p.parse_args(argv)
 
+    from benchmarks._common import run_record
     from humim.detect import DetectorUnavailable, detector_available, mediapipe_version
     from humim.io import open_video
 
@@ -196,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"consumer doing {args.work:g} ms of numpy work per frame: {pipe['ms_per_frame_ahead_0']} ms/frame with the "
           f"detector inline, {pipe['ms_per_frame_ahead_4']} with iter_detections(ahead=4) ({pipe['speedup']}x)")
     res = {"detector": mediapipe_version(), "cpus": os.cpu_count(), "load_average_1min": round(os.getloadavg()[0], 1),
-           "rows": rows, "gil": gil, "ahead": {"work_ms": args.work, **pipe}}
+           "rows": rows, "gil": gil, "ahead": {"work_ms": args.work, **pipe}, "measured": run_record("detect", argv)}
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(res, indent=2))

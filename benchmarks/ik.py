@@ -31,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from benchmarks._common import run_record  # noqa: E402
 from humim.ik import IKOptions, IKSolver, PositionGoal, PostureGoal, solve_ik  # noqa: E402
 from humim.skeleton import Skeleton  # noqa: E402
 
@@ -479,6 +480,7 @@ def main(argv: list[str] | None = None) -> int:
             "warm_noise_rad": WARM_NOISE,
             "limit_slack_rad": LIMIT_SLACK,
             "results": rows,
+            "measured": run_record("ik", argv),
         }
         Path(args.out).write_text(json.dumps(info, indent=2))
         print(f"wrote {args.out}", file=sys.stderr)

@@ -34,7 +34,7 @@ if str(ROOT) not in sys.path:
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from benchmarks._common import run_jobs  # noqa: E402
+from benchmarks._common import run_jobs, run_record  # noqa: E402
 from benchmarks.init_robustness import perturbed_copy as noisy_init_copy  # noqa: E402
 from humim.exceptions import HumimWarning  # noqa: E402
 from humim.io import VideoWriter, find_video, load_truth, open_video  # noqa: E402
@@ -255,7 +255,8 @@ def main(argv: list[str] | None = None) -> int:
               + f" | {sum(refined)}/{len(refined)} |")
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps({"table": table, "runs": rows, "seconds": a.seconds, "seeds": a.seeds,
-                                 "init_noise": a.init_noise}, indent=2))
+                                 "init_noise": a.init_noise, "measured": run_record("image_conditions", argv)},
+                                indent=2))
     print(f"wrote {a.out}", file=sys.stderr)
     return 0
 

@@ -27,7 +27,7 @@ if str(ROOT) not in sys.path:
 
 import numpy as np  # noqa: E402
 
-from benchmarks._common import linked_copy, run_jobs  # noqa: E402
+from benchmarks._common import linked_copy, run_jobs, run_record  # noqa: E402
 from benchmarks.tracking_suite import CLIPS as SUITE_CLIPS  # noqa: E402
 from humim.metrics import evaluate  # noqa: E402
 from humim.pipeline import track_clip  # noqa: E402
@@ -119,7 +119,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| **mean** | **{sigma:g}** | **{m['given_mm']:.1f}** | **{m['given_px']:.1f}** | "
               f"**{m['refined_mm']:.1f}** | **{m['refined_px']:.1f}** |")
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps({"frames": a.frames, "table": table, "runs": rows}, indent=2))
+    a.out.write_text(json.dumps({"frames": a.frames, "table": table, "runs": rows,
+                                 "measured": run_record("init_robustness", argv)}, indent=2))
     print(f"wrote {a.out}", file=sys.stderr)
     return 0
 

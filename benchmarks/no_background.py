@@ -27,7 +27,7 @@ if str(ROOT) not in sys.path:
 
 import cv2  # noqa: E402
 
-from benchmarks._common import linked_copy, run_jobs  # noqa: E402
+from benchmarks._common import linked_copy, run_jobs, run_record  # noqa: E402
 from benchmarks.tracking_suite import CLIPS as SUITE_CLIPS  # noqa: E402
 from humim.io import load_clip  # noqa: E402
 from humim.metrics import evaluate  # noqa: E402
@@ -97,7 +97,8 @@ def main(argv: list[str] | None = None) -> int:
             cells.append(f"{mm:.1f} / {px:.1f}")
         print(f"| {cname} | " + " | ".join(cells) + " |")
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps({"frames": a.frames, "table": table, "runs": rows}, indent=2))
+    a.out.write_text(json.dumps({"frames": a.frames, "table": table, "runs": rows,
+                                 "measured": run_record("no_background", argv)}, indent=2))
     print(f"wrote {a.out}", file=sys.stderr)
     return 0
 

@@ -47,6 +47,8 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
 #: humim's keypoints that the comparison reports (skeleton.STANDARD_KEYPOINTS less neck).
 KEYPOINTS = ("head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
              "left_hand", "right_hand", "pelvis")
@@ -452,6 +454,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--configs", default=",".join(TRACK_CONFIGS),
                    help=f"humim's configurations to track (default all: {', '.join(TRACK_CONFIGS)})")
     args = p.parse_args(argv)
+    from benchmarks._common import run_record
     from humim.exceptions import HumimError
 
     data = args.data
@@ -472,6 +475,7 @@ def main(argv: list[str] | None = None) -> int:
     res = run(data, args.out, views, redetect=args.redetect, result=args.result, result_view=args.result_view,
               track=args.track, particles=args.particles, configs=_configs(args.configs))
     _print(res)
+    res["measured"] = run_record("real", argv)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(res, indent=1))

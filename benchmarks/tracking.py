@@ -33,6 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from benchmarks._common import run_record  # noqa: E402
 from humim.metrics import evaluate  # noqa: E402
 from humim.pipeline import track_clip  # noqa: E402
 from humim.synth import SynthSettings, make_clip  # noqa: E402
@@ -140,12 +141,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--clip-seed", type=int, default=11,
                    help="--ik-compare: seed of the generated clip (one the tests do not use)")
     a = p.parse_args(argv)
+    a.argv = argv
     if a.ik_compare:
         return _ik_compare(a)
     if a.from_json is not None:
-        rows = json.loads(a.from_json.read_text())["runs"]
+        earlier = json.loads(a.from_json.read_text())
+        rows, a.measured = earlier["runs"], earlier.get("measured")  # the runs' own record, not this summary's
     else:
         rows = _run_all(a)
+        a.measured = run_record("tracking", argv)
     return _summarise(a, rows)
 
 
@@ -200,7 +204,7 @@ def _ik_compare(a: argparse.Namespace) -> int:
     out = a.out.with_name("tracking_ik.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"clip_seed": a.clip_seed, "seconds": a.seconds, "table": table, "runs": rows,
-                               "verdict": verdict}, indent=2))
+                               "verdict": verdict, "measured": run_record("tracking", a.argv)}, indent=2))
     print(f"wrote {out}", file=sys.stderr)
     return 0
 
@@ -327,7 +331,7 @@ def _summarise(a: argparse.Namespace, rows: list[dict]) -> int:
         verdict["ee25_frames_per_second"] = 1.0 / ee_full["seconds_per_frame"]
     print("\n" + json.dumps(verdict, indent=2))
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps({"table": table, "runs": rows, "verdict": verdict}, indent=2))
+    a.out.write_text(json.dumps({"table": table, "runs": rows, "verdict": verdict, "measured": a.measured}, indent=2))
     print(f"wrote {a.out}", file=sys.stderr)
     try:
         import matplotlib

@@ -32,7 +32,7 @@ if str(ROOT) not in sys.path:
 
 import numpy as np  # noqa: E402
 
-from benchmarks._common import run_jobs  # noqa: E402
+from benchmarks._common import run_jobs, run_record  # noqa: E402
 from humim.io import load_clip  # noqa: E402
 from humim.metrics import HEAD_HANDS_ELBOWS, evaluate  # noqa: E402
 from humim.pipeline import track_clip  # noqa: E402
@@ -143,8 +143,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| **{vname}** | **mean over the {len(ts)} clips** | **{s['error_mm']:.1f}** | "
               f"**{s['error_px']:.1f}** | **{s['seconds_per_frame']:.3f}** |")
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps({"reset_every": a.reset_every, "table": table, "summary": summary, "runs": rows},
-                                indent=2))
+    a.out.write_text(json.dumps({"reset_every": a.reset_every, "table": table, "summary": summary, "runs": rows,
+                                 "measured": run_record("tracking_suite", argv)}, indent=2))
     print(f"wrote {a.out}", file=sys.stderr)
     return 0
 
