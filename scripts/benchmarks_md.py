@@ -111,11 +111,16 @@ def fmean(values: Iterable[Any]) -> float | None:
 
 
 def dicts(data: dict, key: str) -> list[dict]:
-    """``data[key]`` when it is a list: its objects (anything else left out)."""
+    """The objects of the list ``data[key]`` (anything else left out); KeyError when there is no such list."""
     v = data.get(key)
     if not isinstance(v, list):
         raise KeyError(f"no list {key!r}")
     return [x for x in v if isinstance(x, dict)]
+
+
+def objects(data: dict, key: str) -> list[dict]:
+    """:func:`dicts`, or [] when there is no such list (optional details, such as the runs behind a table)."""
+    return dicts(data, key) if isinstance(data.get(key), list) else []
 
 
 def first_seen(values: Iterable[Any]) -> list:
@@ -125,6 +130,12 @@ def first_seen(values: Iterable[Any]) -> list:
         if v not in out:
             out.append(v)
     return out
+
+
+def pivot(rows: list[dict], a: str, b: str) -> tuple[list, list, dict[tuple, dict]]:
+    """The distinct values of fields ``a`` and ``b`` (in order), and each row by its (a, b)."""
+    return (first_seen(t.get(a) for t in rows), first_seen(t.get(b) for t in rows),
+            {(t.get(a), t.get(b)): t for t in rows})
 
 
 def natural(text: str) -> list:
@@ -338,7 +349,7 @@ def render_tracking(name: str, d: dict) -> Rendered:
 
 
 def _tracking_stages(d: dict, table_rows: list[dict]) -> list[str]:
-    runs = [r for r in d.get("runs") or [] if isinstance(r, dict) and isinstance(r.get("stages"), dict)
+    runs = [r for r in objects(d, "runs") if isinstance(r.get("stages"), dict)
             and r.get("stages") and r.get("part")]
     if not runs:
         return []
@@ -406,7 +417,7 @@ def render_tracking_ik(name: str, d: dict) -> Rendered:
     if verdict:
         out += ["Per-particle over batched, medians of the per-seed ratios:", "",
                 *table(["time", "ratio"], [[names.get(k, f"`{k}`"), times(x, 2)] for k, x in verdict.items()])]
-    runs = [r for r in d.get("runs") or [] if isinstance(r, dict)]
+    runs = objects(d, "runs")
     seeds = len(first_seen(r.get("seed") for r in runs))
     return Rendered("Batched IK in the tracker", out,
                     f"EE-25 on a {value(d.get('seconds'))} s synthetic clip of seed {value(d.get('clip_seed'))}, "
@@ -415,10 +426,8 @@ def render_tracking_ik(name: str, d: dict) -> Rendered:
 
 def render_tracking_suite(name: str, d: dict) -> Rendered:
     rows = dicts(d, "table")
-    variants = first_seen(t.get("variant") for t in rows)
-    clips = first_seen(t.get("clip") for t in rows)
-    by = {(t.get("variant"), t.get("clip")): t for t in rows}
-    runs = [r for r in d.get("runs") or [] if isinstance(r, dict)]
+    variants, clips, by = pivot(rows, "variant", "clip")
+    runs = objects(d, "runs")
     overrides = {}
     for r in runs:
         overrides.setdefault(r.get("variant"), r.get("overrides"))
@@ -468,7 +477,7 @@ def render_tracking_suite(name: str, d: dict) -> Rendered:
 
 def render_init_robustness(name: str, d: dict) -> Rendered:
     rows = dicts(d, "table")
-    runs = [r for r in d.get("runs") or [] if isinstance(r, dict)]
+    runs = objects(d, "runs")
     body = []
     for t in rows:
         key = (t.get("clip"), t.get("noise"))
@@ -493,15 +502,13 @@ def render_init_robustness(name: str, d: dict) -> Rendered:
 
 def render_no_background(name: str, d: dict) -> Rendered:
     rows = dicts(d, "table")
-    modes = first_seen(t.get("mode") for t in rows)
-    clips = first_seen(t.get("clip") for t in rows)
-    by = {(t.get("clip"), t.get("mode")): t for t in rows}
+    clips, modes, by = pivot(rows, "clip", "mode")
     body = [[str(c), *(pair(by.get((c, m), {}).get("error_mm"), by.get((c, m), {}).get("error_px")) for m in modes)]
             for c in clips]
     body.append(["**mean over the clips**",
                  *(f"**{pair(fmean(t.get('error_mm') for t in rows if t.get('mode') == m), fmean(t.get('error_px') for t in rows if t.get('mode') == m))}**"  # noqa: E501
                    for m in modes)])
-    runs = [r for r in d.get("runs") or [] if isinstance(r, dict)]
+    runs = objects(d, "runs")
     seeds = len(first_seen(r.get("seed") for r in runs))
     return Rendered("No background.png",
                     ["3-D error, head + hands + elbows (mm) / 2-D error (px):", "",
@@ -512,7 +519,7 @@ def render_no_background(name: str, d: dict) -> Rendered:
 def render_image_conditions(name: str, d: dict) -> Rendered:
     rows = dicts(d, "table")
     modes = first_seen(k for t in rows for k, x in t.items() if isinstance(x, list) and len(x) == 2)
-    runs = [r for r in d.get("runs") or [] if isinstance(r, dict)]
+    runs = objects(d, "runs")
     noisy = next((m for m in modes if "refined" in m), None)
     body = []
     for t in rows:
