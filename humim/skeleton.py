@@ -37,6 +37,7 @@ DEFAULT_END_EFFECTORS: dict[str, str] = {"head": "head", "left_hand": "left_hand
 STANDARD_KEYPOINTS: tuple[str, ...] = (
     "head", "neck", "left_shoulder", "left_elbow", "left_wrist", "left_hand",
     "right_shoulder", "right_elbow", "right_wrist", "right_hand", "pelvis",
+    "left_hip", "left_knee", "left_ankle", "left_foot", "right_hip", "right_knee", "right_ankle", "right_foot",
 )
 
 #: Rest pose of the default model (rad): elbows bent (a straight arm is singular), arms slightly
