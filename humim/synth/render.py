@@ -67,6 +67,47 @@ DEFAULT_MATERIALS: dict[str, Material] = {
 }
 
 
+#: Parts that are clothes (widened and flared by a loose :class:`Outfit`); skin, head, hands and shoes are not.
+GARMENTS = ("shirt", "sleeve", "forearm", "trousers")
+#: Primitive styles: tapered capsules and elliptic boxes (humim's own), or ellipsoids (as another renderer draws).
+STYLES = ("capsules", "ellipsoids")
+FITS = ("tight", "loose")
+
+
+@dataclass(frozen=True)
+class Outfit:
+    """How the body is dressed and drawn (the body itself is the skeleton's limbs).
+
+    Attributes:
+        fit: ``"tight"`` (clothes on the limbs' surfaces) or ``"loose"``: every garment part
+            (:data:`GARMENTS`) is drawn wider than the limb by ``looseness`` (a fraction of its radius),
+            flared toward its distal end and lower hem, sags by half its clearance along the world's down
+            axis and swings about its proximal end (a few degrees, below 1 Hz), so it does not follow the
+            limb exactly.
+        looseness: extra radius of loose garments, fraction of the limb radius (ignored when tight).
+        style: ``"capsules"`` (tapered capsules, elliptic-section boxes, an ellipsoid head) or
+            ``"ellipsoids"`` (every limb an ellipsoid spanning its segment, as a simpler renderer draws people).
+    """
+
+    fit: str = "tight"
+    looseness: float = 0.3
+    style: str = "capsules"
+
+    def __post_init__(self) -> None:
+        if self.fit not in FITS:
+            raise InvalidParameter(f"Outfit.fit must be one of {FITS}, got {self.fit!r}")
+        if self.style not in STYLES:
+            raise InvalidParameter(f"Outfit.style must be one of {STYLES}, got {self.style!r}")
+        if not (isinstance(self.looseness, int | float) and 0.0 <= self.looseness <= 1.0):
+            raise InvalidParameter(f"Outfit.looseness must be in [0, 1] (a fraction of the limb radius), "
+                                   f"got {self.looseness!r}")
+
+    @property
+    def loose(self) -> float:
+        """Extra garment radius as a fraction of the limb's (0 when tight)."""
+        return float(self.looseness) if self.fit == "loose" else 0.0
+
+
 def classify_part(name: str) -> str:
     """Material key of a limb from its (link) name: shirt, sleeve, forearm, skin, hand, head, trousers."""
     n = name.lower()
@@ -93,7 +134,7 @@ def classify_part(name: str) -> str:
             "shirt",
         ),
         (("foot", "toe", "shoe", "ankle"), "shoes"),
-        (("pelvis", "hip", "thigh", "leg", "shin", "knee", "femur", "tibia", "calf", "base"), "trousers"),
+        (("pelvis", "hip", "thigh", "leg", "shin", "shank", "knee", "femur", "tibia", "calf", "base"), "trousers"),
     )
     for keys, part in rules:
         if any(k in n for k in keys):
@@ -192,6 +233,10 @@ class Primitive:
     r1: float
     part: str
     texture: np.ndarray = field(repr=False)
+    #: loose garments: offset along the world's down axis [m] and swing about the primitive's x axis
+    #: through its origin: (amplitude [rad], frequency [Hz], phase [rad])
+    sag: float = 0.0
+    swing: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def is_sphere(self) -> bool:
@@ -219,13 +264,17 @@ def primitives_from_skeleton(
     materials: Mapping[str, Material] | None = None,
     *,
     taper: float = 0.8,
+    outfit: Outfit | None = None,
 ) -> list[Primitive]:
     """Solids for every limb of a skeleton (any URDF): tapered capsules, the head limb as an
-    ellipsoid, boxes (torso, pelvis, hands) as elliptic-section capsules.
+    ellipsoid, boxes (torso, pelvis, hands) as elliptic-section capsules; or, with an
+    ``outfit`` of style ``"ellipsoids"``, every limb an ellipsoid (see :class:`Outfit`, also for loose clothes).
 
     The head is the limb nearest to the ``head`` end-effector (or keypoint); ``taper`` is the
-    distal / proximal radius ratio of round limbs.
+    distal / proximal radius ratio of round limbs. The default outfit (tight capsules) draws no
+    random numbers beyond the textures': the same seed gives the same primitives as before outfits existed.
     """
+    outfit = outfit or Outfit()
     mats = dict(DEFAULT_MATERIALS)
     mats.update(materials or {})
     q0 = skeleton.rest()
@@ -250,12 +299,16 @@ def primitives_from_skeleton(
             if fr is not None:
                 hand_idx.add(nearest(fr))
         skeleton.forward(q0)
+    ellipsoids = outfit.style == "ellipsoids"
     prims = []
     for i, lb in enumerate(skeleton.limbs):
         fid = skeleton.frame_id(lb.frame)
         part = "head" if i == head_idx else ("hand" if i in hand_idx else classify_part(lb.name))
         if part == "head" and i != head_idx:
             part = "skin"  # e.g. the neck cylinder of a skull link
+        loose = outfit.loose if part in GARMENTS else 0.0
+        sag = 0.0
+        swing = (0.0, 0.0, 0.0)
         T = np.eye(4)
         if i == head_idx:
             # ellipsoid around the capsule: long semi-axis along the capsule axis
@@ -284,33 +337,54 @@ def primitives_from_skeleton(
             b = 0.5 * ext[others[1]]
             if part == "hand":
                 b = max(b, 0.6 * a * 0.5)  # a hand is a flat but not paper-thin solid
-            c = 0.45 * min(a, b) + 0.15 * max(a, b)  # rounding of the ends [m]
-            half_axis = max(0.5 * ext[k] / c - 1.0, 0.0)
-            scale = np.array([a, b, c])
-            z0, z1 = -half_axis, half_axis
-            r0 = r1 = 1.0
-            if part == "shirt" and k == 2:  # torso: narrower at the waist
-                r0 = 0.9
-            length, girth = ext[k], math.pi * (a + b)
+            if loose:  # the cloth stands off the body by a fraction of its smaller half-width
+                wider = loose * min(a, b)
+                a, b = a + wider, b + wider
+                sag = 0.5 * wider
+            if ellipsoids:  # an ellipsoid of about the box's silhouette area
+                scale = 1.15 * np.array([a, b, 0.5 * ext[k]])
+                z0 = z1 = 0.0
+                r0 = r1 = 1.0
+                length, girth = 2 * scale[2], math.pi * (scale[0] + scale[1])
+            else:
+                c = 0.45 * min(a, b) + 0.15 * max(a, b)  # rounding of the ends [m]
+                half_axis = max(0.5 * ext[k] / c - 1.0, 0.0)
+                scale = np.array([a, b, c])
+                z0, z1 = -half_axis, half_axis
+                r0 = r1 = 1.0
+                if part == "shirt" and k == 2:  # torso: narrower at the waist, or a loose shirt's flared hem
+                    r0 = 0.9 + loose
+                length, girth = ext[k], math.pi * (a + b)
         else:
             # round limb: proximal end (nearer the frame origin) gets the full radius
             a, b = lb.start, lb.end
             if np.linalg.norm(b) < np.linalg.norm(a):
                 a, b = b, a
             R = _frame_from_axis(a, b, lb.T_frame_shape[:3, 0])
-            T[:3, :3], T[:3, 3] = R, a
             L = float(np.linalg.norm(b - a))
-            r = lb.radius
-            r1f = taper if L > 0.5 * r else 1.0
-            scale = np.array([r, r, r])
-            z0, z1 = 0.0, L / r
-            r0, r1 = 1.0, r1f
-            if L < 1e-9:
-                z1, r1 = 0.0, 1.0
-            length, girth = L + 2 * r, 2 * math.pi * r
+            r = lb.radius * (1.0 + loose)
+            if loose:  # a sleeve or trouser leg: hangs below the limb, flares, swings (below 1 Hz)
+                sag = 0.5 * (r - lb.radius)
+                swing = (math.radians(12.0) * loose, 0.6 + 0.3 * ((0.618 * i) % 1.0), 2 * math.pi * ((0.382 * i) % 1.0))
+            if ellipsoids:
+                T[:3, :3], T[:3, 3] = R, 0.5 * (a + b)
+                scale = np.array([r, r, 0.5 * L + 0.7 * r])
+                z0 = z1 = 0.0
+                r0 = r1 = 1.0
+                length, girth = 2 * scale[2], 2 * math.pi * r
+            else:
+                T[:3, :3], T[:3, 3] = R, a
+                r1f = (1.0 + 0.5 * loose if loose else taper) if L > 0.5 * r else 1.0
+                scale = np.array([r, r, r])
+                z0, z1 = 0.0, L / r
+                r0, r1 = 1.0, r1f
+                if L < 1e-9:
+                    z1, r1 = 0.0, 1.0
+                length, girth = L + 2 * r, 2 * math.pi * r
         tex = make_texture(mats.get(part, mats["other"]), length, girth, rng, sphere=(z0 == z1))
         prims.append(
-            Primitive(lb.name, fid, T, scale.astype(float), float(z0), float(z1), float(r0), float(r1), part, tex)
+            Primitive(lb.name, fid, T, scale.astype(float), float(z0), float(z1), float(r0), float(r1), part, tex,
+                      float(sag), swing)
         )
     return prims
 
@@ -763,6 +837,7 @@ class Renderer:
             :class:`Material`, overriding :data:`DEFAULT_MATERIALS`.
         background: BGR uint8 image of the camera size; default a procedural indoor scene.
         lighting: light; ``illumination_drift`` is the relative amplitude of slow global light changes.
+        outfit: fit and style of the drawn body (:class:`Outfit`; default tight capsules).
     """
 
     def __init__(
@@ -775,11 +850,13 @@ class Renderer:
         background: np.ndarray | None = None,
         lighting: Lighting | None = None,
         illumination_drift: float = 0.0,
+        outfit: Outfit | None = None,
     ) -> None:
         self.skeleton = skeleton.copy()
         self.camera = camera
         rng = np.random.default_rng(seed)
-        self.prims = primitives_from_skeleton(self.skeleton, rng, appearance)
+        self.prims = primitives_from_skeleton(self.skeleton, rng, appearance, outfit=outfit)
+        self._down = -self.skeleton.up
         self.raycaster = Raycaster(camera, lighting)
         self.illumination_drift = float(illumination_drift)
         self._drift_phase = rng.uniform(0, 2 * math.pi, size=3)
@@ -789,6 +866,18 @@ class Renderer:
             raise InvalidParameter(
                 f"background is {background.shape[1]}x{background.shape[0]}, camera is {camera.width}x{camera.height}"
             )
+
+    def for_camera(self, camera: Camera, background: np.ndarray | None = None) -> Renderer:
+        """The same person (primitives, textures, light drift) seen through another camera."""
+        other = object.__new__(Renderer)
+        other.__dict__.update(self.__dict__)
+        other.skeleton = self.skeleton.copy()
+        other.camera = camera
+        other.raycaster = Raycaster(camera, self.raycaster.lighting)
+        other._background = None
+        if background is not None:
+            other.background = background
+        return other
 
     @property
     def background(self) -> np.ndarray:
@@ -821,8 +910,8 @@ class Renderer:
         )
         return 1.0 + self.illumination_drift * w
 
-    def placements(self, q: np.ndarray) -> list[np.ndarray]:
-        """World placements (4x4) of every primitive at q."""
+    def placements(self, q: np.ndarray, t: float = 0.0) -> list[np.ndarray]:
+        """World placements (4x4) of every primitive at q and time t [s] (loose garments sag and swing)."""
         sk = self.skeleton
         sk.forward(sk.check_q(q))
         om = sk.data.oMf
@@ -833,12 +922,20 @@ class Renderer:
             if Tf is None:
                 Tf = om[p.frame_id].homogeneous
                 cache[p.frame_id] = Tf
-            out.append(Tf @ p.T_frame_prim)
+            T = Tf @ p.T_frame_prim
+            if p.swing[0]:
+                amp, freq, phase = p.swing
+                a = amp * math.sin(2 * math.pi * freq * t + phase)
+                c, s = math.cos(a), math.sin(a)
+                T = T @ np.array([[1.0, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1]])
+            if p.sag:
+                T[:3, 3] += p.sag * self._down
+            out.append(T)
         return out
 
     def render_layers(self, q: np.ndarray, t: float = 0.0) -> Layers:
         """Body layers (premultiplied colour 0-1, coverage, depth, mask) at q and time t."""
-        return self.raycaster.render(self.prims, self.placements(q), gain=self.gain(t))
+        return self.raycaster.render(self.prims, self.placements(q, t), gain=self.gain(t))
 
     def render(self, q: np.ndarray, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """(image BGR uint8 (H, W, 3), body silhouette mask bool (H, W)) at q and time t [s]."""
