@@ -63,6 +63,8 @@ def _merge(*dicts: Mapping[str, float], **deg: float) -> dict[str, float]:
 REST: dict[str, float] = {}
 #: arms hanging loosely with bent elbows, hands on the thighs
 LAP = _both(shoulder_flexion=12, shoulder_abduction=10, shoulder_rotation=12, elbow_flexion=72)
+#: standing: arms hanging at the sides, elbows slightly bent (the exercises' start and end pose when standing)
+HANG = _both(shoulder_flexion=4, shoulder_abduction=9, shoulder_rotation=5, elbow_flexion=14)
 
 
 def _shoulder_abduction(reps: int = 2, sides: tuple[str, ...] = ()) -> list[Key]:
@@ -331,12 +333,13 @@ def _key_q(skeleton: Skeleton, pose: Mapping[str, float], rest: np.ndarray) -> n
 
 
 def _exercise_keys(
-    name: str, skeleton: Skeleton, rest: np.ndarray, **kw: object
+    name: str, skeleton: Skeleton, rest: np.ndarray, base: Mapping[str, float] = LAP, **kw: object
 ) -> tuple[list[tuple[np.ndarray, float, float]], int]:
+    """Keyframes of an exercise as joint vectors; its lap poses replaced by ``base``."""
     keys = EXERCISES[name][1](**kw)
     names = {n for k in keys for n in k.pose}
     matched = len(names & set(skeleton.joint_names))
-    return [(_key_q(skeleton, k.pose, rest), k.move, k.hold) for k in keys], matched
+    return [(_key_q(skeleton, base if k.pose is LAP else k.pose, rest), k.move, k.hold) for k in keys], matched
 
 
 def _idle(skeleton: Skeleton, n: int, fps: float, rng: np.random.Generator, amplitude: float) -> np.ndarray:
@@ -414,6 +417,7 @@ def make_motion(
     *,
     seed: int = 0,
     idle: float = 1.0,
+    base_pose: Mapping[str, float] | None = None,
 ) -> np.ndarray:
     """Joint trajectory (T, nq) with T = round(seconds * fps), every row within the joint limits.
 
@@ -426,6 +430,11 @@ def make_motion(
         fps: frame rate [1/s].
         seed: seeds the idle sway and random motions.
         idle: amplitude of the idle sway [deg] (0: none).
+        base_pose: joint name -> angle [rad] where the exercises start, end and rest (default
+            :data:`LAP`, hands on the thighs; :data:`HANG` for a standing person).
+
+    Names of :mod:`humim.synth.root_motions` (standing motions, seated shifts, ``<motion>+<exercise>``)
+    move the root: the skeleton needs ``root="free"`` (and legs for the standing ones).
     """
     if not (fps > 0 and math.isfinite(fps)):
         raise InvalidParameter(f"fps must be positive, got {fps}")
@@ -438,23 +447,28 @@ def make_motion(
         if seconds is not None:
             Q = _fit_length(Q, seconds, fps)
         return skeleton.clamp(Q)
+    from .root_motions import is_root_motion, root_motion
+
+    if is_root_motion(name):
+        return root_motion(name, skeleton, seconds, fps, seed=seed, idle=idle)
     rest = skeleton.rest()
+    base = LAP if base_pose is None else base_pose
     if name == "random":
         Q = random_motion(skeleton, seconds or 20.0, fps, rng)
         return skeleton.clamp(Q)
     if name == "rest":
         n = max(1, int(round((seconds or 10.0) * fps)))
-        Q = np.repeat(_key_q(skeleton, LAP, rest)[None], n, axis=0)
+        Q = np.repeat(_key_q(skeleton, base, rest)[None], n, axis=0)
     elif name == "routine" or name in EXERCISES:
         keys: list[tuple[np.ndarray, float, float]] = []
         matched = 0
-        lap = _key_q(skeleton, LAP, rest)
+        lap = _key_q(skeleton, base, rest)
         if name == "routine":
             for ex, reps, sides in ROUTINE:
                 k, m = (
-                    _exercise_keys(ex, skeleton, rest, reps=reps, sides=sides)
+                    _exercise_keys(ex, skeleton, rest, base, reps=reps, sides=sides)
                     if sides
-                    else _exercise_keys(ex, skeleton, rest, reps=reps)
+                    else _exercise_keys(ex, skeleton, rest, base, reps=reps)
                 )
                 keys += k
                 keys.append((lap, 0.1, 0.3))  # a short rest between exercises
@@ -466,7 +480,7 @@ def make_motion(
                 if 0.75 <= ratio <= 1.3:
                     keys = [(q, m * ratio, h * ratio) for q, m, h in keys]
         else:
-            keys, matched = _exercise_keys(name, skeleton, rest)
+            keys, matched = _exercise_keys(name, skeleton, rest, base)
         n_names = (
             len({n for ex in EXERCISES.values() for k in ex[1]() for n in k.pose})
             if name == "routine"
@@ -483,7 +497,10 @@ def make_motion(
         if seconds is not None:
             Q = _fit_length(Q, seconds, fps)
     else:
-        raise InvalidParameter(f"unknown motion {name!r}; valid: {', '.join(motion_names())} or a .csv file")
+        from .root_motions import root_motion_names
+
+        raise InvalidParameter(f"unknown motion {name!r}; valid: {', '.join(motion_names())}, with a moving root "
+                               f"{', '.join(root_motion_names())} (+<exercise>), or a .csv file")
     Q = Q + _idle(skeleton, len(Q), fps, rng, idle)
     return skeleton.clamp(Q)
 
