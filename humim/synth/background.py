@@ -45,6 +45,8 @@ class SceneLayout:
         side: |y| of the side walls.
         ceiling: ceiling height.
         chair, legs: draw a chair and seated legs (default model).
+        person_scale: size of the seated person's legs and of the chair, relative to the 1.75 m model
+            (the floor is given separately).
     """
 
     floor: float = -0.52
@@ -53,6 +55,7 @@ class SceneLayout:
     ceiling: float = 2.1
     chair: bool = True
     legs: bool = True
+    person_scale: float = 1.0
 
 
 def _boxes(rng: np.random.Generator, lay: SceneLayout) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -152,8 +155,25 @@ def procedural_background(
     The scene frame is placed by ``origin`` (hips), ``up`` and ``forward`` (towards the camera); by
     default from the skeleton (``Skeleton.up``; forward = horizontal direction to the camera).
     Chair and legs are drawn only for the default model's layout (a skeleton with a ``pelvis`` frame
-    and z up), unless ``layout`` says otherwise.
+    and z up), unless ``layout`` says otherwise. :func:`procedural_background_depth` also returns the depth.
     """
+    return procedural_background_depth(camera, seed=seed, skeleton=skeleton, raycaster=raycaster, layout=layout,
+                                       up=up, forward=forward, origin=origin)[0]
+
+
+def procedural_background_depth(
+    camera: Camera,
+    *,
+    seed: int = 0,
+    skeleton: Skeleton | None = None,
+    raycaster: Raycaster | None = None,
+    layout: SceneLayout | None = None,
+    up: np.ndarray | None = None,
+    forward: np.ndarray | None = None,
+    origin: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`procedural_background` and its depth: (BGR uint8 (H, W, 3), float32 (H, W) depth along the
+    camera's z [m] of the room surface seen at each pixel centre)."""
     rng = np.random.default_rng([seed, 7])
     up_v = np.asarray(up if up is not None else (skeleton.up if skeleton is not None else (0, 0, 1)), float)
     up_v /= np.linalg.norm(up_v)
@@ -228,22 +248,24 @@ def procedural_background(
     # furniture boxes (slab method)
     boxes = _boxes(rng, lay)
     if lay.chair:
-        seat_z = -0.085
+        k = lay.person_scale
+        seat_z = -0.085 * k
         chair_col = (40, 45, 55)
         boxes += [
             (
-                np.array([-0.27, -0.24, seat_z - 0.05]),
-                np.array([0.22, 0.24, seat_z]),
+                np.array([-0.27 * k, -0.24 * k, seat_z - 0.05 * k]),
+                np.array([0.22 * k, 0.24 * k, seat_z]),
                 np.array([90, 60, 140], float) / 255,
             ),
-            (np.array([-0.31, -0.22, seat_z]), np.array([-0.25, 0.22, 0.42]), np.array([85, 58, 130]) / 255),
+            (np.array([-0.31 * k, -0.22 * k, seat_z]), np.array([-0.25 * k, 0.22 * k, 0.42 * k]),
+             np.array([85, 58, 130]) / 255),
         ]
         for lx in (-0.29, 0.18):
             for ly in (-0.22, 0.2):
                 boxes.append(
                     (
-                        np.array([lx, ly, lay.floor]),
-                        np.array([lx + 0.03, ly + 0.03, seat_z - 0.05]),
+                        np.array([k * lx, k * ly, lay.floor]),
+                        np.array([k * (lx + 0.03), k * (ly + 0.03), seat_z - 0.05 * k]),
                         np.array(chair_col, float) / 255,
                     )
                 )
@@ -308,23 +330,26 @@ def procedural_background(
         prims = []
         trousers = DEFAULT_MATERIALS["trousers"]
         shoes = DEFAULT_MATERIALS["shoes"]
+        k = lay.person_scale
         for sy in (-1, 1):
-            hip = np.array([0.0, sy * 0.095, -0.005])
-            knee = np.array([0.43, sy * 0.115, 0.0])
-            ankle = np.array([0.47, sy * 0.12, lay.floor + 0.09])
-            toe = np.array([0.66, sy * 0.13, lay.floor + 0.04])
-            prims.append(static_primitive("thigh", hip, knee, 0.085, 0.06, trousers, rng))
-            prims.append(static_primitive("shin", knee, ankle, 0.055, 0.042, trousers, rng))
+            hip = k * np.array([0.0, sy * 0.095, -0.005])
+            knee = k * np.array([0.43, sy * 0.115, 0.0])
+            ankle = np.array([0.47 * k, sy * 0.12 * k, lay.floor + 0.09 * k])
+            toe = np.array([0.66 * k, sy * 0.13 * k, lay.floor + 0.04 * k])
+            prims.append(static_primitive("thigh", hip, knee, 0.085 * k, 0.06 * k, trousers, rng))
+            prims.append(static_primitive("shin", knee, ankle, 0.055 * k, 0.042 * k, trousers, rng))
             prims.append(
-                static_primitive("shoe", ankle + [-0.03, 0, -0.03], toe, 0.05, 0.042, shoes, rng, flatten=(0.7, 1.0))
+                static_primitive("shoe", ankle + k * np.array([-0.03, 0, -0.03]), toe, 0.05 * k, 0.042 * k, shoes, rng,
+                                 flatten=(0.7, 1.0))
             )
         layers = rc.render(prims, [Tw @ p.T_frame_prim for p in prims])
         front = layers.alpha > 0
         front &= layers.depth < depth
         a = np.where(front, layers.alpha, 0)[..., None]
         img = img * (1 - a) + np.where(front[..., None], layers.color, 0)
+        depth = np.where(layers.mask & (layers.depth < depth), layers.depth, depth)
     out = np.clip(img * 255 + 0.5, 0, 255).astype(np.uint8)
-    return cv2.GaussianBlur(out, (3, 3), 0.6)
+    return cv2.GaussianBlur(out, (3, 3), 0.6), depth
 
 
 def default_material(part: str) -> Material:
