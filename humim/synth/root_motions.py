@@ -6,14 +6,18 @@ The skeleton must have a free root (``Skeleton.from_urdf(..., root="free")``: ``
 * **Standing** (needs the legs of ``humim/models/full_body.urdf``: ``<side>_hip_flexion`` ...
   ``<side>_ankle_inversion`` and frames ``<side>_hip`` / ``<side>_knee`` / ``<side>_ankle``): keyframes
   (:class:`Stance`) give the pelvis's position over the floor and its yaw / pitch / roll, each foot's
-  placement, and trunk joints, joined by minimum-jerk segments. A foot whose placement changes
-  between two keyframes steps: it lifts by :data:`STEP_LIFT` (a ``4 s (1 - s)`` bump over the move)
-  and lands flat. The pelvis height is the highest that keeps every knee bent by at least
-  :data:`MIN_KNEE_DEG` (a smooth minimum over the legs, and below any keyframed ``drop``): it dips
-  when the feet are apart, as in walking. The leg joints are then solved per frame so that each
-  ankle is exactly at its foot's target, sole flat, foot turned by its yaw (:class:`~humim.ik.IKSolver`
-  on the legs, within 1e-5 m and 1e-4 rad). Distances are for the 1.75 m model and scale with the
-  person's leg length (``scale = (thigh + shank) / 0.859 m``).
+  placement, and trunk joints, joined by minimum-jerk segments (progress s). A foot whose placement
+  changes between two keyframes steps: its heel rises first (toe-off, :data:`TOE_OFF_DEG` at a third
+  of the move), the front edge of its sole lifts by :data:`STEP_LIFT` (a ``16 s^2 (1 - s)^2`` bump)
+  while it moves as ``min_jerk(s)`` (so it leaves and meets the floor vertically), and it lands flat.
+  The pelvis height is the highest that keeps every knee bent by at least :data:`MIN_KNEE_DEG` (a
+  smooth minimum over the legs, and below any keyframed ``drop``): it dips when the feet are apart, as
+  in walking. The leg joints are then solved per frame so that each foot is exactly where it should
+  be (:class:`~humim.ik.IKSolver` on the legs, within 2e-5 m and 2e-4 rad); where the ankle's
+  dorsiflexion limit forbids that (a foot far behind the pelvis) the heel rises further about the
+  front edge of the sole, by the smallest angle that works, and comes down again at most
+  :data:`HEEL_LOWERING` deg/s. Distances are for the 1.75 m model and scale with the person's leg
+  length (``scale = (thigh + shank) / 0.859 m``).
 * **Seated** (any skeleton with a free root, e.g. the default upper body): keyframes of small pelvis
   translations (a few cm), lean (pitch, roll) and turn (yaw) on the chair.
 
@@ -43,6 +47,10 @@ MIN_KNEE_DEG = 8.0
 STEP_LIFT = 0.07
 #: Leg length (hip -> ankle) of the bundled full body [m]: the unit of the standing distances.
 MODEL_LEG = 0.85925
+#: Heel rise of a stepping foot at a third of its swing [deg] (toe-off; flat again when it lands).
+TOE_OFF_DEG = 25.0
+#: Fastest lowering of a raised heel [deg/s] (a heel-rise the joint limits force is not dropped in one frame).
+HEEL_LOWERING = 90.0
 #: Softness of the minimum over the legs' height limits [m].
 _SMOOTH = 0.004
 LEG_JOINTS = tuple(f"{s}_{j}" for s in ("left", "right") for j in (
@@ -196,7 +204,8 @@ ROOT_MOTIONS: dict[str, tuple[str, str, Callable[[], list]]] = {
                      _weight_shift),
     "step": ("two steps forward and two back: the pelvis moves 0.60 m forward and back", "standing",
              _steps_forward_back),
-    "step_sideways": ("two side steps to the left and two back: the pelvis moves 0.50 m sideways", "standing",
+    "step_sideways": ("two side steps to the left and two back: the pelvis moves 0.50 m sideways (0.535 m "
+                      "with the weight over the left foot)", "standing",
                       _steps_sideways),
     "lean": ("leaning forward from the hips (25 deg), back, and to each side", "standing", _lean),
     "turn": ("turning about the vertical in 30 deg steps, to +60 deg and -60 deg", "standing", _turn),
@@ -287,10 +296,21 @@ def _idle_root(n: int, fps: float, rng: np.random.Generator, amplitude: float) -
 
 
 # ---------------------------------------------------------------------------------------------- legs
+def _rz(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _ry(a: float) -> np.ndarray:
+    """Rotation about y by a: toes down (heel up) for a > 0."""
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
 class _Legs:
     """Leg IK of a free-root full body: the legs on their own (root fixed, upper body locked)."""
 
-    def __init__(self, skeleton: Skeleton) -> None:
+    def __init__(self, skeleton: Skeleton, fps: float) -> None:
         from ..body import apply_body
         from ..ik import IKOptions, IKSolver
 
@@ -312,7 +332,9 @@ class _Legs:
         self.solver = IKSolver(legs, options=IKOptions(tol=1e-5, angle_tol=1e-4, restarts=0, max_iterations=100))
         q0 = np.zeros(legs.nq)
         p = {k: legs.frame_positions(q0, [k])[0] for k in legs.keypoints}
-        self.toe = {s: legs.frame_positions(q0, [f"{s}_foot"])[0] - p[f"{s}_ankle"] for s in ("left", "right")}
+        #: where the foot pivots when the heel rises, from the ankle (world axes at q = 0): the front edge of
+        #: its sole (the foot box), so that nothing of the foot goes below the floor; else the toe frame
+        self.toe = {s: self._pivot(legs, s) - p[f"{s}_ankle"] for s in ("left", "right")}
         self.ankle0 = {s: p[f"{s}_ankle"] for s in ("left", "right")}  # pelvis frame at q = 0 [m]
         self.hip0 = {s: p[f"{s}_hip"] for s in ("left", "right")}
         thigh = np.mean([np.linalg.norm(p[f"{s}_knee"] - p[f"{s}_hip"]) for s in ("left", "right")])
@@ -320,47 +342,69 @@ class _Legs:
         self.leg_length = float(thigh + shank)
         k = D(MIN_KNEE_DEG)
         self.reach = float(math.sqrt(thigh**2 + shank**2 + 2 * thigh * shank * math.cos(k)))
+        #: current heel rise of each foot [rad], and how much it may come down per frame
+        self.rise = {"left": 0.0, "right": 0.0}
+        self.lowering = D(HEEL_LOWERING) / fps
         self.rest = legs.clamp(np.zeros(legs.nq) + np.where(
             np.char.find(np.array(legs.joint_names), "knee") >= 0, 2 * k, 0.0))
 
-    def solve(self, T_world_pelvis: np.ndarray, ankles: Mapping[str, np.ndarray], yaws: Mapping[str, float],
-              q_prev: np.ndarray) -> tuple[np.ndarray, float]:
-        """Leg joints (legs q order) for feet flat, turned by ``yaws[side]`` [rad], ankles at ``ankles[side]``
-        (world [m]). Where the ankle's dorsiflexion limit forbids a flat foot, the heel rises about the toe
-        frame by the smallest angle that works (bisection to 0.05 deg). Returns the joints and the largest
-        heel rise [rad]."""
+    @staticmethod
+    def _pivot(legs: Skeleton, side: str) -> np.ndarray:
+        """Front-bottom-centre point of the side's foot box at q = 0 (world), or its toe frame."""
+        q0 = np.zeros(legs.nq)
+        toe = legs.frame_positions(q0, [f"{side}_foot"])[0]
+        boxes = [lb for lb in legs.limbs if lb.shape == "box" and len(lb.size) == 3
+                 and legs.model.frames[legs.frame_id(lb.frame)].parentJoint
+                 == legs.model.frames[legs.frame_id(f"{side}_foot")].parentJoint]
+        if not boxes:
+            return toe
+        lb = boxes[0]
+        T = legs.frame_placement(q0, lb.frame) @ lb.T_frame_shape
+        corners = np.array([T[:3, :3] @ (0.5 * np.asarray(lb.size) * [sx, sy, sz]) + T[:3, 3]
+                            for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        front, bottom = corners[:, 0].max(), corners[:, 2].min()
+        return np.array([front, T[1, 3], bottom])
+
+    def solve(self, T_world_pelvis: np.ndarray, pivots: Mapping[str, np.ndarray], yaws: Mapping[str, float],
+              pitches: Mapping[str, float], q_prev: np.ndarray) -> tuple[np.ndarray, float]:
+        """Leg joints (legs q order) putting each foot's pivot (the front edge of its sole, :attr:`toe`) at
+        ``pivots[side]`` (world [m]), the foot turned by ``yaws[side]`` and its heel raised by
+        ``pitches[side]`` [rad] about the pivot (0: flat). Where the ankle's dorsiflexion limit forbids that,
+        the heel rises further by the smallest angle that works (bisection to 0.05 deg), and such an extra
+        rise comes down at most :data:`HEEL_LOWERING` deg/s. Returns the joints and the largest extra rise [rad]."""
         R, t = T_world_pelvis[:3, :3], T_world_pelvis[:3, 3]
         q = q_prev
         worst = 0.0
         for side in ("left", "right"):
-            c, s = math.cos(yaws[side]), math.sin(yaws[side])
-            Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-            ankle = np.asarray(ankles[side], float)
-            toe = ankle + Rz @ self.toe[side]
-            q_side, ok = self._foot(side, R, t, ankle, Rz, q)
-            if not ok:  # heel up about the toe: the smallest rise that the joint limits allow
-                lo = 0.0
-                for hi in np.radians(np.arange(2.5, 45.1, 2.5)):
-                    q_hi, ok = self._heel(side, R, t, toe, Rz, hi, q)
+            pivot = np.asarray(pivots[side], float)
+            floor = max(0.0, self.rise[side] - self.lowering)  # an extra rise comes down at a finite rate
+            q_side, ok = self._heel(side, R, t, pivot, yaws[side], pitches[side] + floor, q)
+            rise = floor
+            if not ok:  # heel up about the pivot: the smallest extra rise (>= floor) that the joint limits allow
+                lo = floor
+                for hi in floor + np.radians(np.arange(2.5, 45.1, 2.5)):
+                    q_hi, ok = self._heel(side, R, t, pivot, yaws[side], pitches[side] + hi, q)
                     if ok:
                         break
                     lo = hi
                 if not ok:
-                    raise InvalidParameter(f"standing motion: the {side} foot cannot stand at {np.round(ankle, 3)} "
+                    raise InvalidParameter(f"standing motion: the {side} foot cannot stand at {np.round(pivot, 3)} "
                                            "even with the heel raised 45 deg (the keyframes ask too much of the legs)")
                 while hi - lo > D(0.05):
                     mid = 0.5 * (lo + hi)
-                    q_mid, ok = self._heel(side, R, t, toe, Rz, mid, q)
+                    q_mid, ok = self._heel(side, R, t, pivot, yaws[side], pitches[side] + mid, q)
                     lo, hi, q_hi = (lo, mid, q_mid) if ok else (mid, hi, q_hi)
-                q_side, worst = q_hi, max(worst, hi)
+                q_side, rise = q_hi, hi
+            self.rise[side] = rise
+            worst = max(worst, rise)
             q = q_side
         return q, worst
 
-    def _heel(self, side: str, R: np.ndarray, t: np.ndarray, toe: np.ndarray, Rz: np.ndarray, rise: float,
+    def _heel(self, side: str, R: np.ndarray, t: np.ndarray, pivot: np.ndarray, yaw: float, rise: float,
               q0: np.ndarray) -> tuple[np.ndarray, bool]:
-        c, s = math.cos(rise), math.sin(rise)
-        Rf = Rz @ np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])  # toes down = heel up
-        return self._foot(side, R, t, toe - Rf @ self.toe[side], Rf, q0)
+        """:meth:`_foot` for the foot turned by ``yaw`` and pitched toes-down by ``rise`` about ``pivot``."""
+        Rf = _rz(yaw) @ _ry(rise)
+        return self._foot(side, R, t, pivot - Rf @ self.toe[side], Rf, q0)
 
     def _foot(self, side: str, R: np.ndarray, t: np.ndarray, ankle: np.ndarray, Rf: np.ndarray,
               q0: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -376,7 +420,9 @@ class _Legs:
 def _standing(keys: Sequence[Stance], skeleton: Skeleton, fps: float, rng: np.random.Generator,
               idle: float) -> tuple[np.ndarray, np.ndarray]:
     """(Q (T, nq) of the root, legs and keyed trunk joints, leg-length scale) of standing keyframes."""
-    legs = _Legs(skeleton)
+    from .motions import min_jerk
+
+    legs = _Legs(skeleton, fps)
     scale = legs.leg_length / MODEL_LEG
     names = sorted({n for k in keys for n in k.joints})
     for n in names:
@@ -392,20 +438,24 @@ def _standing(keys: Sequence[Stance], skeleton: Skeleton, fps: float, rng: np.ra
     V, seg, s, _ = _timeline([(k.move, k.hold) for k in keys], len(start), vals, fps, start)
     n = len(V)
     V[:, 0:2] += _idle_root(n, fps, rng, idle)
-    # feet: placement, lift while the placement changes within a segment
+    # feet: a foot whose placement changes within a segment steps: toe-off (the heel rises first), swing, and
+    # it sets down flat and vertically (the pivot's height 16 s^2 (1-s)^2 has zero slope at both ends)
     prev = np.vstack([start, np.array(vals)])  # value at the start of segment k is prev[k]
-    lift = {}
+    pivots, pitch = {}, {}
     for i, side in enumerate(("left", "right")):
         cols = slice(6 + 3 * i, 9 + 3 * i)
         moving = np.array([not np.allclose(prev[k][cols], prev[k + 1][cols]) for k in range(len(keys))])
-        lift[side] = np.where((seg >= 0) & moving[np.maximum(seg, 0)], STEP_LIFT * scale * 4 * s * (1 - s), 0.0)
-    ankles = {}
-    for i, side in enumerate(("left", "right")):
+        swing = (seg >= 0) & moving[np.maximum(seg, 0)]
+        k = np.maximum(seg[swing], 0)  # a swing's placement progresses as min_jerk(s): ~s^3, slower than the lift
+        V[swing, cols] = prev[k][:, cols] + (prev[k + 1][:, cols] - prev[k][:, cols]) * min_jerk(s[swing])[:, None]
+        lift = np.where(swing, STEP_LIFT * scale * 16 * s**2 * (1 - s) ** 2, 0.0)
+        pitch[side] = np.where(swing, D(TOE_OFF_DEG) * 6.75 * s * (1 - s) ** 2, 0.0)  # peak at s = 1/3
         cx, cy, yaw = V[:, 6 + 3 * i], V[:, 7 + 3 * i], V[:, 8 + 3 * i]
-        a0 = legs.ankle0[side]
-        ankles[side] = np.stack([cx + np.cos(yaw) * a0[0] - np.sin(yaw) * a0[1],
-                                 cy + np.sin(yaw) * a0[0] + np.cos(yaw) * a0[1],
-                                 a0[2] + lift[side]], axis=1)
+        p0 = legs.ankle0[side] + legs.toe[side]
+        pivots[side] = np.stack([cx + np.cos(yaw) * p0[0] - np.sin(yaw) * p0[1],
+                                 cy + np.sin(yaw) * p0[0] + np.cos(yaw) * p0[1], p0[2] + lift], axis=1)
+    ankles = {side: np.array([pivots[side][f] - _rz(V[f, 8 + 3 * i]) @ _ry(pitch[side][f]) @ legs.toe[side]
+                              for f in range(n)]) for i, side in enumerate(("left", "right"))}
     Q = np.repeat(skeleton.rest()[None], n, axis=0)
     ri = [skeleton.joint_index(j) for j in ROOT_JOINTS]
     Q[:, ri[0]], Q[:, ri[1]] = V[:, 0], V[:, 1]
@@ -438,8 +488,8 @@ def _standing(keys: Sequence[Stance], skeleton: Skeleton, fps: float, rng: np.ra
     T_pel[:, 2, 3] += z
     q_leg = legs.rest
     for f in range(n):
-        q_leg, _ = legs.solve(T_pel[f], {s_: ankles[s_][f] for s_ in ankles}, {"left": V[f, 8], "right": V[f, 11]},
-                              q_leg)
+        q_leg, _ = legs.solve(T_pel[f], {s_: pivots[s_][f] for s_ in pivots}, {"left": V[f, 8], "right": V[f, 11]},
+                              {s_: pitch[s_][f] for s_ in pitch}, q_leg)
         Q[f, legs.cols] = q_leg
     return Q, np.array([scale])
 
