@@ -8,7 +8,9 @@ forward and back while raising the arms, free root), one clip is rendered (640x4
 with EE-25 twice by :func:`humim.pipeline.track_clip`:
 
 * ``exact``: ``body=`` the clip's truth_body.json (the tracker knows the person's body);
-* ``fitted``: ``body=None``, the default: the tracker starts from the URDF's own body and must fit it.
+* ``fitted``: ``body=None``, the default: the tracker starts from the URDF's own body and must fit it;
+* ``model`` (only with ``--modes``): ``body="model"``, the URDF's own body, not fitted (what a
+  ``track_clip`` without ``body=`` does: the reference before body fitting).
 
 One table per (posture, mode): per body, the medians over seeds of the mean 3-D keypoint error (mm, over
 every keypoint and frame), the mean 2-D error (px), the fraction of frames with head and both hands
@@ -50,7 +52,8 @@ POSTURES: dict[str, tuple[str, float]] = {
     "seated": ("routine", 20.0),
     "standing": ("step+shoulder_abduction", 12.7),
 }
-MODES = ("exact", "fitted")
+MODES = ("exact", "fitted", "model")
+DEFAULT_MODES = ("exact", "fitted")
 #: head and hands within this reprojection error count as on target [px]
 ON_TARGET_PX = 20.0
 COLUMNS = ("error_mm", "error_px", "on_target", "root_mm", "segments_pct")
@@ -107,10 +110,11 @@ def _track(job: tuple[str, str, int, str, Path, Path, int]) -> dict:
 
     posture, body, seed, mode, clip, out, particles = job
     truth = BodyShape.load(clip / "truth_body.json")
+    body = {"exact": truth, "fitted": None, "model": "model"}[mode]
+    kw = {"body": body} if supports_body() else {}  # without body=, track_clip uses the URDF's body ("model")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        track_clip(clip, out, settings=TrackerSettings(n_particles=particles, seed=seed), progress=False,
-                   body=truth if mode == "exact" else None)
+        track_clip(clip, out, settings=TrackerSettings(n_particles=particles, seed=seed), progress=False, **kw)
     row = {"posture": posture, "body": body, "seed": seed, "mode": mode, **run_metrics(out, clip, posture, mode)}
     print(f"  {posture:8s} {body:11s} seed={seed} {mode:6s} {row['error_mm']:7.1f} mm {row['error_px']:6.1f} px "
           f"{100 * row['on_target']:5.1f} % on target", file=sys.stderr, flush=True)
@@ -180,6 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="benchmarks/model_mismatch.py", description=__doc__.splitlines()[0])
     p.add_argument("--bodies", default=",".join(BODIES), help=f"comma-separated presets (default {','.join(BODIES)})")
     p.add_argument("--postures", default=",".join(POSTURES), help="seated,standing")
+    p.add_argument("--modes", default=",".join(DEFAULT_MODES), help=f"some of {','.join(MODES)}")
     p.add_argument("--seeds", type=int, default=2)
     p.add_argument("--particles", type=int, default=25)
     p.add_argument("--seconds", type=float, default=None, help="clip length [s] (default per posture)")
@@ -196,11 +201,14 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"--bodies: unknown {unknown}; presets: {', '.join(PRESETS)}")
     if [q for q in postures if q not in POSTURES] or not postures:
         raise SystemExit(f"--postures must be some of {', '.join(POSTURES)}, got {a.postures!r}")
+    modes = [m for m in a.modes.split(",") if m]
+    if [m for m in modes if m not in MODES] or not modes:
+        raise SystemExit(f"--modes must be some of {', '.join(MODES)}, got {a.modes!r}")
     if a.jobs < 1 or a.seeds < 1:
         raise SystemExit("--jobs and --seeds must be >= 1")
-    if not supports_body():
+    if not supports_body() and set(modes) != {"model"}:
         raise SystemExit("benchmarks/model_mismatch.py needs humim.pipeline.track_clip(..., body=BodyShape | 'model' | "
-                         "None), which this build does not have yet")
+                         "None), which this build does not have yet (only --modes model runs without it)")
     kw = {"seconds": a.seconds, "width": a.width, "height": a.height}
     with tempfile.TemporaryDirectory(prefix="humim-mismatch-") as tmp:
         work = a.keep or Path(tmp)
@@ -208,15 +216,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rendering {len(jobs)} clips", file=sys.stderr, flush=True)
         clips = run_jobs(_make, jobs, a.jobs)
         tjobs = [(c["posture"], c["body"], c["seed"], mode, Path(c["clip"]), Path(c["clip"] + f"-{mode}"),
-                  a.particles) for c in clips for mode in MODES]
+                  a.particles) for c in clips for mode in modes]
         rows = run_jobs(_track, tjobs, a.jobs)
     tabs = tables(rows)
-    print(f"\nEE-{a.particles}, {a.seeds} seed(s), {a.width}x{a.height}")
+    print(f"\nEE-{a.particles}, {a.seeds} seed(s), {a.width}x{a.height}, clips of {a.seconds or 'default'} s")
     print(format_tables(tabs))
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(_json({"bodies": {b: PRESETS[b].description for b in bodies}, "postures": POSTURES,
-                                       "particles": a.particles, "seeds": a.seeds, "tables": tabs, "runs": rows}),
-                                indent=2))
+                                       "seconds": a.seconds, "size": [a.width, a.height], "particles": a.particles,
+                                       "seeds": a.seeds, "modes": modes, "body_api": supports_body(),
+                                       "tables": tabs, "runs": rows}), indent=2))
     print(f"wrote {a.out}", file=sys.stderr)
     return 0
 
