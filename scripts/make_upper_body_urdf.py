@@ -119,6 +119,20 @@ def joint(name, parent, child, axis, lo_deg, hi_deg, xyz=(0, 0, 0), comment: str
     )
 
 
+def ball(side: str, s: float, name: str, parent: str, child: str, xyz, flexion, abduction, rotation) -> None:
+    """A 3-DoF joint (flexion about -y, abduction about +-x, internal rotation about -+z) from ``parent``
+    to ``child`` through the virtual links ``<side>_<name>_v1``, ``_v2``; ranges (lo, hi) in deg."""
+    (f0, f1), (a0, a1), (r0, r1) = flexion, abduction, rotation
+    joint(f"{side}_{name}_flexion", parent, f"{side}_{name}_v1", (0, -1, 0), f0, f1, xyz,
+          f"{side} {name} flexion(+)/extension(-), AAOS {f1}/{-f0} deg")
+    link(f"{side}_{name}_v1")
+    joint(f"{side}_{name}_abduction", f"{side}_{name}_v1", f"{side}_{name}_v2", (s, 0, 0), a0, a1,
+          comment=f"{side} {name} abduction(+)/adduction(-), AAOS {a1}/{-a0} deg")
+    link(f"{side}_{name}_v2")
+    joint(f"{side}_{name}_rotation", f"{side}_{name}_v2", child, (0, 0, -s), r0, r1,
+          comment=f"{side} {name} internal(+)/external(-) rotation, AAOS {r1}/{-r0} deg")
+
+
 def fixed(name, parent, xyz) -> None:
     """A massless marker link (keypoint frame) rigidly attached to ``parent``."""
     link(name)
@@ -159,14 +173,7 @@ HEADER_FULL = (
 def legs() -> None:
     """Hips (3 DoF), knees, ankles (2 DoF) and feet below the pelvis; frames <side>_hip, _knee, _ankle, _foot."""
     for side, s in (("left", 1.0), ("right", -1.0)):
-        joint(f"{side}_hip_flexion", "pelvis", f"{side}_hip_v1", (0, -1, 0), -30, 120, (0, s * HIP_HALF_WIDTH, 0),
-              f"{side} hip flexion(+)/extension(-), AAOS 120/30 deg")
-        link(f"{side}_hip_v1")
-        joint(f"{side}_hip_abduction", f"{side}_hip_v1", f"{side}_hip_v2", (s, 0, 0), -30, 45,
-              comment=f"{side} hip abduction(+)/adduction(-), AAOS 45/30 deg")
-        link(f"{side}_hip_v2")
-        joint(f"{side}_hip_rotation", f"{side}_hip_v2", f"{side}_thigh", (0, 0, -s), -45, 45,
-              comment=f"{side} hip internal(+)/external(-) rotation, AAOS 45/45 deg")
+        ball(side, s, "hip", "pelvis", f"{side}_thigh", (0, s * HIP_HALF_WIDTH, 0), (-30, 120), (-30, 45), (-45, 45))
         link(f"{side}_thigh", mass=LIMB_MASS["thigh"], collisions=[
             cylinder((0, 0, -0.03), (0, 0, -THIGH + 0.03), 0.075),
         ])
@@ -236,14 +243,7 @@ def build(full_body: bool = False) -> str:
         joint(f"{side}_clavicle_protraction", f"{side}_clavicle_v", f"{side}_clavicle", (0, 0, -s), -25, 25,
               comment=f"{side} shoulder girdle protraction(+)/retraction(-), 25/25 deg")
         link(f"{side}_clavicle", mass=LIMB_MASS["clavicle"], collisions=[cylinder((0, 0, 0), gh, 0.03)])
-        joint(f"{side}_shoulder_flexion", f"{side}_clavicle", f"{side}_shoulder_v1", (0, -1, 0), -60, 180, gh,
-              f"{side} shoulder flexion(+)/extension(-), AAOS 180/60 deg")
-        link(f"{side}_shoulder_v1")
-        joint(f"{side}_shoulder_abduction", f"{side}_shoulder_v1", f"{side}_shoulder_v2", (s, 0, 0), -40, 180,
-              comment=f"{side} shoulder abduction(+)/adduction(-), AAOS 180/40 deg")
-        link(f"{side}_shoulder_v2")
-        joint(f"{side}_shoulder_rotation", f"{side}_shoulder_v2", f"{side}_upper_arm", (0, 0, -s), -90, 70,
-              comment=f"{side} shoulder internal(+)/external(-) rotation, AAOS 70/90 deg")
+        ball(side, s, "shoulder", f"{side}_clavicle", f"{side}_upper_arm", gh, (-60, 180), (-40, 180), (-90, 70))
         link(f"{side}_upper_arm", mass=LIMB_MASS["upper_arm"], collisions=[
             cylinder((0, 0, -0.02), (0, 0, -UPPER_ARM + 0.02), 0.05),
         ])
