@@ -241,8 +241,6 @@ class _Noise:
     def __call__(self, img: np.ndarray) -> np.ndarray:
         if self.sigma <= 0:
             return img
-        import cv2
-
         dy, dx = (int(v) for v in self.rng.integers(0, self.PAD, size=2))
         sl = (slice(dy, dy + self.h), slice(dx, dx + self.w))
         return cv2.subtract(cv2.add(img, self.pos[sl]), self.neg[sl])

@@ -336,7 +336,6 @@ class _Legs:
         #: its sole (the foot box), so that nothing of the foot goes below the floor; else the toe frame
         self.toe = {s: self._pivot(legs, s) - p[f"{s}_ankle"] for s in ("left", "right")}
         self.ankle0 = {s: p[f"{s}_ankle"] for s in ("left", "right")}  # pelvis frame at q = 0 [m]
-        self.hip0 = {s: p[f"{s}_hip"] for s in ("left", "right")}
         thigh = np.mean([np.linalg.norm(p[f"{s}_knee"] - p[f"{s}_hip"]) for s in ("left", "right")])
         shank = np.mean([np.linalg.norm(p[f"{s}_ankle"] - p[f"{s}_knee"]) for s in ("left", "right")])
         self.leg_length = float(thigh + shank)
