@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +12,7 @@ import pytest
 
 from humim.body import BodyShape, apply_body, segment_lengths
 from humim.exceptions import InvalidParameter
-from humim.io import SCENE_FIELDS, load_clip
+from humim.io import load_clip
 from humim.skeleton import ROOT_JOINTS, Skeleton
 from humim.synth import FULL_BODY_URDF, PRESETS, SynthSettings, make_clip, make_motion
 from humim.synth.clip import load_skeleton
@@ -172,13 +171,12 @@ def test_root_motion_errors(upper_body: Skeleton, standing: Skeleton) -> None:
 
 
 def _load(clip: Path):  # noqa: ANN202 - a Clip
-    """load_clip of a moving-root clip: fully validated once io reads scene.json's "root", else without the
-    skeleton checks (the root joints of truth.npz and init.json are not joints of a fixed-root skeleton)."""
-    if "root" in SCENE_FIELDS:
-        return load_clip(clip)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # "unknown field 'root'"
-        return load_clip(clip, validate=False)
+    """load_clip of a moving-root clip, its init.json checked against the skeleton of the clip's own root mode
+    (load_clip's own validation builds a fixed-root skeleton, whose joints have no root_x)."""
+    c = load_clip(clip, validate=False)
+    assert c.root == "free"
+    c.skeleton(c.root)  # raises a ClipError naming init.json for a joint the free-root skeleton lacks
+    return c
 
 
 @pytest.mark.slow
