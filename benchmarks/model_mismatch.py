@@ -40,6 +40,7 @@ import numpy as np  # noqa: E402
 
 from benchmarks._common import run_jobs  # noqa: E402
 from humim.body import BodyShape, apply_body, segment_lengths  # noqa: E402
+from humim.io import load_clip  # noqa: E402
 from humim.metrics import HEAD_HANDS, evaluate  # noqa: E402
 from humim.synth import PRESETS, SynthSettings, make_clip  # noqa: E402
 from humim.synth.clip import load_skeleton, resolve_urdf  # noqa: E402
@@ -87,9 +88,12 @@ def run_metrics(result: Path, clip: Path, posture: str, mode: str) -> dict[str, 
                            "root_mm": m.keypoints["pelvis"].mean_3d_mm if posture == "standing" and
                            "pelvis" in m.keypoints else math.nan, "segments_pct": math.nan, "segments": {}}
     summary = json.loads((result / "summary.json").read_text())
-    if mode == "fitted" and isinstance(summary.get("body"), dict):
-        errs = segment_errors_pct(BodyShape.from_json(summary["body"], "summary.json body"),
-                                  BodyShape.load(clip / "truth_body.json"), posture)
+    note = summary.get("body")
+    row["body_source"] = note.get("source", "") if isinstance(note, dict) else ""
+    if mode == "fitted" and isinstance(note, dict) and note.get("fitted", True):
+        fitted = BodyShape.from_json({k: note[k] for k in ("scale", "lengths", "girths") if k in note},
+                                     f"{result / 'summary.json'} body")
+        errs = segment_errors_pct(fitted, BodyShape.load(clip / "truth_body.json"), posture)
         row["segments"] = errs
         row["segments_pct"] = float(np.mean(np.abs(list(errs.values())))) if errs else math.nan
     row["seconds_per_frame"] = summary.get("seconds_per_frame", math.nan)
@@ -110,11 +114,13 @@ def _track(job: tuple[str, str, int, str, Path, Path, int]) -> dict:
 
     posture, body, seed, mode, clip, out, particles = job
     truth = BodyShape.load(clip / "truth_body.json")
-    body = {"exact": truth, "fitted": None, "model": "model"}[mode]
-    kw = {"body": body} if supports_body() else {}  # without body=, track_clip uses the URDF's body ("model")
+    given = {"exact": truth, "fitted": None, "model": "model"}[mode]
+    kw = {"body": given} if supports_body() else {}  # without body=, track_clip uses the URDF's body ("model")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        track_clip(clip, out, settings=TrackerSettings(n_particles=particles, seed=seed), progress=False, **kw)
+        # validate=False: load_clip checks init.json against a fixed-root skeleton, which lacks a free root's joints
+        c = load_clip(clip, validate=False)
+        track_clip(c, out, settings=TrackerSettings(n_particles=particles, seed=seed), progress=False, **kw)
     row = {"posture": posture, "body": body, "seed": seed, "mode": mode, **run_metrics(out, clip, posture, mode)}
     print(f"  {posture:8s} {body:11s} seed={seed} {mode:6s} {row['error_mm']:7.1f} mm {row['error_px']:6.1f} px "
           f"{100 * row['on_target']:5.1f} % on target", file=sys.stderr, flush=True)
