@@ -85,50 +85,43 @@ class DepthSimulator:
             xy = camera.undistort_pixels(np.stack([u.ravel(), v.ravel()], axis=1)).reshape(camera.height,
                                                                                            camera.width, 2)
             normalised = (xy[..., 0], xy[..., 1])
-        self.xn = np.asarray(normalised[0], np.float64)
-        self.yn = np.asarray(normalised[1], np.float64)
+        self.xn = np.asarray(normalised[0], np.float32)
+        self.yn = np.asarray(normalised[1], np.float32)
         self.focal = float(camera.K[0, 0])
-        self._u = np.arange(camera.width, dtype=np.float64)[None, :]
+        self._u = np.arange(camera.width, dtype=np.float32)[None, :]
 
     def holes(self, z: np.ndarray) -> np.ndarray:
         """(H, W) bool: where the sensor gives no reading of the exact depth map ``z`` [m] (before noise)."""
         s = self.sensor
-        valid = np.isfinite(z) & (z > 0)
-        zz = np.where(valid, z, np.inf)
+        zz = np.asarray(z, np.float32)
+        valid = np.isfinite(zz) & (zz > 0)
+        zz = np.where(valid, zz, np.float32(np.inf))
         holes = ~valid
-        # (b) depth discontinuities between 4-neighbours
-        thr_h = np.maximum(s.edge_jump, s.edge_rel * np.minimum(zz[:, 1:], zz[:, :-1]))
-        thr_v = np.maximum(s.edge_jump, s.edge_rel * np.minimum(zz[1:], zz[:-1]))
+        # (b) depth discontinuities between 4-neighbours (inf - inf and inf - finite count as jumps)
         with np.errstate(invalid="ignore"):
-            jh = ~(np.abs(zz[:, 1:] - zz[:, :-1]) <= thr_h)  # inf - inf and inf - finite count as jumps
-            jv = ~(np.abs(zz[1:] - zz[:-1]) <= thr_v)
-        edge = np.zeros_like(holes)
-        edge[:, 1:] |= jh
-        edge[:, :-1] |= jh
-        edge[1:] |= jv
-        edge[:-1] |= jv
-        holes |= edge
+            jh = ~(np.abs(zz[:, 1:] - zz[:, :-1]) <= np.maximum(s.edge_jump, s.edge_rel * np.minimum(zz[:, 1:],
+                                                                                                     zz[:, :-1])))
+            jv = ~(np.abs(zz[1:] - zz[:-1]) <= np.maximum(s.edge_jump, s.edge_rel * np.minimum(zz[1:], zz[:-1])))
+        holes[:, 1:] |= jh
+        holes[:, :-1] |= jh
+        holes[1:] |= jv
+        holes[:-1] |= jv
         # (a) projector shadows: another surface nearer the projector on the same projector ray
         if s.baseline > 0:
-            with np.errstate(divide="ignore"):
-                up = self._u - self.focal * s.baseline / np.where(valid, zz, np.inf)
+            up = self._u - np.float32(self.focal * s.baseline) / zz  # projector column (inf depth: no disparity)
             right_min = np.minimum.accumulate(up[:, ::-1], axis=1)[:, ::-1]
-            ahead = np.full_like(up, np.inf)
-            ahead[:, :-1] = right_min[:, 1:]
-            holes |= valid & (ahead < up - 0.5)
-        # (c) grazing angles: normal from the back-projected points' tangents
-        P = np.stack([self.xn * zz, self.yn * zz, zz], axis=-1)
-        with np.errstate(invalid="ignore"):
-            du = np.zeros_like(P)
-            dv = np.zeros_like(P)
-            du[:, 1:-1] = P[:, 2:] - P[:, :-2]
-            dv[1:-1] = P[2:] - P[:-2]
-            n = np.cross(du, dv)
-            cos = np.abs(np.einsum("ijk,ijk->ij", n, P)) / (np.linalg.norm(n, axis=-1) * np.linalg.norm(P, axis=-1))
-        graze = ~(cos >= math.cos(math.radians(s.grazing_deg)))
-        graze[[0, -1], :] = False
-        graze[:, [0, -1]] = False
-        holes |= graze & valid
+            holes[:, :-1] |= valid[:, :-1] & (right_min[:, 1:] < up[:, :-1] - 0.5)
+        # (c) grazing angles: n = dP/du x dP/dv of the back-projected points P = z (x/z, y/z, 1), interior pixels
+        with np.errstate(invalid="ignore", over="ignore"):
+            px, py = self.xn * zz, self.yn * zz
+            ax, ay, az = px[1:-1, 2:] - px[1:-1, :-2], py[1:-1, 2:] - py[1:-1, :-2], zz[1:-1, 2:] - zz[1:-1, :-2]
+            bx, by, bz = px[2:, 1:-1] - px[:-2, 1:-1], py[2:, 1:-1] - py[:-2, 1:-1], zz[2:, 1:-1] - zz[:-2, 1:-1]
+            nx, ny, nz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+            cx, cy, cz = px[1:-1, 1:-1], py[1:-1, 1:-1], zz[1:-1, 1:-1]
+            dot = nx * cx + ny * cy + nz * cz
+            c2 = np.float32(math.cos(math.radians(s.grazing_deg)) ** 2)
+            graze = ~(dot * dot >= c2 * (nx * nx + ny * ny + nz * nz) * (cx * cx + cy * cy + cz * cz))
+        holes[1:-1, 1:-1] |= graze & valid[1:-1, 1:-1]
         # (d) range
         holes |= ~((zz >= s.min_range) & (zz <= s.max_range))
         return holes
@@ -136,20 +129,21 @@ class DepthSimulator:
     def __call__(self, z: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Sensor reading (H, W) uint16 [mm] of the exact depth map ``z`` (H, W) [m, camera z; inf: nothing]."""
         s = self.sensor
-        z = np.asarray(z, np.float64)
+        z = np.asarray(z, np.float32)
         if z.shape != (self.camera.height, self.camera.width):
             raise InvalidParameter(f"depth map is {z.shape}, camera is {self.camera.height}x{self.camera.width}")
         holes = self.holes(z)
-        zf = np.where(holes, 1.0, z)
-        noisy = zf + rng.standard_normal(zf.shape) * s.sigma(zf)
+        zf = np.where(holes, np.float32(1.0), z)
+        noisy = zf + rng.standard_normal(zf.shape, dtype=np.float32) * np.float32(s.sigma_1m) * zf * zf
         if s.quant_k > 0:
-            disparity = np.rint(1.0 / (s.quant_k * np.maximum(noisy, 1e-3)))
-            noisy = 1.0 / (s.quant_k * np.maximum(disparity, 1.0))
+            k = np.float32(s.quant_k)
+            disparity = np.rint(1.0 / (k * np.maximum(noisy, np.float32(1e-3))))
+            noisy = 1.0 / (k * np.maximum(disparity, np.float32(1.0)))
         if s.dropout > 0:
-            holes |= rng.random(zf.shape) < s.dropout
-        mm = np.rint(noisy * 1000.0)
-        out = np.where(holes | ~(mm > 0) | (mm > MAX_MM), 0, mm)
-        return out.astype(np.uint16)
+            holes |= rng.random(zf.shape, dtype=np.float32) < s.dropout
+        mm = np.rint(noisy * np.float32(1000.0))
+        mm[holes | ~(mm > 0) | (mm > MAX_MM)] = 0
+        return mm.astype(np.uint16)
 
 
 def clean_depth(body_depth: np.ndarray, body_mask: np.ndarray, background_depth: np.ndarray | None) -> np.ndarray:
