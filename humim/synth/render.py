@@ -271,8 +271,8 @@ def primitives_from_skeleton(
     ``outfit`` of style ``"ellipsoids"``, every limb an ellipsoid (see :class:`Outfit`, also for loose clothes).
 
     The head is the limb nearest to the ``head`` end-effector (or keypoint); ``taper`` is the
-    distal / proximal radius ratio of round limbs. The default outfit (tight capsules) draws no
-    random numbers beyond the textures': the same seed gives the same primitives as before outfits existed.
+    distal / proximal radius ratio of round limbs. Outfits draw no random numbers (the swings' phases
+    follow the limb index): a seed gives the same textures whatever the outfit.
     """
     outfit = outfit or Outfit()
     mats = dict(DEFAULT_MATERIALS)
