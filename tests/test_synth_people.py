@@ -225,8 +225,10 @@ def test_loose_clothes_are_wider_flared_and_do_not_follow_the_limbs(upper_body: 
     assert (m0 ^ m1).sum() > 20  # the same pose at another time: the sleeves have swung
     np.testing.assert_array_equal(tight.render(q, 0.0)[1], tight.render(q, 0.7)[1])  # tight clothes do not
     by = {p.name: p for p in loose.prims}
-    sleeve = by["left_upper_arm"]
-    assert sleeve.r1 > sleeve.r0 and sleeve.sag > 0 and sleeve.swing[0] > 0  # flared, sagging, swinging
+    sleeve, cuff = by["left_upper_arm"], by["left_forearm"]
+    assert sleeve.r1 == sleeve.r0 and cuff.r1 > cuff.r0  # straight above the elbow, flared toward the wrist
+    assert sleeve.scale[0] > next(p for p in tight.prims if p.name == "left_upper_arm").scale[0]  # wider
+    assert sleeve.sag > 0 and sleeve.swing[0] > 0  # sagging, swinging
     assert by["skull_1"].sag == 0 and by["left_hand_link"].scale.tolist() == \
         next(p for p in tight.prims if p.name == "left_hand_link").scale.tolist()  # skin is not clothed
 

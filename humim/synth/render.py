@@ -23,7 +23,7 @@ import numpy as np
 
 from ..camera import MIN_DEPTH, Camera
 from ..exceptions import InvalidParameter
-from ..skeleton import Skeleton
+from ..skeleton import Skeleton, body_part
 
 #: Depth value of empty z-buffer pixels.
 FAR = np.float32(np.inf)
@@ -374,7 +374,9 @@ def primitives_from_skeleton(
                 length, girth = 2 * scale[2], 2 * math.pi * r
             else:
                 T[:3, :3], T[:3, 3] = R, a
-                r1f = (1.0 + 0.5 * loose if loose else taper) if L > 0.5 * r else 1.0
+                # loose: a sleeve's or trouser leg's distal part flares, the proximal one hangs straight
+                flare = 1.0 + 0.5 * loose if body_part(lb.name) in ("forearm", "shank") else 1.0
+                r1f = (flare if loose else taper) if L > 0.5 * r else 1.0
                 scale = np.array([r, r, r])
                 z0, z1 = 0.0, L / r
                 r0, r1 = 1.0, r1f
