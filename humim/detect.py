@@ -2,7 +2,7 @@
 
 * :class:`Detections` holds per-frame keypoints (pixels) and confidences, optionally MediaPipe's
   world landmarks and a person mask; :func:`read_keypoints2d` / :func:`write_keypoints2d` read and
-  write the clip's ``keypoints2d.npz`` (docs/detections.md describes the file; DESIGN.md's clip contract).
+  write the clip's ``keypoints2d.npz`` (docs/detections.md describes the file; docs/clip-format.md the clip).
 * :class:`PoseDetector` wraps MediaPipe BlazePose (``mediapipe.solutions.pose.Pose(model_complexity=1)``,
   the optional extra ``humim[detect]``); :func:`iter_detections` runs it over the frames of a video,
   optionally ``ahead`` of the consumer on a thread of its own; :func:`detect_video` collects a
@@ -56,18 +56,19 @@ COCO_NAMES: tuple[str, ...] = (
 )
 
 #: humim's keypoint names (skeleton.STANDARD_KEYPOINTS) -> the detector landmarks that stand for them:
-#: the mean of those present in a file (its confidence: the smallest of theirs).
+#: the mean of those present in a file (its confidence: the smallest of theirs). The same choices as the
+#: tracker's keypoint term (observation.keypoints.DETECTION_MAP): a hand is its index and pinky knuckles.
 KEYPOINT_LANDMARKS: dict[str, tuple[str, ...]] = {
     "head": ("left_ear", "right_ear"),
     "neck": ("left_shoulder", "right_shoulder"),
     "left_shoulder": ("left_shoulder",),
     "left_elbow": ("left_elbow",),
     "left_wrist": ("left_wrist",),
-    "left_hand": ("left_wrist", "left_index", "left_pinky"),
+    "left_hand": ("left_index", "left_pinky"),
     "right_shoulder": ("right_shoulder",),
     "right_elbow": ("right_elbow",),
     "right_wrist": ("right_wrist",),
-    "right_hand": ("right_wrist", "right_index", "right_pinky"),
+    "right_hand": ("right_index", "right_pinky"),
     "pelvis": ("left_hip", "right_hip"),
 }
 
@@ -666,7 +667,8 @@ def detect_video(frames: Iterable[tuple[int, np.ndarray]] | str | Path, *, detec
     """Run the detector over a video (a path, or ``(index, frame)`` pairs such as a VideoReader).
 
     Frames with no person get confidence 0 and NaN pixels. ``progress`` prints frames done and frames/s
-    to stderr. The result is the detector's own output: see :func:`repair_swaps`.
+    to stderr. The result is the detector's own output: see :func:`repair_swaps`. Interrupted (Ctrl-C,
+    SIGTERM) after some frames, it raises :class:`DetectionInterrupted` holding the frames done.
     """
     from .io import open_video
 
@@ -680,6 +682,14 @@ def detect_video(frames: Iterable[tuple[int, np.ndarray]] | str | Path, *, detec
     if max_frames is not None:
         total = min(total, max_frames) if total else max_frames
     t0 = last = time.perf_counter()
+
+    def collected() -> Detections:
+        seg_size = (SEGMENTATION_WIDTH, masks[0].shape[0]) if masks else None
+        n = len(uv)  # (an interrupt may land between the appends of one frame)
+        return Detections(list(BLAZEPOSE_NAMES), np.array(uv[:n]), np.array(conf[:n]),
+                          np.array(wl[:n]) if wl else None, np.array(masks[:n]) if masks else None, seg_size,
+                          None, size, det.description)
+
     try:
         for i, img, fp in iter_detections(source, det):
             if len(uv) != i:
@@ -698,6 +708,12 @@ def detect_video(frames: Iterable[tuple[int, np.ndarray]] | str | Path, *, detec
                       file=sys.stderr, flush=True)
             if max_frames is not None and i + 1 >= max_frames:
                 break
+    except KeyboardInterrupt as e:
+        n = min(len(uv), len(conf), len(wl) if det.world else len(uv), len(masks) if det.segmentation else len(uv))
+        del uv[n:], conf[n:], wl[n:], masks[n:]
+        if n:
+            raise DetectionInterrupted(collected(), total) from e
+        raise
     finally:
         if progress:
             print(file=sys.stderr, flush=True)
@@ -707,11 +723,16 @@ def detect_video(frames: Iterable[tuple[int, np.ndarray]] | str | Path, *, detec
             reader.close()
     if not uv:
         raise ClipError("no frames to detect in")
-    seg_size = None
-    if det.segmentation and masks:
-        seg_size = (SEGMENTATION_WIDTH, masks[0].shape[0])
-    return Detections(list(BLAZEPOSE_NAMES), np.array(uv), np.array(conf), np.array(wl) if wl else None,
-                      np.array(masks) if masks else None, seg_size, None, size, det.description)
+    return collected()
+
+
+class DetectionInterrupted(KeyboardInterrupt):
+    """:func:`detect_video` was interrupted; ``detections`` holds the frames done (0 .. n-1 of ``total``)."""
+
+    def __init__(self, detections: Detections, total: int) -> None:
+        super().__init__(f"interrupted after {len(detections)} of {total or '?'} frames")
+        self.detections = detections
+        self.total = total
 
 
 # ---------------------------------------------------------------------------------------------- swaps

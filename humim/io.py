@@ -1,4 +1,4 @@
-"""Video in and out, and the clip folder contract (DESIGN.md, "Files a clip is made of").
+"""Video in and out, and the clip folder contract (docs/clip-format.md).
 
 * :func:`open_video` reads a video file (``.mp4``/``.avi``/... through ``cv2.VideoCapture``) or a
   folder of PNG/JPEG frames (in natural name order: frame_2 before frame_10) as BGR ``uint8`` images;
@@ -37,11 +37,13 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 VIDEO_NAMES = ("video.mp4", "video.avi", "video.mov", "video.mkv", "frames")
 #: Codec per video suffix for :class:`VideoWriter`.
 FOURCC = {".mp4": "mp4v", ".avi": "MJPG", ".mov": "mp4v", ".mkv": "MJPG"}
-#: Top-level fields of scene.json (DESIGN.md, "Files a clip is made of"); others are warned about.
+#: Top-level fields of scene.json (docs/clip-format.md); others are warned about.
 SCENE_FIELDS = ("camera", "fps", "urdf", "end_effectors", "locked_joints", "keypoints", "root", "package_path",
                 "floor")
-#: Horizontal field of view [deg] a plain video's camera is given when nothing says otherwise: a laptop or
-#: USB webcam's (typically 55-78 deg) and a phone's main camera in landscape (63-70 deg) are near it.
+#: Field of view [deg] along the image's longer side that a plain video's camera is given when nothing says
+#: otherwise: a laptop or USB webcam's (typically 55-78 deg horizontally) and a phone's main camera (about
+#: 63-70 deg along its long side) are near it. A portrait video (taller than wide) thus gets about 36 deg
+#: horizontally.
 DEFAULT_HFOV = 60.0
 #: The 2-D detections a clip folder may hold (docs/clip-format.md).
 KEYPOINTS2D = "keypoints2d.npz"
@@ -483,7 +485,7 @@ def find_video(folder: Path) -> Path:
 
 @dataclass
 class Clip:
-    """A clip folder, validated (see DESIGN.md for the file contract).
+    """A clip folder, validated (the file contract: docs/clip-format.md).
 
     Attributes:
         folder: the clip folder.
@@ -625,8 +627,10 @@ def _parse_init(path: Path) -> dict[str, Any]:
             raise ClipError(f"{path}: 'end_effectors' must be an object role -> [x, y, z]")
         ee = {}
         for k, v in e.items():
-            a = np.asarray(v, dtype=float) if isinstance(v, list) else None
-            if a is None or a.shape != (3,) or not np.all(np.isfinite(a)):
+            ok = isinstance(v, list) and len(v) == 3 and all(
+                isinstance(x, int | float) and not isinstance(x, bool) for x in v)
+            a = np.asarray(v, dtype=float) if ok else None
+            if a is None or not np.all(np.isfinite(a)):
                 raise ClipError(f"{path}: 'end_effectors'.{k} must be [x, y, z] in metres, got {v!r}")
             ee[str(k)] = a
         out["end_effectors"] = ee
@@ -688,8 +692,11 @@ def load_clip(
         warn_unknown_fields(scene["camera"], CAMERA_FIELDS, f"{scene_path}: 'camera'")
     try:
         camera = Camera.from_json(scene["camera"])
+        doubts = camera.plausibility()  # a focal length, principal point or lens no camera has
     except (ClipError, InvalidParameter) as e:
         raise ClipError(f"{scene_path}: 'camera': {e}") from e
+    for doubt in doubts:
+        _warn_once(f"{scene_path}: 'camera' {doubt}", stacklevel=2)
     reader = open_video(video)
     try:
         if reader.size != (camera.width, camera.height):
@@ -805,8 +812,10 @@ def _uncalibrated_clip(video: Path, folder: Path, init: str | Path | None, hfov:
     if not fps:
         raise ClipError(f"{video}: the video stores no frame rate (a folder of frames?): pass a scene.json with "
                         "\"fps\", or a video file")
+    if hfov is None:  # the default field of view is the longer side's
+        hfov = DEFAULT_HFOV if w >= h else math.degrees(2 * math.atan(math.tan(math.radians(DEFAULT_HFOV) / 2) * w / h))
     try:
-        camera = Camera.from_fov(w, h, DEFAULT_HFOV if hfov is None else hfov)
+        camera = Camera.from_fov(w, h, hfov)
     except InvalidParameter as e:
         raise ClipError(f"--hfov: {e}") from None
     clip = Clip(folder=folder, video=video, camera=camera, fps=float(fps), urdf=DEFAULT_URDF,

@@ -1,6 +1,6 @@
 """Track a clip end to end: decode, track, write ``poses.csv`` / ``summary.json`` / ``overlay.mp4``.
 
-The result folder follows DESIGN.md. Rows are written and flushed frame by frame, so a run that
+The result folder follows docs/clip-format.md. Rows are written and flushed frame by frame, so a run that
 fails midway (an unreadable frame, an interrupt) keeps every frame already done, and
 ``summary.json`` says where and why it stopped.
 """
@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 import time
 import warnings
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -21,15 +21,14 @@ import numpy as np
 from .body import BodyShape, apply_body
 from .camera import Camera
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidParameter
-from .export import POSES_CSV, SUMMARY_JSON, PosesWriter, write_json
+from .export import KEYPOINTS2D_NPZ, POSES_CSV, PosesWriter, write_json
 from .fitting import (
-    PELVIS_OVER_FEET,
     FitSettings,
     body_frames,
     decide_root,
+    detector_body_prior,
     first_pose,
     fit_body,
-    floor_anchors,
     place_camera,
 )
 from .ik import PositionGoal, PostureGoal, solve_ik
@@ -42,6 +41,7 @@ from .observation import (
     align_background,
     complete_background,
 )
+from .results import ResultFolder, closes_result_folders
 from .skeleton import Skeleton
 from .trackers import TrackerSettings, make_tracker, refine_initial_pose
 
@@ -204,9 +204,15 @@ def read_keyframes(path: str | Path, skeleton: Skeleton) -> dict[int, np.ndarray
 
 
 def draw_skeleton(image: np.ndarray, camera: Camera, skeleton: Skeleton, q: np.ndarray,
-                  color: tuple[int, int, int] = (40, 255, 40)) -> np.ndarray:
-    """Overlay of the skeleton at q (limb axes and keypoints, projected through ``camera``) on a copy."""
+                  color: tuple[int, int, int] = (40, 255, 40), note: str = "") -> np.ndarray:
+    """Overlay of the skeleton at q (limb axes and keypoints, projected through ``camera``) on a copy;
+    ``note``: a line written at the top (e.g. what was estimated rather than given)."""
     out = image.copy()
+    if note:
+        scale = max(0.35, out.shape[1] / 1600)
+        cv2.putText(out, note, (8, int(22 * scale / 0.5)), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(out, note, (8, int(22 * scale / 0.5)), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1,
+                    cv2.LINE_AA)
     A, B, _ = skeleton.limb_segments(q)
     kp = skeleton.keypoint_positions(q)
     ok = camera.depth(np.concatenate([A, B, kp])) > 0.05
@@ -227,22 +233,6 @@ def _progress(done: int, total: int, t0: float, final: bool = False) -> None:
     fps = done / el if el > 0 else 0.0
     end = "\n" if final else "\r"
     print(f"  frame {done}/{total}  {fps:5.1f} frames/s", end=end, file=sys.stderr, flush=True)
-
-
-#: files that other commands derive from a result folder's poses.csv (eval, report, export, --overlay)
-_DERIVED = ("metrics.json", "report.html", "clinical.json", "angles.csv", "markers.trc", "motion.bvh", "overlay.mp4")
-
-
-def _remove_stale_outputs(out: Path) -> None:
-    """Tracking again into a result folder: remove what described the earlier poses.csv (warned)."""
-    if not ((out / POSES_CSV).is_file() or (out / SUMMARY_JSON).is_file()):
-        return  # not a result folder: touch nothing
-    stale = [n for n in _DERIVED if (out / n).is_file()]
-    for n in stale:
-        (out / n).unlink()
-    if stale:
-        warnings.warn(f"{out}: removed {', '.join(stale)} of an earlier run (they described its poses.csv)",
-                      HumimWarning, stacklevel=3)
 
 
 #: The body is fitted on this many frames (:func:`humim.fitting.fit_body`), chosen among the first
@@ -297,9 +287,20 @@ def load_detections(c: Clip, detections: Any, out: Path | None, *, progress: boo
                 print(f"  detecting 2-D keypoints ({detect.INSTALL_HINT.split()[-1]} detector)", file=sys.stderr,
                       flush=True)
             # the person mask too when there is no background.png (FrameMasks uses it as the foreground)
-            with detect.PoseDetector(world=False, segmentation=c.background is None) as det:
-                found = detect.detect_video(c.frames(), detector=det, max_frames=max_frames, progress=progress,
+            broken: list[str] = []
+
+            def readable() -> Iterator[tuple[int, np.ndarray]]:
+                """The video's frames up to the first that cannot be decoded (the tracker reports it)."""
+                try:
+                    yield from c.frames()
+                except ClipError as e:
+                    broken.append(str(e))
+
+            with detect.PoseDetector(world=True, segmentation=c.background is None) as det:
+                found = detect.detect_video(readable(), detector=det, max_frames=max_frames, progress=progress,
                                             label="  detect")
+            if broken:
+                note["stopped"] = broken[0]
             if out is not None:
                 detect.write_keypoints2d(out / "keypoints2d.npz", found)
             detections, note["source"] = found, f"humim detect ({found.detector})"
@@ -345,9 +346,11 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
       (:func:`humim.fitting.first_pose`, arm configurations scored by the silhouette of frame 0 against
       the median of the video); a plain video's camera is placed then (:func:`humim.fitting.place_camera`:
       the world at the pelvis);
-    * body: a :class:`~humim.body.BodyShape` as given, ``"model"`` for the URDF's own, or None: fitted to
-      the detections of up to 8 frames of the first 10 s (:func:`humim.fitting.fit_body`; the overall
-      scale from ``height`` [m] when given, else the model's, for a free root or a plain video).
+    * body: a :class:`~humim.body.BodyShape` as given, ``"model"`` for the URDF's own, ``"fit"``: fitted to
+      the detections of up to 8 frames of the first 10 s (:func:`humim.fitting.fit_body`; the size prior
+      from ``height`` [m] when given, else from the detector's metric landmarks, else the model's), or
+      None: "fit" when the set-up says nothing of the person (no init.json, a free root, a plain video),
+      else "model".
     """
     fit = fit or FitSettings()
     det, det_note = load_detections(c, detections, out, progress=progress, max_frames=max_frames)
@@ -366,10 +369,12 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
     mode = root_note["mode"]
     camera = c.camera
     skeleton = c.skeleton(mode)
-    evidence = KeypointEvidence(skeleton, camera, det.names, params.keypoints) if det is not None else None
+    floor = None if c.camera_estimated else c.floor
+    evidence = KeypointEvidence(skeleton, camera, det.names, params.keypoints, floor=floor, up=skeleton.up) \
+        if det is not None else None
     n = len(det) if det is not None else 0
     targets: list[FrameKeypoints | None] = [
-        evidence.frame(det.uv[t], det.confidence[t]) if evidence is not None and t < n else None
+        _targets(evidence, det, t) if evidence is not None and t < n else None
         for t in range(max(n, 1))]
     init_path = c.init_path or Path(c.folder) / "init.json"
     if init_path.is_file():
@@ -378,12 +383,18 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
         if c.camera_estimated:
             raise ClipError(f"{init_path}: an init.json needs the camera it was made for: pass it with --camera "
                             "(a scene.json or calibration), or leave init.json out to have the first pose found")
+        if evidence is not None and targets[0] is not None and targets[0].n_detected:
+            # init.json's pose is known: how far the detector is off on this video is measured there
+            bias = evidence.calibrate(targets[0], skeleton.frame_positions(q0, evidence.frame_ids))
+            targets = [_targets(evidence, det, t) if t < n else None for t in range(max(n, 1))]
+            det_note["bias_at_frame0_torso_lengths"] = dict(zip(evidence.model_names, bias.round(3).tolist(),
+                                                                 strict=True))
     else:
         if evidence is None or targets[0] is None or targets[0].n_detected < 4:
             why = "no 2-D detections" if evidence is None else "no person detected in frame 0"
             raise ClipError(f"{init_path} does not exist and the first pose cannot be found: {why} "
-                            f"({det_note['source']}). Give init.json ({{\"joints\": {{name: angle}}}}), or install "
-                            "the detector: pip install 'humim[detect]'")
+                            f"({det_note['source']}). Give init.json ({{\"joints\": {{name: angle}}}}, "
+                            "docs/clip-format.md), or install the detector: pip install 'humim[detect]'")
         # the first pose is found with a free root (where the person is, and how far), then the root kept
         # or dropped; arm configurations are scored by frame 0's silhouette against the video's median
         free = skeleton if mode == "free" else c.skeleton("free")
@@ -391,10 +402,12 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
         silhouette = replace(params, alpha_colour=0.0, alpha_texture=0.0)
         q_start = free.rest()
         for _ in range(2 if c.camera_estimated else 1):
-            ev_free = KeypointEvidence(free, camera, det.names, params.keypoints)
-            sil = ObservationModel(free, camera, first, free.rest(), background=median, params=silhouette)
-            prepared = sil.prepare(first)
-            found = first_pose(free, camera, ev_free, ev_free.frame(det.uv[0], det.confidence[0]), q_start,
+            ev_free = KeypointEvidence(free, camera, det.names, params.keypoints, floor=floor, up=free.up)
+            sil = ObservationModel(free, camera, first, free.rest(), background=median, params=silhouette,
+                                   keypoints=ev_free)
+            t0_free = _targets(ev_free, det, 0)
+            prepared = sil.prepare(first, t0_free)
+            found = first_pose(free, camera, ev_free, t0_free, q_start,
                                score=lambda Q, sil=sil, prepared=prepared: sil.log_likelihood(prepared, Q),
                                settings=fit)
             q_start = found.q
@@ -404,20 +417,28 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
                 estimated += ["camera placement (the world at the pelvis at frame 0)",
                               f"camera intrinsics (horizontal field of view {_hfov(camera):.0f} deg)", "first pose"]
         if c.camera_estimated:
-            evidence = KeypointEvidence(skeleton, camera, det.names, params.keypoints)
-            targets = [evidence.frame(det.uv[t], det.confidence[t]) if t < n else None for t in range(max(n, 1))]
+            evidence = KeypointEvidence(skeleton, camera, det.names, params.keypoints, up=skeleton.up)
+            targets = [_targets(evidence, det, t) if t < n else None for t in range(max(n, 1))]
         else:
             estimated.append("first pose")
         q0 = found.q if mode == "free" else np.delete(found.q, free.root_joints)
         init_source = "found from frame 0's detections"
     body_note: dict[str, Any]
+    if body is None:
+        # fitted for a person the set-up knows nothing about (no init.json, a moving root, a plain video); a
+        # seated patient with init.json in a calibrated scene keeps the model's body unless asked ("fit"):
+        # the detector's landmarks sit a few cm from where the model puts its joints (MediaPipe's elbows
+        # measured ~10 % of the upper arm toward the shoulder), which would bias such a fit more than
+        # proportions differ
+        auto_fit = not init_path.is_file() or mode == "free" or c.camera_estimated
+        body = "fit" if auto_fit else "model"
     if isinstance(body, BodyShape):
         skeleton = apply_body(skeleton, body)
         body_note = {**body.to_json(skeleton), "fitted": False, "source": "given"}
     elif body == "model" or evidence is None:
         body_note = {"fitted": False, "source": "the model's own (URDF)" if body == "model" else
                      "the model's own (URDF): no detections to fit it to"}
-    elif body is None:
+    elif body == "fit":
         limit = min(len(targets), int(_BODY_SECONDS * c.fps) if c.fps else len(targets))
         if max_frames is not None:
             limit = min(limit, max_frames)
@@ -426,21 +447,24 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
             body_note = {"fitted": False, "source": "the model's own (URDF): too few frames with detections"}
         else:
             scale = 1.0 if height is None else float(height) / MODEL_HEIGHT
-            anchors = []
-            if c.floor is not None and not c.camera_estimated and "pelvis" in evidence.model_names:
-                m = evidence.model_names.index("pelvis")
-                anchors = [(k, m, p, PELVIS_OVER_FEET) for k, p in
-                           floor_anchors(camera, det.names, det.uv, det.confidence, frames, c.floor, skeleton.up)]
             # a plain video's camera was placed for the model's size: its scale is the prior's, not fitted
+            prior = None
+            if height is None and det.world is not None:  # the detector's metric landmarks: a size prior
+                got = detector_body_prior(skeleton, det.names, det.world, det.confidence)
+                if got is not None:
+                    prior = got[0]
             fitted = fit_body(skeleton, camera, evidence, frames, [targets[i] for i in frames], q0, scale=scale,
                               fit_scale=False if (height is not None or c.camera_estimated) else None, settings=fit,
-                              anchors=anchors)
+                              prior=prior)
             skeleton = apply_body(skeleton, fitted.body)
             q0 = fitted.q[frames.index(0)]
-            body_note = {**fitted.to_dict(), "source": "fitted to the detections"}
+            body_note = {**fitted.to_dict(), "source": "fitted to the detections" + (
+                " (size prior: the detector's metric landmarks)" if prior is not None else "")}
+            if prior is not None:
+                body_note["prior"] = prior.to_json()
             estimated.append("body (segment lengths)")
     else:
-        raise InvalidParameter(f"body must be a BodyShape, 'model' or None (fit), got {body!r}")
+        raise InvalidParameter(f"body must be a BodyShape, 'fit', 'model' or None (decided), got {body!r}")
     return Person(skeleton, camera, skeleton.clamp(q0), evidence, targets, det, root_note, body_note, det_note,
                   estimated, init_source)
 
@@ -521,10 +545,16 @@ def _write_estimates(out: Path, c: Clip, person: Person) -> None:
         write_json(out / "init_estimated.json", {"joints": joints})
 
 
+def _targets(evidence: KeypointEvidence, det: Any, t: int) -> FrameKeypoints:
+    """Frame t's detections matched to the model (with the detector's metric landmarks when it has them)."""
+    return evidence.frame(det.uv[t], det.confidence[t], None if det.world is None else det.world[t])
+
+
 def _hfov(camera: Camera) -> float:
     return float(np.degrees(2 * np.arctan(0.5 * camera.width / camera.K[0, 0])))
 
 
+@closes_result_folders  # the result folder opened below is settled and unlocked however track_clip ends
 def track_clip(
     clip: str | Path | Clip,
     out: str | Path,
@@ -546,8 +576,8 @@ def track_clip(
 
     The person is set up first (:func:`setup_person`): ``detections`` (None: the clip's keypoints2d.npz,
     else humim's detector when installed; False: none; or a Detections / path), ``root`` ("fixed",
-    "free", None: scene.json's or decided), ``body`` (None: fitted to the detections; "model"; or a
-    :class:`~humim.body.BodyShape`), ``height`` [m] (the person's, for a plain video's scale); a clip
+    "free", None: scene.json's or decided), ``body`` ("fit", "model", a :class:`~humim.body.BodyShape`,
+    or None: decided), ``height`` [m] (the person's, for a plain video's scale); a clip
     without init.json gets its first pose from the detections, a video without a calibrated camera its
     camera placed at the person. summary.json says what was estimated; the fitted body is written to
     ``body.json``, an estimated camera to ``scene_estimated.json`` and an estimated first pose to
@@ -562,6 +592,9 @@ def track_clip(
 
     Raises ClipError for bad input; a failure after the first frame still leaves poses.csv with
     the frames done and a summary.json with ``complete = false`` and the error, then re-raises.
+    ``out`` is written through :class:`humim.results.ResultFolder`: a second run into it is refused
+    (ResultBusy), and a result already in it stays until this run has finished (when this run stops
+    early, a complete earlier result stays and this run's frames go to ``<out>.incomplete``).
     """
     settings = settings if settings is not None else TrackerSettings()
     if max_frames is not None and (isinstance(max_frames, bool) or not isinstance(max_frames, int | np.integer)
@@ -569,19 +602,19 @@ def track_clip(
         raise InvalidParameter(f"max_frames must be a number of frames >= 1, got {max_frames!r}")
     c = clip if isinstance(clip, Clip) else load_clip(clip)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    _remove_stale_outputs(out)
     reader = c.frames()
     total = len(reader)
     if max_frames is not None:
         total = min(total, int(max_frames))
+    # locked; an earlier result stays until this one is done; its detections are reused (humim.results)
+    result = ResultFolder(out, frames_total=total, reuse=(KEYPOINTS2D_NPZ,))
     it = iter(reader)
     try:
         _, first = next(it)
     except StopIteration:
         raise ClipError(f"{c.video}: the video has no frames") from None
     params = observation_params if observation_params is not None else LikelihoodParams()
-    person = setup_person(c, first, params, detections=detections, out=out, root=root, body=body, height=height,
+    person = setup_person(c, first, params, detections=detections, out=result.path, root=root, body=body, height=height,
                           progress=progress, max_frames=max_frames)
     c = replace(c, camera=person.camera)  # placed, for a plain video
     skeleton, q0, evidence, targets = person.skeleton, person.q0, person.evidence, person.targets
@@ -593,7 +626,7 @@ def track_clip(
     late = sorted(t for t in keys if t >= len(reader))
     if late:
         raise InvalidParameter(f"keyframe {late[0]} is beyond the video's {len(reader)} frames ({c.video})")
-    _write_estimates(out, c, person)
+    _write_estimates(result.path, c, person)
 
     def frame_keypoints(t: int) -> FrameKeypoints | None:
         return targets[t] if t < len(targets) else None
@@ -605,10 +638,11 @@ def track_clip(
     refinement = silhouette = None
     mask_note = ""  # a warning about frame 0's foreground mask, for summary.json and the report
     if settings.init_refinement.iterations > 0:
-        # init.json's pose refined on the first frame's silhouette before any appearance model is learned
+        # init.json's pose refined on the first frame's silhouette before any appearance model is learned (the
+        # silhouette only: a pose found from the detections already fits them, and init.json's is the user's)
         silhouette = ObservationModel(skeleton, c.camera, first, q0, background=background,
-                                      params=replace(params, alpha_colour=0.0, alpha_texture=0.0), keypoints=evidence)
-        prepared0 = silhouette.prepare(first, frame_keypoints(0), **masks(0))
+                                      params=replace(params, alpha_colour=0.0, alpha_texture=0.0))
+        prepared0 = silhouette.prepare(first, **masks(0))
         refinement = refine_initial_pose(skeleton, silhouette, prepared0, q0, settings.init_refinement,
                                          np.random.default_rng([settings.seed, 0x1A17]))
         q0 = refinement.q
@@ -632,8 +666,10 @@ def track_clip(
     refined_keys: list[int] = []
     done = 0
     error: str | None = None
-    writer = PosesWriter(out / POSES_CSV, skeleton.joint_names, kp_names)
-    ov = VideoWriter(out / "overlay.mp4", c.fps, (c.camera.width, c.camera.height)) if overlay else None
+    writer = PosesWriter(result.path / POSES_CSV, skeleton.joint_names, kp_names)
+    ov = VideoWriter(result.path / "overlay.mp4", c.fps, (c.camera.width, c.camera.height)) if overlay else None
+    overlay_note = ("estimated, not given: " + "; ".join(e.split(" (")[0] for e in person.estimated)) \
+        if person.estimated else ""
     live = None
     if view:
         from .viewer import LiveViewer
@@ -653,8 +689,7 @@ def track_clip(
             if index in keys:
                 qk = keys[index]
                 if silhouette is not None:  # a keyframe is refined on its frame like init.json
-                    rk = refine_initial_pose(skeleton, silhouette,
-                                             silhouette.prepare(image, frame_keypoints(index), **masks(index)), qk,
+                    rk = refine_initial_pose(skeleton, silhouette, silhouette.prepare(image, **masks(index)), qk,
                                              settings.init_refinement,
                                              np.random.default_rng([settings.seed, 0x1A17, index]))
                     qk = rk.q
@@ -666,7 +701,7 @@ def track_clip(
                 stage[k] = stage.get(k, 0.0) + v
             writer.write(index, index / c.fps, st.q, skeleton.keypoint_positions(st.q))
             if ov is not None:
-                ov.write(draw_skeleton(image, c.camera, skeleton, st.q))
+                ov.write(draw_skeleton(image, c.camera, skeleton, st.q, note=overlay_note))
             if live is not None:
                 truth_q = None
                 if c.truth is not None and index < len(c.truth.q) and c.truth.joint_names == skeleton.joint_names:
@@ -708,5 +743,5 @@ def track_clip(
             detections=person.detection_note,
             estimated=person.estimated,
         )
-        write_json(out / SUMMARY_JSON, asdict(summary))
+        result.close(asdict(summary))
     return summary

@@ -16,7 +16,7 @@ import io
 import json
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,17 +28,27 @@ from .clinical import (
     DEFAULT_CUTOFF_HZ,
     RepetitionSettings,
     SessionSummary,
+    fill_gaps,
     filter_angles,
     normal_range,
     sampling_rate,
     session_summary,
 )
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidFrame
-from .export import PoseTrack, read_poses, read_summary
-from .skeleton import Skeleton
-
-REPORT_HTML = "report.html"
-CLINICAL_JSON = "clinical.json"
+from .export import (
+    ABSURD,
+    BODY_JSON,
+    CLINICAL_JSON,
+    POSES_CSV,
+    REPORT_HTML,
+    PoseTrack,
+    atomic_write_text,
+    drop_implausible,
+    read_poses,
+    read_summary,
+    write_json,
+)
+from .skeleton import DEFAULT_END_EFFECTORS, DEFAULT_REST, DEFAULT_URDF, Skeleton
 
 #: Keypoint pairs drawn as bones on the snapshots (those present in the track).
 BONES: tuple[tuple[str, str], ...] = (
@@ -109,25 +119,46 @@ def result_fps(track: PoseTrack, summary: dict[str, Any]) -> float:
 FK_TOLERANCE = 0.01
 
 
-def keypoint_mismatch(skeleton: Skeleton, track: PoseTrack) -> float:
-    """Largest distance [m] between the skeleton's keypoints at the track's q and the track's keypoints,
-    over the first frame whose values are all finite (0 when nothing can be compared)."""
+def keypoint_mismatch(skeleton: Skeleton, track: PoseTrack, rows: int = 9) -> float:
+    """Distance [m] between the skeleton's keypoints at the track's q and the track's keypoints: the
+    largest over the keypoints, median over up to ``rows`` frames spread over the track whose values are
+    finite and plausible (a few edited or damaged rows do not decide); 0 when nothing can be compared."""
     common = [n for n in track.keypoint_names if n in skeleton.keypoints]
     if not common or not set(skeleton.joint_names) <= set(track.joint_names):
         return 0.0
     cols = [track.joint_names.index(n) for n in skeleton.joint_names]
-    rows = np.flatnonzero(np.isfinite(track.q).all(axis=1) & np.isfinite(track.keypoints).all(axis=(1, 2)))
-    if not rows.size:
+    kcols = [track.keypoint_names.index(n) for n in common]
+    Q, K = track.q[:, cols], track.keypoints[:, kcols]
+    with np.errstate(invalid="ignore"):
+        usable = np.isfinite(Q).all(axis=1) & (np.abs(Q) <= ABSURD).all(axis=1) \
+            & (np.isfinite(K) & (np.abs(K) <= ABSURD)).all(axis=(1, 2))
+    good = np.flatnonzero(usable)
+    if not good.size:
         return 0.0
-    i = int(rows[0])
-    fk = skeleton.frame_positions(track.q[i, cols], [skeleton.keypoints[n] for n in common])
-    ref = track.keypoints[i, [track.keypoint_names.index(n) for n in common]]
-    return float(np.max(np.linalg.norm(fk - ref, axis=1)))
+    picks = good[np.unique(np.linspace(0, good.size - 1, min(rows, good.size)).round().astype(int))]
+    frames = [skeleton.keypoints[n] for n in common]
+    off = [float(np.max(np.linalg.norm(skeleton.frame_positions(Q[i], frames) - K[i], axis=1))) for i in picks]
+    return float(np.median(off))
+
+
+def _tracked(make: Callable[[str], Skeleton], summary: dict[str, Any] | None, folder: str | Path | None) -> Skeleton:
+    """The skeleton as the run tracked it: ``make(root)`` with summary.json's root mode (``root.mode``:
+    fixed or free), and the fitted body of the folder's body.json when there is one."""
+    root = (summary or {}).get("root")
+    mode = root.get("mode") if isinstance(root, dict) else root
+    sk = make(mode if mode in ("fixed", "free") else "fixed")
+    body = Path(folder) / BODY_JSON if folder is not None else None
+    if body is not None and body.is_file():
+        from .body import BodyShape, apply_body
+
+        sk = apply_body(sk, BodyShape.load(body))
+    return sk
 
 
 def resolve_skeleton(track: PoseTrack, clip: str | Path | None = None, summary: dict[str, Any] | None = None,
                      folder: str | Path | None = None) -> Skeleton | None:
-    """The skeleton of a result: the clip's (scene.json ``urdf``), else the default model if joints match.
+    """The skeleton of a result: the clip's (scene.json ``urdf``), else the default model if joints match;
+    with the root mode summary.json names and the body fitted by the run (``folder``/body.json).
 
     Without ``clip``, summary.json's ``clip`` path is tried as given (relative to the working
     directory), then relative to ``folder`` and to ``folder``'s parent (where ``humim track`` puts a
@@ -154,7 +185,7 @@ def resolve_skeleton(track: PoseTrack, clip: str | Path | None = None, summary: 
         from .io import load_clip
 
         try:
-            sk = load_clip(c, validate=False).skeleton()
+            sk = _tracked(load_clip(c, validate=False).skeleton, summary, folder)
         except HumimError as e:
             if clip is not None:
                 raise
@@ -175,7 +206,8 @@ def resolve_skeleton(track: PoseTrack, clip: str | Path | None = None, summary: 
         if named is not None:
             tried = list(dict.fromkeys(str(c.absolute()) for c in candidates))
             problem = f"it was not found (tried {', '.join(tried)})"
-    sk = Skeleton.default()
+    sk = _tracked(lambda root: Skeleton.from_urdf(DEFAULT_URDF, end_effectors=DEFAULT_END_EFFECTORS,
+                                                  rest=DEFAULT_REST, root=root), summary, folder)
     ok = set(sk.joint_names) <= set(track.joint_names)
     off = keypoint_mismatch(sk, track) if ok else 0.0
     where = f"{Path(folder) / 'summary.json'}" if folder is not None else "summary.json"
@@ -198,6 +230,92 @@ MAPPING_HINT = ("give the skeleton's names with --segments '{\"thorax\": FRAME, 
                 "segment")
 
 
+#: A time cell this far from ``frame / fps`` (plus the file's own offset) is absurd and replaced [s].
+TIME_TOLERANCE = 1.0
+
+
+def _checked_time(track: PoseTrack, fps: float, source: str) -> PoseTrack:
+    """The track with time cells that are not finite or absurd (over :data:`TIME_TOLERANCE` from
+    ``frame / fps`` plus the median offset of the others) replaced by that value (HumimWarning)."""
+    t = np.asarray(track.time, dtype=float)
+    expected = track.frame / fps
+    finite = np.isfinite(t)
+    offset = float(np.median(t[finite] - expected[finite])) if finite.any() else 0.0
+    with np.errstate(invalid="ignore"):
+        bad = ~finite | (np.abs(t - expected - offset) > TIME_TOLERANCE)
+    if not bad.any():
+        return track
+    i = int(np.flatnonzero(bad)[0])
+    warnings.warn(f"{source}: {int(bad.sum())} time cell(s) not finite or absurd (e.g. frame {int(track.frame[i])}: "
+                  f"{t[i]:.4g} s) replaced by frame / fps ({fps:.4g} frames/s)", HumimWarning, stacklevel=3)
+    return PoseTrack(track.joint_names, track.keypoint_names, track.frame, np.where(bad, expected + offset, t),
+                     track.q, track.keypoints)
+
+
+def load_result(folder: str | Path, clip: str | Path | None = None
+                ) -> tuple[PoseTrack, dict[str, Any], float, Skeleton | None]:
+    """(track, summary, fps, skeleton) of a result folder for the report and the exports.
+
+    poses.csv without rows is a ClipError; values no pose can have (non-finite, absurd, outside the
+    URDF limits of the skeleton found by :func:`resolve_skeleton`) are set to NaN and warned about
+    (:func:`humim.export.drop_implausible`), as are absurd time cells (replaced by frame / fps).
+    """
+    folder = Path(folder)
+    source = str(folder / POSES_CSV)
+    track = read_poses(folder)
+    if len(track) == 0:
+        raise ClipError(f"{source}: a header but no rows, no frame to use")
+    summary = read_summary(folder)
+    fps = result_fps(track, summary)
+    track = _checked_time(track, fps, source)
+    skeleton = resolve_skeleton(track, clip, summary, folder)
+    return drop_implausible(track, skeleton, source), summary, fps, skeleton
+
+
+def track_angles(track: PoseTrack, skeleton: Skeleton | None, *, method: str = "auto",
+                 segments: SegmentMap | None = None, kmap: KeypointMap | None = None) -> AngleSeries:
+    """:func:`humim.angles.compute_angles` of a track with missing (NaN) cells: NaN exactly where an
+    angle depends on a missing value, the other angles of that frame kept.
+
+    Missing joint values and keypoint coordinates are interpolated over time for the computation
+    (:func:`humim.clinical.fill_gaps`), then every angle that depends on one of them is set back to
+    NaN in that frame. Which angles depend on which joint / keypoint is found by moving it (0.1 rad,
+    5 cm) in one frame and seeing which angles change, so it holds for any skeleton. A joint or
+    keypoint missing in every frame leaves the angles that depend on it NaN throughout.
+    """
+    q, kp = np.array(track.q, dtype=float), np.array(track.keypoints, dtype=float)
+    bad_q, bad_k = ~np.isfinite(q), ~np.isfinite(kp).all(axis=-1)
+    if not (bad_q.any() or bad_k.any()):
+        return compute_angles(track, skeleton, method=method, segments=segments, kmap=kmap)
+    for j in np.flatnonzero(bad_q.any(axis=0)):
+        q[:, j] = fill_gaps(q[:, j])[0] if (~bad_q[:, j]).any() else 0.0
+    for k in np.flatnonzero(bad_k.any(axis=0)):
+        for c in range(3):
+            kp[:, k, c] = fill_gaps(np.where(bad_k[:, k], np.nan, kp[:, k, c]))[0] if (~bad_k[:, k]).any() else 0.0
+
+    def angles_of(Q: np.ndarray, K: np.ndarray, rows: slice) -> AngleSeries:
+        part = PoseTrack(track.joint_names, track.keypoint_names, track.frame[rows], track.time[rows], Q, K)
+        return compute_angles(part, skeleton, method=method, segments=segments, kmap=kmap)
+
+    a = angles_of(q, kp, slice(None))
+    values = a.values.copy()
+    i0 = slice(0, 1)
+    base = angles_of(q[i0], kp[i0], i0).values[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", HumimWarning)  # the probes repeat compute_angles' warnings
+        for j in np.flatnonzero(bad_q.any(axis=0)):
+            moved = q[i0].copy()
+            moved[0, j] += 0.1 if moved[0, j] <= 0 else -0.1
+            dep = ~np.isclose(angles_of(moved, kp[i0], i0).values[0], base, atol=1e-9, equal_nan=True)
+            values[np.ix_(bad_q[:, j], dep)] = np.nan
+        for k in np.flatnonzero(bad_k.any(axis=0)):
+            moved = kp[i0].copy()
+            moved[0, k] += 0.05
+            dep = ~np.isclose(angles_of(q[i0], moved, i0).values[0], base, atol=1e-9, equal_nan=True)
+            values[np.ix_(bad_k[:, k], dep)] = np.nan
+    return AngleSeries(np.asarray(track.time, dtype=float), a.names, values, a.method)
+
+
 def analyze(folder: str | Path, clip: str | Path | None = None, *, cutoff: float | None = DEFAULT_CUTOFF_HZ,
             method: str = "auto", repetitions: RepetitionSettings | None = None,
             segments: SegmentMap | None = None, kmap: KeypointMap | None = None) -> Analysis:
@@ -215,16 +333,11 @@ def analyze(folder: str | Path, clip: str | Path | None = None, *, cutoff: float
             a map that is given and does not fit is an InvalidFrame error.
     """
     folder = Path(folder)
-    track = read_poses(folder)
-    if len(track) == 0:
-        raise ClipError(f"{folder / 'poses.csv'}: no frames")
-    summary = read_summary(folder)
-    fps = result_fps(track, summary)
     with warnings.catch_warnings(record=True) as caught:  # shown in the report too
         warnings.simplefilter("always", HumimWarning)
-        skeleton = resolve_skeleton(track, clip, summary, folder)
+        track, summary, fps, skeleton = load_result(folder, clip)
         try:
-            raw = compute_angles(track, skeleton, method=method, segments=segments, kmap=kmap)
+            raw = track_angles(track, skeleton, method=method, segments=segments, kmap=kmap)
         except InvalidFrame as e:
             if segments is not None or kmap is not None:
                 raise
@@ -433,15 +546,25 @@ th{background:#f0f3f7} td{text-align:right} td:first-child{text-align:left}
 """
 
 
-def input_notes(summary: dict[str, Any]) -> list[str]:
+def input_notes(summary: dict[str, Any], rows: int | None = None) -> list[str]:
     """What the tracking run's summary.json says about input that limits trust in the result
-    (plain-text sentences for the report; empty when there is nothing to say)."""
+    (plain-text sentences for the report; empty when there is nothing to say). ``rows``: the rows of
+    poses.csv, to say when summary.json counts others."""
     notes = []
-    if summary.get("complete") is False:
+    if not summary:
+        notes.append("There is no summary.json: whether the tracking run finished, and how many frames the clip "
+                     "has, is not known; this report covers the frames in poses.csv.")
+    elif "running" in summary:
+        notes.append("summary.json says the tracking run had not finished (it was stopped, or is still running): "
+                     "this report covers the frames in poses.csv, perhaps only part of the clip.")
+    elif summary.get("complete") is False:
         done, total = summary.get("frames_done"), summary.get("frames_total")
         why = summary.get("error") or "no error recorded"
         notes.append(f"The tracking run stopped after {done} of {total} frames ({why}); this report covers "
                      "the frames done.")
+    elif rows is not None and summary.get("complete") is True and summary.get("frames_done") != rows:
+        notes.append(f"summary.json says {summary.get('frames_done')} frames were tracked, but poses.csv has {rows} "
+                     "rows: the two may not belong together (an edited or copied file?).")
     bg = str(summary.get("background") or "")
     if bg.startswith("median"):
         notes.append("The clip had no background.png: the empty scene was estimated from the video "
@@ -478,7 +601,7 @@ def render_html(an: Analysis, snaps: Sequence[tuple[str, str]] = ()) -> str:
     parts.append(f"<p class='note'>{len(an.track)} frames at {an.fps:.3g} frames/s "
                  f"({an.session.duration:.1f} s); angles from {html.escape(an.raw.method)}; "
                  f"filter: {html.escape(_filter_text(an.settings.get('filter')))}.</p>")
-    notes = input_notes(an.summary)
+    notes = input_notes(an.summary, len(an.track))
     notes[:0] = [n[0].upper() + n[1:] + "." for n in an.notes]
     if notes:
         parts.append("<div class='warn'><b>About the input</b><ul>"
@@ -549,9 +672,6 @@ def write_report(folder: str | Path, clip: str | Path | None = None, *, out: str
                  kmap=kmap)
     snaps = snapshots(an, clip, n_snapshots) if clip is not None else []
     out = Path(out) if out is not None else an.folder / REPORT_HTML
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(render_html(an, snaps), encoding="utf-8")
-    from .export import write_json
-
+    atomic_write_text(out, render_html(an, snaps))
     write_json(out.parent / CLINICAL_JSON, an.session.to_json())
     return out

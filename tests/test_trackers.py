@@ -159,7 +159,7 @@ def test_track_clip_rejects_bad_max_frames_and_clears_stale_outputs(clip: Path, 
     assert Path(summary["clip"]).is_absolute()  # the report finds the clip from any working directory
     (out / "metrics.json").write_text("{}")
     (out / "notes.txt").write_text("mine")
-    with pytest.warns(HumimWarning, match="removed metrics.json of an earlier run"):
+    with pytest.warns(HumimWarning, match="replaced the earlier result; removed its metrics.json"):
         track_clip(clip, out, max_frames=2, progress=False)
     assert not (out / "metrics.json").exists() and (out / "notes.txt").exists()
 
@@ -685,8 +685,9 @@ def test_clip_without_background_png_gets_a_completed_median(clip: Path, tmp_pat
 def test_missing_init_json_is_named_as_missing(clip: Path, tmp_path: Path) -> None:
     bad = _copy_clip(clip, tmp_path / "bad")
     (bad / "init.json").unlink()
-    with pytest.raises(ClipError, match=r"init\.json does not exist: tracking needs the pose at the first frame"):
-        track_clip(bad, tmp_path / "out", progress=False)
+    with pytest.raises(ClipError, match=r"init\.json does not exist and the first pose cannot be found: no 2-D "
+                                         r"detections .*Give init\.json .*humim\[detect\]"):
+        track_clip(bad, tmp_path / "out", detections=False, progress=False)
 
 
 def test_image_conditions_benchmark_perturbs_what_it_says(clip: Path, tmp_path: Path) -> None:

@@ -47,8 +47,8 @@ def person_options(args: argparse.Namespace) -> dict[str, object]:
     from ..body import BodyShape
 
     body: object = None
-    if args.body == "model":
-        body = "model"
+    if args.body in ("model", "fit"):
+        body = args.body
     elif args.body is not None:
         body = BodyShape.load(args.body)
     detections: object = None
@@ -91,9 +91,10 @@ def add_person_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--root", choices=("fixed", "free"), default=None,
                    help="the pelvis stays (fixed: a seated patient) or moves (free: standing, stepping); default: "
                         "scene.json's 'root', else decided from the detections and said in summary.json")
-    p.add_argument("--body", default=None, metavar="JSON|model",
-                   help="the person's body: a body.json written by an earlier run (the same person), or 'model' "
-                        "for the URDF's own; default: fitted to the detections")
+    p.add_argument("--body", default=None, metavar="JSON|fit|model",
+                   help="the person's body: a body.json written by an earlier run (the same person), 'fit' (to the "
+                        "detections) or 'model' (the URDF's own); default: fitted when nothing else says who is "
+                        "filmed (no init.json, a moving person, a plain video), else the model's")
     p.add_argument("--height", type=float, default=None, metavar="M",
                    help="the person's height [m]: a plain video's scale (default: the model's, 1.75 m)")
     p.add_argument("--hfov", type=float, default=None, metavar="DEG",
@@ -107,9 +108,15 @@ def add_person_options(p: argparse.ArgumentParser) -> None:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``track`` subcommand."""
-    p = sub.add_parser("track", help="track a clip folder or a plain video file")
+    p = sub.add_parser("track", help="track a clip folder or a plain video file",
+                       epilog="The files a clip is made of (scene.json, init.json, keypoints2d.npz, ...) and what "
+                              "a result folder holds: docs/clip-format.md in the repository.")
     p.add_argument("clip", help="clip folder (docs/clip-format.md) or a video file (nothing else needed)")
-    p.add_argument("--out", required=True, help="result folder (poses.csv, summary.json, overlay.mp4)")
+    p.add_argument("--out", required=True,
+                   help="result folder (poses.csv, summary.json, overlay.mp4). A result already in it stays until this "
+                        "run has finished, then is replaced; if this run stops early, a complete earlier result "
+                        "stays and this run's frames go to OUT.incomplete. A second run into OUT while one runs "
+                        "is refused (docs/results.md)")
     p.add_argument("--camera", default=None, metavar="FILE[:NAME]",
                    help="for a plain video file: scene.json, or a calibration (OpenCV .yml/.xml, Pose2Sim/anipose "
                         ".toml, Qualisys .qca.txt; docs/calibration.md); :NAME picks one of several cameras "
