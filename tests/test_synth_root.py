@@ -189,6 +189,7 @@ def test_standing_clip(tmp_path: Path) -> None:
     clip = make_clip(tmp_path / "c", s, progress=False)
     scene = json.loads((clip / "scene.json").read_text())
     assert Path(scene["urdf"]) == FULL_BODY_URDF.resolve() and scene["root"] == "free"
+    assert scene["floor"] == pytest.approx(FLOOR * 1.50 / 1.75, abs=3e-5)  # the soles of a 1.50 m person (IK tol.)
     c = _load(clip)
     truth = c.truth
     assert truth.joint_names[:6] == list(ROOT_JOINTS)

@@ -301,7 +301,7 @@ def scene_layout(skeleton: Skeleton, cameras: list[Camera], Q: np.ndarray | None
         lay = SceneLayout(floor=-0.52 * scale, person_scale=scale)
     else:
         low, back = _lowest_and_back(skeleton, Q, up, fwd)
-        lay = SceneLayout(floor=low - 0.005, wall=back - 1.2, chair=False, legs=False)
+        lay = SceneLayout(floor=low, wall=back - 1.2, chair=False, legs=False)
     wall = min([lay.wall, *(float(c.center @ fwd) - 0.5 for c in cameras)])
     side = max([lay.side, *(abs(float(c.center @ side_axis)) + 0.5 for c in cameras)])
     ceiling = max([lay.ceiling, *(float(c.center @ up) + 0.4 for c in cameras)])
@@ -361,11 +361,13 @@ def _outputs(out: Path, names: list[str], settings: SynthSettings) -> tuple[dict
 
 
 def _write_scene(out: Path, cameras: dict[str, Camera], fps: float, *, urdf: Path | None,
-                 end_effectors: dict[str, str], keypoints: dict[str, str] | None, root: str) -> None:
-    """scene.json: io.write_scene's, with ``"cameras"`` instead of ``"camera"`` for several and ``"root"``."""
+                 end_effectors: dict[str, str], keypoints: dict[str, str] | None, root: str,
+                 floor: float | None = None) -> None:
+    """scene.json: io.write_scene's, with ``"cameras"`` instead of ``"camera"`` for several, ``"root"`` and
+    ``"floor"`` (the ground's height along the world's up axis [m])."""
     first = next(iter(cameras.values()))
     path = write_scene(out, first, fps, urdf=urdf, end_effectors=end_effectors, keypoints=keypoints)
-    if len(cameras) == 1 and root == "fixed":
+    if len(cameras) == 1 and root == "fixed" and floor is None:
         return
     scene = json.loads(path.read_text())
     if len(cameras) > 1:
@@ -373,6 +375,8 @@ def _write_scene(out: Path, cameras: dict[str, Camera], fps: float, *, urdf: Pat
                                                        if k == "camera" else v) for k, v in scene.items()}
     if root == "free":
         scene["root"] = "free"
+    if floor is not None:
+        scene["floor"] = round(float(floor), 9)
     path.write_text(json.dumps(scene, indent=2) + "\n")
 
 
@@ -483,8 +487,10 @@ def make_clip(out_dir: str | Path, settings: SynthSettings = SynthSettings(), *,
                       f"{out / 'scene.json'} gets no mapping for them and truth.npz has "
                       f"{len(sk.keypoints)} keypoint(s); add 'end_effectors' (and 'keypoints') to scene.json "
                       "to track it with the end-effector tracker and score it", HumimWarning, stacklevel=2)
+    standing = stance == "standing" or full  # the feet on the ground: scene.json says where
+    floor = _lowest_and_back(sk, Q, sk.up, _forward_axis(sk.up))[0] if standing else None
     _write_scene(out, cams, settings.fps, urdf=None if default else Path(sk.urdf_path).resolve(),
-                 end_effectors=sk.end_effectors, keypoints=None if default else sk.keypoints, root=root)
+                 end_effectors=sk.end_effectors, keypoints=None if default else sk.keypoints, root=root, floor=floor)
     ee_names = list(sk.end_effectors)
     ee_pos = sk.frame_positions(Q[0], [sk.end_effectors[r] for r in ee_names])
     init = {
