@@ -43,9 +43,8 @@ from .observation import (
     align_background,
     complete_background,
 )
-from .observation.keypoints import standing
 from .results import ResultFolder, closes_result_folders
-from .skeleton import DEFAULT_URDF, FULL_BODY_URDF, Skeleton
+from .skeleton import Skeleton
 from .trackers import TrackerSettings, make_tracker, refine_initial_pose
 
 
@@ -186,7 +185,7 @@ class Person:
     detection_note: dict[str, Any]
     estimated: list[str]
     init_source: str
-    clip: Clip  # the clip as tracked (its URDF the bundled full body for a standing person when none was named)
+    clip: Clip  # the clip as tracked
 
 
 def load_detections(c: Clip, detections: Any, out: Path | None, *, progress: bool = True,
@@ -269,9 +268,6 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
 
     * root: ``root`` if given, else scene.json's, else decided from the detections
       (:func:`humim.fitting.decide_root`; "fixed" without detections, as for a seated patient);
-    * model: the clip's URDF; when it names none and the detections show a standing person in at least
-      30 % of the frames, the bundled full body (:data:`humim.skeleton.FULL_BODY_URDF`: the default upper
-      body on legs), whose legs explain what the upper body's cannot;
     * first pose: init.json when the clip has one; else found from frame 0's detections
       (:func:`humim.fitting.first_pose`, arm configurations scored by the silhouette of frame 0 against
       the median of the video); a plain video's camera is placed then (:func:`humim.fitting.place_camera`:
@@ -297,12 +293,6 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
     else:
         root_note = {"mode": "fixed", "decided_by": "no detections: the root stays where the model puts it"}
     mode = root_note["mode"]
-    model_note = ""
-    if c.urdf.resolve() == DEFAULT_URDF.resolve() and FULL_BODY_URDF.is_file() and det is not None \
-            and standing(det.names, det.uv, det.confidence).mean() >= 0.3:
-        # a standing person and no URDF named: the bundled full body (the upper body on legs) explains the legs
-        c = replace(c, urdf=FULL_BODY_URDF.resolve(), _skeletons={})
-        model_note = "the bundled full body (the person stands; the default upper body has no legs)"
     camera = c.camera
     skeleton = c.skeleton(mode)
     floor = None if c.camera_estimated else c.floor
@@ -404,8 +394,6 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
             estimated.append("body (segment lengths)")
     else:
         raise InvalidParameter(f"body must be a BodyShape, 'fit', 'model' or None (decided), got {body!r}")
-    if model_note:
-        body_note["model"] = model_note
     return Person(skeleton, camera, skeleton.clamp(q0), evidence, targets, det, root_note, body_note, det_note,
                   estimated, init_source, c)
 

@@ -61,11 +61,12 @@ def mirror_name(name: str) -> str:
 
 #: A person stands when the ankles are detected this many torso lengths or more below the hips and the
 #: knees :data:`STANDING_KNEES` (a standing adult seen level: ankles about 1.8, knees 0.9; from a camera
-#: above, foreshortened to about 1.5 and 0.75; seated with the feet on the floor: ankles about 0.9, knees
-#: 0.1-0.3), with the legs' confidence at least :data:`LEG_CONFIDENCE` (a detector guessing legs it cannot
-#: see, e.g. below the image's edge, gives less).
-STANDING_ANKLES = 1.2
-STANDING_KNEES = 0.55
+#: 1.9 m high looking down (pose2sim_demo), foreshortened to 1.15 and 0.68 (medians); seated with the
+#: feet on the floor: knees 0.1-0.45, the thighs pointing at the camera), with the legs' confidence at
+#: least :data:`LEG_CONFIDENCE` (a detector guessing legs it cannot see, e.g. below the image's edge,
+#: gives less: ~0.6 for a seated synthetic person without legs).
+STANDING_ANKLES = 1.0
+STANDING_KNEES = 0.5
 LEG_CONFIDENCE = 0.8
 
 
