@@ -110,7 +110,9 @@ class KeypointParams:
         swap_penalty: cost of reading the detections with left and right exchanged [nats].
         alpha_floor: α_F of the floor term [nats]; 0 disables it.
         floor_sigma: σ_F, how far a standing person's pelvis is from above their feet [m].
-        alpha_direction: α_D of the 3-D direction term [nats]; 0 disables it.
+        alpha_direction: α_D of the 3-D direction term [nats]; 0 (default) disables it: on the real footage
+            2 changed nothing and 10 made the other view's error worse (docs/experiments.md), although the
+            detector's arm directions agree with the two-view triangulation (median cosine 0.85-0.98).
     """
 
     alpha: float = 3.0
@@ -121,7 +123,7 @@ class KeypointParams:
     swap_penalty: float = 2.0
     alpha_floor: float = 1.0
     floor_sigma: float = 0.12
-    alpha_direction: float = 2.0
+    alpha_direction: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("alpha", "sigma_torso", "sigma_min_px", "sigma_default_px", "swap_penalty", "alpha_floor",
