@@ -38,7 +38,7 @@ if str(ROOT) not in sys.path:
 
 import numpy as np  # noqa: E402
 
-from benchmarks._common import run_jobs  # noqa: E402
+from benchmarks._common import run_jobs, run_record  # noqa: E402
 from humim.body import BodyShape, apply_body, segment_lengths  # noqa: E402
 from humim.io import load_clip  # noqa: E402
 from humim.metrics import HEAD_HANDS, evaluate  # noqa: E402
@@ -231,7 +231,8 @@ def main(argv: list[str] | None = None) -> int:
     a.out.write_text(json.dumps(_json({"bodies": {b: PRESETS[b].description for b in bodies}, "postures": POSTURES,
                                        "seconds": a.seconds, "size": [a.width, a.height], "particles": a.particles,
                                        "seeds": a.seeds, "modes": modes, "body_api": supports_body(),
-                                       "tables": tabs, "runs": rows}), indent=2))
+                                       "tables": tabs, "runs": rows,
+                                       "measured": run_record("model_mismatch", argv)}), indent=2))
     print(f"wrote {a.out}", file=sys.stderr)
     return 0
 

@@ -165,7 +165,6 @@ class Provenance:
     command: str  #: the command that made it (as the commit's README gave it, matching the JSON's parameters)
     later: tuple[str, ...] = ()  #: later changes to the code the benchmark exercises, one line each
     notes: tuple[str, ...] = ()  #: anything else a reader of these figures must know
-    status: str = ""  #: the overview's status, when "older than <commits>" would mislead
 
 
 #: The initial-pose refinement's mask test, after the results that refined init.json or keyframes without it.
@@ -215,11 +214,29 @@ PROVENANCE: dict[str, Provenance] = {
         digest="3eba0a6bcf31fe2e", date="2026-12-17", commit="`7c4557e`", command="humim bench detect"),
     "real.json": Provenance(
         digest="59c16d48593ad41b", date="2026-12-17", commit="`0362fd8`", command="humim bench real --data DIR",
-        status="its *default* rows are older than 0362fd8",
         later=("`0362fd8` (2026-12-17, the commit that added this file): jumps to the detected rays are off by "
                "default (`TrackerSettings.keypoint_fraction` 0; it was 0.3 for these videos, which have no "
-               "background plate). The *default* rows below were tracked with the jumps on; what the default "
-               "does now is what the *no jumps to detected rays* rows measure.",)),
+               "background plate).",
+               "`00d8d88` (2026-12-17): the detector's 3-D arm directions are off by default "
+               "(`KeypointParams.alpha_direction` 0; it was 2).",
+               "`88f316e` (2026-12-17): a standing person with no URDF named is no longer tracked with the bundled "
+               "full body (`d977fe1` had chosen it, 20 minutes before this file was committed: which of the two "
+               "its runs used is not recorded), and the legs count as standing from other thresholds."),
+        notes=("The *default* rows were tracked with the jumps to the detected rays and the 3-D arm directions on; "
+               "the default now has both off, which no row measures (the *no jumps to detected rays* and *no 3-D "
+               "arm directions* rows each turn one off).",)),
+    "model_mismatch.json": Provenance(
+        digest="9925a1471204599e", date="2026-12-17", commit="`72c3729` (tracked with `track_clip` as of `5c42894`)",
+        command="humim bench model_mismatch --seeds 1 --seconds 8",
+        later=("`c32194f` (2026-12-17): loose sleeves and trouser legs are drawn straight above the elbow and knee; "
+               "the *loose* clips here were rendered before.",
+               "`5ca1286`, `b8989ea` (2026-12-17): the end-effector tracker's IK solved in one batch, and the IK as "
+               "one Levenberg-Marquardt loop.",
+               "`80ee0a7`, `f07f6f7` (2026-12-17): the person's set-up as merged; with `body=None`, which the "
+               "*fitted* mode passes, the body is now fitted only when the set-up says nothing of the person, so "
+               "the seated clips (init.json, a calibrated camera) now keep the model's body: the *seated, fitted* "
+               "rows below were fitted (their summary.json said \"fitted to the detections\").",
+               "`00d8d88` (2026-12-17): the detector's 3-D arm directions are off by default (they were on).")),
 }
 
 
@@ -869,8 +886,9 @@ def render_file(path: Path, ctx: Context, names: Sequence[str]) -> Section:
                   "(from the project's history); they are what that run measured, not what the code gives now. "
                   "Re-run the command to bring them up to date.", ">"]
         lines += [f"> * {c}" for c in prov.later] + [""]
-        hashes = first_seen(h for c in prov.later for h in re.findall(r"`([0-9a-f]{7,})`", c))
-        status = prov.status or "older than " + ", ".join(hashes)
+        heads = (re.match(r"(?:`[0-9a-f]{7,}`(?:, )?)+", c) for c in prov.later)  # the commits a line begins with
+        hashes = first_seen(h for m in heads if m for h in re.findall(r"[0-9a-f]{7,}", m.group()))
+        status = "older than " + ", ".join(hashes)
     elif prov:
         status = "no later change seen in the history"
     else:
