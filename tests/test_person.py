@@ -14,7 +14,7 @@ from humim.exceptions import ClipError
 from humim.fitting import decide_root
 from humim.io import load_clip
 from humim.metrics import evaluate
-from humim.observation import KeypointEvidence
+from humim.observation import KeypointEvidence, KeypointParams
 from humim.pipeline import FrameMasks, track_clip
 from humim.synth import SynthSettings, make_clip
 
@@ -161,7 +161,7 @@ def test_keypoint_evidence_floor_point_and_directions(clip: Path) -> None:
     for n, p in P.items():
         uv[names.index(n)] = cam.project(np.array(p, float)[None])[0]
         conf[names.index(n)] = 0.95
-    ev = KeypointEvidence(sk, cam, names, floor=-0.92, up=sk.up)
+    ev = KeypointEvidence(sk, cam, names, KeypointParams(alpha_direction=2.0), floor=-0.92, up=sk.up)
     t = ev.frame(uv, conf)
     assert t.floor_point is not None
     np.testing.assert_allclose(t.floor_point, feet, atol=1e-6)
