@@ -611,6 +611,8 @@ def track_clip(
                      "a background.png of another exposure or camera position, a shadow or an object not in it, "
                      "clothes of the background's colour, a dim scene, or an init.json far off")
         warnings.warn(f"{c.video}: {mask_note}", HumimWarning, stacklevel=2)
+    if settings.keypoint_fraction is None:  # jumps to detections without a background plate (TrackerSettings)
+        settings = replace(settings, keypoint_fraction=settings.detection_fraction if c.background is None else 0.0)
     trk = make_tracker(tracker, skeleton, c.camera, obs, q0, settings)
     kp_names = list(skeleton.keypoints)
     stage: dict[str, float] = {}

@@ -262,10 +262,12 @@ class TrackerSettings:
             camera ray of its 2-D detection (when the frame has one; the colour blobs are used where it has
             none; :meth:`EndEffectorTracker._keypoint_jumps`). A hand that jumps so, with its elbow detected
             too, goes onto both rays from the particle's own arm (the IK keeps its configuration), or with
-            probability ``keypoint_from_rest`` from the rest pose's arm. Default 0: measured in
-            docs/experiments.md, the jumps hurt on a clip with a background plate and gave nothing on
-            real footage once the body was fitted (``humim bench real``: 60 / 76 px against 53 / 71 px
-            without, median of 2 seeds per view).
+            probability ``keypoint_from_rest`` from the rest pose's arm. None (default): decided by
+            :func:`humim.pipeline.track_clip`, ``detection_fraction`` when the clip has no background
+            image, else 0. Measured (docs/experiments.md): on a synthetic clip with its background.png and
+            exact 2-D keypoints they cost 30 mm; without a background plate they let a plain video's arms
+            raised overhead be followed (shoulder elevation 97 deg without them, 159-163 with, truth 150),
+            and on the real footage their effect is within the seed-to-seed spread.
         jump_from_rest: end-effector tracker: fraction of those hand jumps that re-lift the arm from
             the image instead of keeping the particle's depth and arm: the hand goes onto the blob's
             camera ray at whatever depth the IK reaches with that arm's joints started from, and
@@ -310,7 +312,7 @@ class TrackerSettings:
     layer_decay: float = 0.5
     depth_weight: float = 1.0
     detection_fraction: float = 0.3
-    keypoint_fraction: float = 0.0
+    keypoint_fraction: float | None = None
     keypoint_from_rest: float = 0.5
     jump_from_rest: float = 0.5
     estimate: str = "mean"
@@ -334,8 +336,8 @@ class TrackerSettings:
             raise InvalidParameter(f"detection_fraction must be in [0, 1], got {self.detection_fraction!r}")
         if not 0.0 <= self.keypoint_from_rest <= 1.0:
             raise InvalidParameter(f"keypoint_from_rest must be in [0, 1], got {self.keypoint_from_rest!r}")
-        if not 0.0 <= self.keypoint_fraction <= 1.0:
-            raise InvalidParameter(f"keypoint_fraction must be in [0, 1], got {self.keypoint_fraction!r}")
+        if self.keypoint_fraction is not None and not 0.0 <= self.keypoint_fraction <= 1.0:
+            raise InvalidParameter(f"keypoint_fraction must be in [0, 1] or None, got {self.keypoint_fraction!r}")
         if not 0.0 <= self.jump_from_rest <= 1.0:
             raise InvalidParameter(f"jump_from_rest must be in [0, 1], got {self.jump_from_rest!r}")
         if not 0 < self.layer_decay <= 1:
@@ -762,7 +764,7 @@ class EndEffectorTracker(Tracker):
         detection the likelihood's keypoint term is the better judge of a detector's few pixels of error).
         """
         det = getattr(self._prepared, "keypoints", None)
-        m = int(round(self.settings.keypoint_fraction * len(proposal)))
+        m = int(round((self.settings.keypoint_fraction or 0.0) * len(proposal)))
         if det is None or m <= 0 or not self._det_index:
             return proposal, set()
         cam = self.camera
