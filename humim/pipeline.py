@@ -327,7 +327,10 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
         # the first pose is found with a free root (where the person is, and how far), then the root kept
         # or dropped; arm configurations are scored by frame 0's silhouette against the video's median
         free = skeleton if mode == "free" else c.skeleton("free")
-        median = c.estimate_background(60)
+        # frame 0's silhouette: the detector's person mask when it has one (no background needed), else the
+        # median of the video against it
+        person_mask = {"foreground": det.mask(0)} if det.segmentation is not None and c.background is None else {}
+        median = c.background if c.background is not None else (None if person_mask else c.estimate_background(60))
         silhouette = replace(params, alpha_colour=0.0, alpha_texture=0.0)
         q_start = free.rest()
         for _ in range(2 if c.camera_estimated else 1):
@@ -335,7 +338,7 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
             sil = ObservationModel(free, camera, first, free.rest(), background=median, params=silhouette,
                                    keypoints=ev_free)
             t0_free = _targets(ev_free, det, 0)
-            prepared = sil.prepare(first, t0_free)
+            prepared = sil.prepare(first, t0_free, **person_mask)
             found = first_pose(free, camera, ev_free, t0_free, q_start,
                                score=lambda Q, sil=sil, prepared=prepared: sil.log_likelihood(prepared, Q),
                                settings=fit)
@@ -582,7 +585,11 @@ def track_clip(
     def frame_keypoints(t: int) -> FrameKeypoints | None:
         return targets[t] if t < len(targets) else None
 
-    background, background_note = _background(c, skeleton, first, q0, params)
+    if c.background is None and person.detections is not None and person.detections.segmentation is not None:
+        # the detector's person masks are the foreground of every frame (FrameMasks): no background to estimate
+        background, background_note = None, "none: the detector's person masks are the foreground"
+    else:
+        background, background_note = _background(c, skeleton, first, q0, params)
     factor = min(1.0, params.work_width / c.camera.width)
     masks = FrameMasks(skeleton, c.camera.scaled(factor) if factor < 1 else c.camera, c.camera, person.detections,
                        segmentation=c.background is None)
