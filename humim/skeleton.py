@@ -90,6 +90,10 @@ _PART_WORDS: tuple[tuple[tuple[str, ...], str], ...] = (
 )
 
 
+#: Root link names that stand for the world, not for a body part (no capsule is made for them).
+_WORLD_LINKS = ("world", "map", "odom", "base_footprint", "ground", "universe")
+
+
 def body_part(name: str) -> str:
     """Body part of a link or frame from its name: head, neck, trunk, upper_arm, forearm, hand, thigh,
     shank, foot or other (keyword match, e.g. ``l_humerus`` -> upper_arm)."""
@@ -681,8 +685,8 @@ class Skeleton:
         for f in body:
             by_joint.setdefault(f.parentJoint, []).append(f)
         for j, frames in by_joint.items():
-            if j in covered or j == 0 or model.names[j] in ROOT_JOINTS:
-                continue  # the base (a world link: its first joint's offset is where the body stands)
+            if j in covered or model.names[j] in ROOT_JOINTS or j == 0 and frames[0].name in _WORLD_LINKS:
+                continue  # a world link: its first joint's offset is where the body stands, not a body part
             f = frames[0]
             segs = [c for c in children.get(j, []) if np.linalg.norm(model.jointPlacements[c].translation) > 0.01]
             for c in segs:
