@@ -206,7 +206,10 @@ PROVENANCE: dict[str, Provenance] = {
         later=(*REFINEMENT_TEST, *TRACKING_CHANGES_1217)),
     "no_background.json": Provenance(
         digest="d0dfd85f4bd7b512", date="2026-12-14", commit="`8131a9e`", command="humim bench no_background --jobs 2",
-        later=TRACKING_CHANGES_1217),
+        later=(*TRACKING_CHANGES_1217,
+               "`80ee0a7`, `79ee124` (2026-12-17): a clip without background.png tracked with humim[detect] "
+               "installed takes the detector's person masks as its foreground and estimates no background: the "
+               "*completed median* column measures a set-up that such a run no longer uses.")),
     "image_conditions.json": Provenance(
         digest="e816d7c40c76356f", date="2026-12-14", commit="`2a3afd9`",
         command="humim bench image_conditions --jobs 2", later=TRACKING_CHANGES_1217),
@@ -214,17 +217,17 @@ PROVENANCE: dict[str, Provenance] = {
         digest="3eba0a6bcf31fe2e", date="2026-12-17", commit="`7c4557e`", command="humim bench detect"),
     "real.json": Provenance(
         digest="59c16d48593ad41b", date="2026-12-17", commit="`0362fd8`", command="humim bench real --data DIR",
-        later=("`0362fd8` (2026-12-17, the commit that added this file): jumps to the detected rays are off by "
-               "default (`TrackerSettings.keypoint_fraction` 0; it was 0.3 for these videos, which have no "
-               "background plate).",
-               "`00d8d88` (2026-12-17): the detector's 3-D arm directions are off by default "
+        later=("`00d8d88` (2026-12-17): the detector's 3-D arm directions are off by default "
                "(`KeypointParams.alpha_direction` 0; it was 2).",
                "`88f316e` (2026-12-17): a standing person with no URDF named is no longer tracked with the bundled "
                "full body (`d977fe1` had chosen it, 20 minutes before this file was committed: which of the two "
-               "its runs used is not recorded), and the legs count as standing from other thresholds."),
-        notes=("The *default* rows were tracked with the jumps to the detected rays and the 3-D arm directions on; "
-               "the default now has both off, which no row measures (the *no jumps to detected rays* and *no 3-D "
-               "arm directions* rows each turn one off).",)),
+               "its runs used is not recorded), and the legs count as standing from other thresholds.",
+               "`79ee124` (2026-12-17): with the detector's person masks as the foreground (these videos have no "
+               "background.png), no background is estimated and frame 0's first pose is scored on the mask."),
+        notes=("The *default* rows were tracked with the 3-D arm directions on; the default now has them off, as "
+               "the *no 3-D arm directions* rows do (the changes below aside). The jumps to the detected rays were "
+               "on, as they are by default again (`0362fd8` turned them off, `45f1ba2` back on for a video without "
+               "background.png).",)),
     "model_mismatch.json": Provenance(
         digest="9925a1471204599e", date="2026-12-17", commit="`72c3729` (tracked with `track_clip` as of `5c42894`)",
         command="humim bench model_mismatch --seeds 1 --seconds 8",
@@ -236,7 +239,8 @@ PROVENANCE: dict[str, Provenance] = {
                "*fitted* mode passes, the body is now fitted only when the set-up says nothing of the person, so "
                "the seated clips (init.json, a calibrated camera) now keep the model's body: the *seated, fitted* "
                "rows below were fitted (their summary.json said \"fitted to the detections\").",
-               "`00d8d88` (2026-12-17): the detector's 3-D arm directions are off by default (they were on).")),
+               "`8396bbb` (2026-12-17): jumps to the detected rays only for a clip without background.png; these "
+               "runs had them on (every clip with detections did then), their clips have a background.png.")),
 }
 
 
