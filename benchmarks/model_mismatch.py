@@ -8,7 +8,8 @@ forward and back while raising the arms, free root), one clip is rendered (640x4
 with EE-25 twice by :func:`humim.pipeline.track_clip`:
 
 * ``exact``: ``body=`` the clip's truth_body.json (the tracker knows the person's body);
-* ``fitted``: ``body=None``, the default: the tracker starts from the URDF's own body and must fit it;
+* ``fitted``: ``body="fit"``: the tracker starts from the URDF's own body and must fit it (the default,
+  ``body=None``, fits it only when nothing says who is filmed: a free root, no init.json, a plain video);
 * ``model`` (only with ``--modes``): ``body="model"``, the URDF's own body, not fitted (what a
   ``track_clip`` without ``body=`` does: the reference before body fitting).
 
@@ -114,7 +115,7 @@ def _track(job: tuple[str, str, int, str, Path, Path, int]) -> dict:
 
     posture, body, seed, mode, clip, out, particles = job
     truth = BodyShape.load(clip / "truth_body.json")
-    given = {"exact": truth, "fitted": None, "model": "model"}[mode]
+    given = {"exact": truth, "fitted": "fit", "model": "model"}[mode]
     kw = {"body": given} if supports_body() else {}  # without body=, track_clip uses the URDF's body ("model")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

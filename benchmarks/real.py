@@ -383,7 +383,7 @@ TRACK_CONFIGS: dict[str, dict[str, Any]] = {
     "default": {},  # what `humim track <view>.mp4 --camera Calib.qca.txt:<view>` does
     "model_body": {"body": "model"},  # the URDF's own body, not fitted
     "no_keypoint_term": {"keypoints": {"alpha": 0.0}},  # the 2-D keypoints out of the likelihood
-    "no_directions": {"keypoints": {"alpha_direction": 0.0}},  # the detector's 3-D arm directions out
+    "directions": {"keypoints": {"alpha_direction": 2.0}},  # the detector's 3-D arm directions in (off by default)
     "no_keypoint_jumps": {"settings": {"keypoint_fraction": 0.0}},  # no proposals on the detected rays
 }
 

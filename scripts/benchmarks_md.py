@@ -627,6 +627,7 @@ REAL_CONFIGS = {
     "model_body": "humim, the URDF's own body (not fitted)",
     "no_keypoint_term": "humim, no 2-D keypoint term",
     "no_directions": "humim, no 3-D arm directions",
+    "directions": "humim, with the detector's 3-D arm directions (off by default)",
     "no_keypoint_jumps": "humim, no jumps to detected rays",
 }
 

@@ -648,10 +648,12 @@ def test_inexact_keyframes_are_refined_on_their_frame(clip: Path, tmp_path: Path
 
 
 def test_clip_without_background_png_gets_a_completed_median(clip: Path, tmp_path: Path) -> None:
-    """Without background.png the median of the video is used, with the still person filled in
-    (summary.json says how much); the first frame's foreground mask against it matches the one
-    against the clip's true empty scene far better than against the plain median (which misses the
-    still trunk and head), and tracking runs."""
+    """Without background.png and without the detector's person masks, the median of the video is used,
+    with the still person filled in (summary.json says how much); the first frame's foreground mask
+    against it matches the one against the clip's true empty scene far better than against the plain
+    median (which misses the still trunk and head), and tracking runs. With the detector's person masks
+    no background is estimated (they are the foreground)."""
+    from humim.detect import detector_available
     from humim.io import load_clip as load
     from humim.observation import LikelihoodParams, foreground_mask
     from humim.pipeline import _background
@@ -660,8 +662,12 @@ def test_clip_without_background_png_gets_a_completed_median(clip: Path, tmp_pat
     true_bg = cv2.imread(str(bare / "background.png"))
     (bare / "background.png").unlink()
     s = track_clip(bare, tmp_path / "out", settings=TrackerSettings(n_particles=5, seed=0), max_frames=3,
-                   progress=False)
+                   progress=False, detections=False)
     assert s.complete and s.background.startswith("median of the video")
+    if detector_available():
+        masked = track_clip(bare, tmp_path / "masked", settings=TrackerSettings(n_particles=5, seed=0), max_frames=3,
+                            progress=False)
+        assert masked.background.startswith("none: the detector's person masks")
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["background"] == s.background
     c = load(bare)
     sk = c.skeleton()
