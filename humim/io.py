@@ -596,8 +596,8 @@ def _build_skeleton(clip: Clip, root: str = "fixed") -> Skeleton:
     except HumimError as e:
         raise ClipError(f"{scene}: 'urdf' {clip.urdf}: {e}") from e
     for name in joints:
-        if name in sk.locked_joints:
-            continue
+        if name in sk.locked_joints or (name in ROOT_JOINTS and root == "fixed"):
+            continue  # a free root's joints in init.json are for a free root (a fixed one ignores them)
         try:
             sk.joint_index(name)
         except InvalidFrame as e:
@@ -789,7 +789,7 @@ def load_clip(
         package_path=package_path,
     )
     if validate:
-        sk = clip.skeleton()
+        sk = clip.skeleton(root or "fixed")
         for role in init.get("end_effectors", {}):
             if role not in sk.end_effectors and role not in sk.frame_names:
                 raise ClipError(

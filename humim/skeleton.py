@@ -811,8 +811,8 @@ class Skeleton:
         """
         q = self.rest() if base is None else np.array(base, dtype=float)
         for name, v in values.items():
-            if name in self.locked_joints:
-                continue
+            if name in self.locked_joints or (name in ROOT_JOINTS and not self.root_joints.size):
+                continue  # a free root's joints given to a fixed-root skeleton: the root stays where it is
             try:
                 v = float(v)
             except (TypeError, ValueError):
