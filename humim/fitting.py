@@ -355,11 +355,13 @@ class BodyFit:
 def fit_body(skeleton: Skeleton, camera: Camera, evidence: KeypointEvidence, frames: Sequence[int],
              targets: Sequence[FrameKeypoints], q_start: np.ndarray, *, scale: float = 1.0,
              fit_scale: bool | None = None, settings: FitSettings | None = None,
-             prior: BodyShape | None = None) -> BodyFit:
+             prior: BodyShape | None = None, hold_root: bool = False) -> BodyFit:
     """Segment lengths and the poses of ``frames`` (their ``targets``), from pose ``q_start``: frame
     ``frames[0]``'s (nq,), the others each from the previous one's fit; or one per frame (K, nq), e.g.
     from :func:`first_pose`. ``scale``: the overall scale's prior (e.g. a given height / the model's);
-    ``prior``: the body's prior (default the model's own; e.g. :func:`detector_body_prior`), whose
+    ``hold_root``: the first frame's free root is known (init.json's in a calibrated scene) and held
+    there (1 cm), which makes the overall scale observable. ``prior``: the body's prior (default the
+    model's own; e.g. :func:`detector_body_prior`), whose
     ``scale`` replaces ``scale`` when given. ``fit_scale``: fit the scale too (default: for a fixed
     root, where the calibrated scene fixes the person's
     distance, or when frames show a standing person on a known floor: their pelvis is then held
@@ -413,7 +415,12 @@ def fit_body(skeleton: Skeleton, camera: Camera, evidence: KeypointEvidence, fra
     postural = np.setdiff1d(postural, base.root_joints).astype(int)
     sig_q[postural] = settings.posture_sigma
     centre[:, postural] = base.rest()[postural]
-    inv_q = 1.0 / sig_q
+    inv_q = np.tile(1.0 / sig_q, (K, 1))
+    if hold_root and base.root_joints.size:
+        starts0 = starts if not per_frame else starts[0]
+        centre[0, base.root_joints] = starts0[base.root_joints]
+        inv_q[0, base.root_joints[:3]] = 1.0 / 0.01  # the known root: [m]
+        inv_q[0, base.root_joints[3:]] = 1.0 / 0.02  # [rad]
     log_s0 = math.log(prior.scale if prior is not None else scale)
     sig = [min(s_, settings.fit_sigma_px) for s_ in sig]
     U = np.array(uvs)

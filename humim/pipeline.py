@@ -275,8 +275,8 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
     * body: a :class:`~humim.body.BodyShape` as given, ``"model"`` for the URDF's own, ``"fit"``: fitted to
       the detections of up to 8 frames of the first 10 s (:func:`humim.fitting.fit_body`; the size prior
       from ``height`` [m] when given, else from the detector's metric landmarks, else the model's), or
-      None: "fit" when the set-up says nothing of the person (no init.json, a free root, a plain video),
-      else "model".
+      None: "fit" when the set-up says nothing of the person (no init.json, or a plain video), else
+      "model".
     """
     fit = fit or FitSettings()
     det, det_note = load_detections(c, detections, out, progress=progress, max_frames=max_frames)
@@ -357,12 +357,12 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
         init_source = "found from frame 0's detections"
     body_note: dict[str, Any]
     if body is None:
-        # fitted for a person the set-up knows nothing about (no init.json, a moving root, a plain video); a
-        # seated patient with init.json in a calibrated scene keeps the model's body unless asked ("fit"):
+        # fitted for a person the set-up knows nothing about (no init.json, a plain video); a person with an
+        # init.json in a calibrated scene keeps the model's body unless asked ("fit"):
         # the detector's landmarks sit a few cm from where the model puts its joints (MediaPipe's elbows
         # measured ~10 % of the upper arm toward the shoulder), which would bias such a fit more than
         # proportions differ
-        auto_fit = not init_path.is_file() or mode == "free" or c.camera_estimated
+        auto_fit = not init_path.is_file() or c.camera_estimated
         body = "fit" if auto_fit else "model"
     if isinstance(body, BodyShape):
         skeleton = apply_body(skeleton, body)
@@ -385,9 +385,11 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
                 got = detector_body_prior(skeleton, det.names, det.world, det.confidence)
                 if got is not None:
                     prior = got[0]
+            given_root = init_path.is_file() and not c.camera_estimated and skeleton.root_joints.size
             fitted = fit_body(skeleton, camera, evidence, frames, [targets[i] for i in frames], q0, scale=scale,
-                              fit_scale=False if (height is not None or c.camera_estimated) else None, settings=fit,
-                              prior=prior)
+                              fit_scale=False if (height is not None or c.camera_estimated) else
+                              (True if given_root else None), settings=fit, prior=prior,
+                              hold_root=bool(given_root) and frames[0] == 0)
             skeleton = apply_body(skeleton, fitted.body)
             q0 = fitted.q[frames.index(0)]
             body_note = {**fitted.to_dict(), "source": "fitted to the detections" + (

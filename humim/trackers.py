@@ -230,6 +230,10 @@ class TrackerSettings:
         ee_sigma: end-effector motion noise per frame [m] across the camera's optical axis.
         ee_depth_sigma: end-effector motion noise per frame [m] along the optical axis (depth is
             poorly observed by one camera: smaller noise keeps particles from drifting in depth).
+        root_sigma: motion noise per frame [m] of a free root's pelvis (end-effector tracker), in all three
+            axes: the whole body's image size shows its depth, and a person stepping toward the camera
+            moves 1-2 cm a frame at 15 frames/s (with ``ee_depth_sigma`` the tracker lagged a 0.6 m step
+            toward the camera by 0.37 m).
         velocity_damping: factor on the extrapolated velocity in Eq. 7 (1 = pure Eq. 7).
         posture_weight: IK pull toward each particle's previous joint vector (end-effector tracker)
             [1/rad^2, relative to position goals of weight 1 per m^2].
@@ -303,6 +307,7 @@ class TrackerSettings:
     joint_sigma_scale: dict[str, float] = field(default_factory=dict)
     ee_sigma: float = 0.02
     ee_depth_sigma: float = 0.01
+    root_sigma: float = 0.03
     velocity_damping: float = 0.6
     posture_weight: float = 1e-2
     rest_weight: float = 0.0
@@ -325,8 +330,8 @@ class TrackerSettings:
     def __post_init__(self) -> None:
         if int(self.n_particles) < 1:
             raise InvalidParameter(f"n_particles must be >= 1, got {self.n_particles}")
-        for name in ("joint_sigma", "ee_sigma", "ee_depth_sigma", "posture_weight", "rest_weight", "depth_weight",
-                     "ee_joint_sigma"):
+        for name in ("joint_sigma", "ee_sigma", "ee_depth_sigma", "root_sigma", "posture_weight", "rest_weight",
+                     "depth_weight", "ee_joint_sigma"):
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise InvalidParameter(f"tracker setting {name!r} must be finite and >= 0, got {v}")
@@ -537,6 +542,9 @@ class EndEffectorTracker(Tracker):
         self._W = 1.0 if settings.depth_weight == 1.0 else np.eye(3) + (settings.depth_weight - 1.0) * np.outer(a, a)
         E = len(self.frames)
         sigma = np.tile([settings.ee_sigma, settings.ee_sigma, settings.ee_depth_sigma], E)
+        if ROOT_ROLE in self.roles:  # the pelvis moves with the whole body, whose image size shows its depth
+            k = self.roles.index(ROOT_ROLE)
+            sigma[3 * k:3 * k + 3] = settings.root_sigma
         self.motion = SecondOrderMotion(sigma, damping=settings.velocity_damping)
         self._rest = skeleton.rest()  # [rad]; the rest-pose prior and the arms' re-lift reference
         self._rest_goal = PostureGoal(self._rest, settings.rest_weight) if settings.rest_weight > 0 else None

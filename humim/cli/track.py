@@ -95,7 +95,7 @@ def add_person_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--body", default=None, metavar="JSON|fit|model",
                    help="the person's body: a body.json written by an earlier run (the same person), 'fit' (to the "
                         "detections) or 'model' (the URDF's own); default: fitted when nothing else says who is "
-                        "filmed (no init.json, a moving person, a plain video), else the model's")
+                        "filmed (no init.json, or a plain video), else the model's")
     p.add_argument("--height", type=float, default=None, metavar="M",
                    help="the person's height [m]: a plain video's scale (default: the model's, 1.75 m)")
     p.add_argument("--hfov", type=float, default=None, metavar="DEG",

@@ -188,7 +188,7 @@ class KeypointEvidence:
         self.model_names: list[str] = []
         cols: list[list[int]] = []
         for model_name, det in mapping.items():
-            if model_name not in kp or (model_name == "pelvis" and has_hips):
+            if model_name not in kp:
                 continue
             if not det or any(d not in index for d in det):
                 continue
@@ -209,6 +209,8 @@ class KeypointEvidence:
         self.up = np.asarray(up, dtype=float)
         self._across = np.eye(3) - np.outer(self.up, self.up)
         self.pelvis = self.model_names.index("pelvis") if "pelvis" in self.model_names else None
+        # with hip frames the hips are matched themselves; the pelvis stays only for the floor term
+        self._pelvis_unweighted = has_hips and self.pelvis is not None
         # arm segments seen in 3-D: (model keypoint a, b, landmark a, b) and their mirrored landmarks
         self._dirs: list[tuple[int, int, int, int, int, int]] = []
         for side in ("left", "right"):
@@ -240,6 +242,8 @@ class KeypointEvidence:
 
         u, w = gather(self._idx)
         us, ws = gather(self._idx_swapped)
+        if self._pelvis_unweighted:
+            w[self.pelvis] = ws[self.pelvis] = 0.0
         sigma = self._sigma(uv, ok)
         spread = self.bias * sigma / self.params.sigma_torso if self.bias.any() else None
         dirs = dw = None
