@@ -424,6 +424,55 @@ def angles_from_q(skeleton: Skeleton, Q: np.ndarray, time: np.ndarray | None = N
     return angles_from_segment_rotations(rots, time, method="frames")
 
 
+#: Joint step of the finite differences in :func:`angle_sd_from_q` [rad, or m for prismatic joints].
+SD_STEP = 1e-3
+#: Frames per block in :func:`angle_sd_from_q` (bounds its memory: 2 nq rows per frame).
+SD_BLOCK = 256
+
+
+def angle_sd_from_q(skeleton: Skeleton, Q: np.ndarray, sd: np.ndarray, time: np.ndarray | None = None, *,
+                    segments: SegmentMap | None = None, axes: np.ndarray | None = None) -> AngleSeries:
+    """Uncertainty [deg] of the clinical angles of :func:`angles_from_q` given each frame's joint uncertainty.
+
+    First-order propagation with independent joints: sd_a^2 = sum_j (da/dq_j)^2 sd_j^2, the gradient by
+    central differences of +-:data:`SD_STEP` (angle differences wrapped into +-180 deg). Q, sd: (T, nq) [rad
+    or m]; a joint with sd 0 does not count, a non-finite q or sd gives NaN for the angles it moves. The
+    linearisation holds for sd small against the curvature of the angle (a few tens of degrees); larger
+    values say "not known" more than they measure it.
+    """
+    Q = np.atleast_2d(np.asarray(Q, dtype=float))
+    S = np.atleast_2d(np.asarray(sd, dtype=float))
+    if S.shape != Q.shape:
+        raise ShapeError(f"sd must have the shape of Q {Q.shape}, got {S.shape}")
+    T, n = Q.shape
+    base = angles_from_q(skeleton, np.nan_to_num(Q), time, segments=segments, axes=axes)
+    var = np.zeros((T, len(base.names)))
+    bad = np.zeros((T, len(base.names)), bool)
+    moved = np.flatnonzero(np.any(np.isfinite(S) & (S > 0), axis=0) | np.any(~np.isfinite(S), axis=0))
+    for b0 in range(0, T, SD_BLOCK):
+        rows = slice(b0, min(T, b0 + SD_BLOCK))
+        q = np.nan_to_num(Q[rows])
+        m = len(q)
+        plus = np.repeat(q[:, None, :], len(moved), axis=1)
+        minus = plus.copy()
+        for k, j in enumerate(moved):
+            plus[:, k, j] += SD_STEP
+            minus[:, k, j] -= SD_STEP
+        both = np.concatenate([plus.reshape(-1, n), minus.reshape(-1, n)])
+        vals = angles_from_q(skeleton, both, None, segments=segments, axes=axes).values
+        ap, am = vals[: m * len(moved)].reshape(m, len(moved), -1), vals[m * len(moved):].reshape(m, len(moved), -1)
+        grad = ((ap - am + 180.0) % 360.0 - 180.0) / (2 * SD_STEP)  # (m, joints, angles) [deg per rad]
+        sj = S[rows][:, moved]
+        with np.errstate(invalid="ignore"):
+            var[rows] = np.nansum((grad * np.nan_to_num(sj, nan=0.0)[..., None]) ** 2, axis=1)
+            moves = np.abs(np.nan_to_num(grad)) > 1e-9
+            bad[rows] = np.any(moves & ~np.isfinite(sj)[..., None], axis=1)
+    out = np.sqrt(var)
+    out[bad | ~np.isfinite(base.values)] = np.nan
+    out[~np.isfinite(Q).all(axis=1)] = np.nan
+    return base.with_values(out)
+
+
 # ---------------------------------------------------------------------------------------------- keypoints
 def _frame_from_axes(z: np.ndarray, y_hint: np.ndarray) -> np.ndarray:
     """Right-handed frames (T, 3, 3), columns x, y, z: z along ``z``, y from ``y_hint`` made orthogonal."""

@@ -7,6 +7,10 @@
   robust excursion and a minimum duration.
 * :func:`session_summary`: per-angle repetition statistics, left/right asymmetry and comparison
   with published normal adult ranges (:data:`NORMAL_RANGES`).
+* :func:`judge_angle`: whether an angle of a recording is reliable, and how accurate it is expected to
+  be (:class:`AngleVerdict`): from its uncertainty in this recording (the tracker's, propagated to the
+  angle), the flags of its frames, and what the benchmarks measured for that angle with one camera
+  (:data:`BENCHMARK_ERROR_DEG`). Repetitions are counted only on reliable angles.
 
 All angles in degrees, times in seconds, angular speeds in deg/s.
 """
@@ -16,7 +20,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -69,12 +73,130 @@ NORMAL_RANGES: dict[str, NormalRange] = {
 }
 
 
-def normal_range(angle: str) -> NormalRange | None:
-    """Normal range of an angle name (``left_shoulder_flexion`` -> ``shoulder_flexion``), or None."""
+#: Mean absolute error [deg] of each angle with one camera (and background.png), as measured by
+#: ``benchmarks/trust.py`` on held-out synthetic clips (abduction, elbow flexion, shoulder flexion, head
+#: turns; EE-25, seeds the tuning did not use; the median over clips of the smoothed poses.csv's error).
+#: Regenerate with ``python benchmarks/trust.py --table``. The set-up's own numbers: README, clinical section.
+BENCHMARK_ERROR_DEG: dict[str, float] = {
+    "trunk_flexion": 5.0, "trunk_lateral_bend": 1.0, "trunk_rotation": 4.0,
+    "neck_flexion": 11.0, "neck_lateral_bend": 3.0, "neck_rotation": 20.0,
+    "shoulder_flexion": 10.0, "shoulder_abduction": 3.0, "shoulder_internal_rotation": 8.0,
+    "elbow_flexion": 18.0, "forearm_pronation": 35.0,
+}
+#: What the benchmark numbers were measured with (said beside them in the report).
+BENCHMARK_SETUP = "one calibrated camera, a recorded empty scene (background.png), synthetic clips"
+
+
+def _family(angle: str) -> str:
     for s in SIDES:
         if angle.startswith(s + "_"):
-            angle = angle[len(s) + 1:]
-    return NORMAL_RANGES.get(angle)
+            return angle[len(s) + 1:]
+    return angle
+
+
+def benchmark_error(angle: str) -> float | None:
+    """:data:`BENCHMARK_ERROR_DEG` of an angle name (``left_elbow_flexion`` -> ``elbow_flexion``), or None."""
+    return BENCHMARK_ERROR_DEG.get(_family(angle))
+
+
+@dataclass(frozen=True)
+class TrustSettings:
+    """When an angle of a recording counts as reliable, and when its repetitions are counted
+    (:func:`judge_angle`). The values were chosen on synthetic clips (``benchmarks/trust.py``, docs/trust.md).
+
+    Attributes:
+        max_benchmark_error_deg: above this benchmark error [deg] one camera does not measure the angle ...
+        max_count_benchmark_error_deg: ... and above this its repetitions are not counted either [deg].
+        max_sd_deg: above this typical uncertainty in the recording (the 75th percentile over its frames
+            of the angle's sd) [deg] the angle is not known well enough ...
+        max_count_sd_deg: ... and above this its repetitions are not counted either [deg].
+        min_range_sd: its range must be at least this many times its median sd: a smaller range is within
+            what the tracker's errors alone produce, and no movement beyond it is shown [1].
+        max_flagged: above this fraction of its frames flagged (by flags that concern the angle, e.g. the
+            left hand lost for a left-arm angle) it is not reliable and not counted [1].
+        min_rep_excursion_sd: a repetition's excursion must be at least this many times the angle's
+            median sd over the repetition [1].
+    """
+
+    max_benchmark_error_deg: float = 15.0
+    max_count_benchmark_error_deg: float = 25.0
+    max_sd_deg: float = 12.0
+    max_count_sd_deg: float = 20.0
+    min_range_sd: float = 5.0
+    max_flagged: float = 0.5
+    min_rep_excursion_sd: float = 3.0
+
+
+@dataclass(frozen=True)
+class AngleVerdict:
+    """How far one angle of a recording can be trusted.
+
+    Attributes:
+        reliable: whether to present its values and range as measured.
+        countable: whether its repetitions are counted (a movement well beyond its uncertainty, of an angle
+            one camera follows, even when its range is not known within the tolerance).
+        reasons: why it is not reliable (plain sentences), empty when reliable.
+        sd_deg: the median of its per-frame uncertainty (one sd) [deg], or None (no uncertainty known).
+        benchmark_error_deg: the mean error the benchmarks measured for it with one camera [deg], or None.
+        expected_error_deg: the error to expect here [deg]: the larger of the two, or whichever is known.
+        flagged: fraction of its frames flagged.
+    """
+
+    reliable: bool
+    countable: bool = True
+    reasons: tuple[str, ...] = ()
+    sd_deg: float | None = None
+    benchmark_error_deg: float | None = None
+    expected_error_deg: float | None = None
+    flagged: float = 0.0
+
+
+def judge_angle(name: str, values: np.ndarray, sd: np.ndarray | None = None, flagged: np.ndarray | None = None,
+                settings: TrustSettings | None = None) -> AngleVerdict:
+    """Whether angle ``name`` [deg] (T,) is reliable in this recording (see :class:`TrustSettings`).
+
+    ``sd`` (T,) [deg]: its per-frame uncertainty (None: unknown, then only the benchmark and the flags
+    decide); ``flagged`` (T,) bool: its frames with a flag that concerns it. Frames where the angle is NaN
+    do not count.
+    """
+    st = settings or TrustSettings()
+    x = np.asarray(values, dtype=float)
+    ok = np.isfinite(x)
+    bench = benchmark_error(name)
+    if not ok.any():
+        return AngleVerdict(False, False, ("no frame has a value",), None, bench, bench, 1.0)
+    reasons: list[str] = []
+    countable = True
+    if bench is not None and bench > st.max_benchmark_error_deg:
+        reasons.append(f"one camera measures it poorly (about {bench:.0f} deg mean error in the benchmarks)")
+        countable = bench <= st.max_count_benchmark_error_deg
+    frac = float(np.mean(np.asarray(flagged, bool)[ok])) if flagged is not None else 0.0
+    if frac > st.max_flagged:
+        reasons.append(f"{100 * frac:.0f} % of its frames are flagged unreliable")
+        countable = False
+    sd_med = None
+    if sd is not None:
+        s = np.asarray(sd, dtype=float)
+        have = ok & np.isfinite(s)
+        if have.any():
+            sd_med = float(np.median(s[have]))
+            typical = float(np.percentile(s[have], 75))
+            span = float(np.nanmax(x) - np.nanmin(x))
+            if span < st.min_range_sd * sd_med:
+                reasons.append(f"its range ({span:.0f} deg) is within what its uncertainty (sd {sd_med:.0f} deg) "
+                               "alone produces: no movement beyond that is shown")
+                countable = False
+            if typical > st.max_sd_deg:
+                reasons.append(f"its uncertainty in this recording is large (sd {typical:.0f} deg or more in a "
+                               "quarter of the frames)")
+                countable = countable and typical <= st.max_count_sd_deg
+    known = [v for v in (sd_med, bench) if v is not None]
+    return AngleVerdict(not reasons, countable, tuple(reasons), sd_med, bench, max(known) if known else None, frac)
+
+
+def normal_range(angle: str) -> NormalRange | None:
+    """Normal range of an angle name (``left_shoulder_flexion`` -> ``shoulder_flexion``), or None."""
+    return NORMAL_RANGES.get(_family(angle))
 
 
 # ---------------------------------------------------------------------------------------------- filtering
@@ -189,12 +311,16 @@ class RepetitionSettings:
         min_duration: minimum duration of one repetition [s] (onset to end).
         rest: ``"auto"`` (rest is the end of the range nearest to the median of the first and last
             0.25 s (at most 10 % of the samples): exercises start and end at rest), ``"low"`` or ``"high"``.
+        hysteresis: a repetition counts once the angle has gone beyond the threshold (rest level + the
+            larger of the two minima above) and ends only when it comes back within this fraction of
+            that threshold from rest: a dip on the way (noise, a pause at the top) does not split it.
     """
 
     min_prominence: float = 0.4
     min_excursion_deg: float = 20.0
     min_duration: float = 0.5
     rest: str = "auto"
+    hysteresis: float = 0.5
 
     def __post_init__(self) -> None:
         if not 0 < self.min_prominence <= 1:
@@ -203,20 +329,26 @@ class RepetitionSettings:
             raise InvalidParameter("min_duration and min_excursion_deg must be >= 0")
         if self.rest not in ("auto", "low", "high"):
             raise InvalidParameter(f"rest must be 'auto', 'low' or 'high', got {self.rest!r}")
+        if not 0 <= self.hysteresis < 1:
+            raise InvalidParameter(f"hysteresis must be in [0, 1), got {self.hysteresis}")
 
 
 def detect_repetitions(x: np.ndarray, fs: float, settings: RepetitionSettings | None = None,
                        time: np.ndarray | None = None) -> list[Repetition]:
     """Repetitions of an angle trajectory x (T,) [deg] sampled at fs [Hz].
 
-    A repetition goes from the rest level to a peak away from it and back. Peaks are found on the
-    signal flipped so that excursions point up, with prominence >= max(min_prominence x robust
-    excursion, min_excursion_deg). Between consecutive peaks (and before the first / after the
-    last) the rest-side extreme separates repetitions; a repetition starts where the angle leaves a
-    band of :data:`ONSET_FRACTION` of its excursion around that extreme and ends where it re-enters
-    it (movement onset and end): ``duration`` is end - start. Repetitions shorter than min_duration
-    are dropped. min / max / excursion / peak speed (max |dx/dt|, central differences) use the
-    samples between the two rest-side extremes.
+    A repetition goes from the rest level to a peak away from it and back. On the signal flipped so
+    that excursions point up, with ``rest`` its rest-side level (5th percentile) and E its robust
+    excursion (5th-95th percentile range), a Schmitt trigger finds the excursions: one starts when the
+    angle rises above ``rest + h`` with h = max(min_prominence E, min_excursion_deg), and ends when it
+    falls back below ``rest + hysteresis h``; a dip that stays above that (noise, a pause at the top)
+    does not split it, and an angle that never clears h has none. Each excursion's peak is its
+    maximum. Between consecutive peaks (and before the first / after the last) the rest-side extreme
+    separates repetitions; a repetition starts where the angle leaves a band of :data:`ONSET_FRACTION`
+    of its excursion around that extreme and ends where it re-enters it (movement onset and end):
+    ``duration`` is end - start. Repetitions shorter than min_duration are dropped. min / max /
+    excursion / peak speed (max |dx/dt|, central differences) use the samples between the two
+    rest-side extremes. NaN samples are bridged linearly.
     """
     st = settings or RepetitionSettings()
     x = np.asarray(x, dtype=float)
@@ -237,12 +369,22 @@ def detect_repetitions(x: np.ndarray, fs: float, settings: RepetitionSettings | 
     z = -y if rest_high else y
     if excursion <= 0:
         return []
-    prom = max(st.min_prominence * excursion, st.min_excursion_deg)
-    peaks, _ = signal.find_peaks(z, prominence=prom)
-    if len(peaks) == 0:
+    rest = float(np.percentile(z, 5))
+    h = max(st.min_prominence * excursion, st.min_excursion_deg)
+    up, down = rest + h, rest + st.hysteresis * h
+    peaks: list[int] = []
+    start = None
+    for i, v in enumerate(z):  # the Schmitt trigger
+        if start is None and v > up:
+            start = i
+        elif start is not None and v < down:
+            peaks.append(start + int(np.argmax(z[start:i])))
+            start = None
+    if not peaks:
         return []
     # rest-side extremes between peaks, then move each bound towards its peak while the signal stays
-    # within ONSET_FRACTION of the repetition's excursion of that extreme (movement onset / end)
+    # within ONSET_FRACTION of the repetition's excursion of that extreme (movement onset / end); an
+    # excursion that never came back (still away at the end) has no end and is not a repetition
     lows = [int(np.argmin(z[: peaks[0] + 1]))]
     for a, b in zip(peaks[:-1], peaks[1:], strict=True):
         lows.append(int(a + np.argmin(z[a: b + 1])))
@@ -251,8 +393,8 @@ def detect_repetitions(x: np.ndarray, fs: float, settings: RepetitionSettings | 
     reps = []
     for i, p in enumerate(peaks):
         s0, e0 = lows[i], lows[i + 1]
-        if z[p] - z[s0] < prom or z[p] - z[e0] < prom:  # both sides must come back towards rest
-            continue
+        if z[p] - z[s0] < (1 - st.hysteresis) * h or z[p] - z[e0] < (1 - st.hysteresis) * h:
+            continue  # did not start from, or come back toward, rest
         tol_s = ONSET_FRACTION * (z[p] - z[s0])
         tol_e = ONSET_FRACTION * (z[p] - z[e0])
         s = s0 + int(np.flatnonzero(z[s0: p + 1] > z[s0] + tol_s)[0]) - 1
@@ -288,6 +430,13 @@ class AngleSummary:
     percent_of_normal_high: float | None = None
     percent_of_normal_low: float | None = None
     normal_source: str | None = None
+    reliable: bool = True
+    countable: bool = True
+    reasons: list[str] = field(default_factory=list)
+    sd_deg: float | None = None
+    benchmark_error_deg: float | None = None
+    expected_error_deg: float | None = None
+    flagged: float = 0.0
 
     @property
     def count(self) -> int:
@@ -332,14 +481,33 @@ class SessionSummary:
 
 
 def summarize_angle(name: str, x: np.ndarray, fs: float, settings: RepetitionSettings | None = None,
-                    time: np.ndarray | None = None) -> AngleSummary:
-    """Range, repetitions and normal-range comparison of one angle trajectory [deg]."""
+                    time: np.ndarray | None = None, *, sd: np.ndarray | None = None,
+                    flagged: np.ndarray | None = None, trust: TrustSettings | None = None) -> AngleSummary:
+    """Range, repetitions and normal-range comparison of one angle trajectory [deg], with its verdict
+    (:func:`judge_angle`, from its per-frame ``sd`` [deg] and ``flagged`` frames when given). Repetitions
+    are counted only when the verdict says the angle is countable, and each must clear
+    ``trust.min_rep_excursion_sd`` x the angle's median sd over it."""
     finite = np.isfinite(x)
+    verdict = judge_angle(name, x, sd, flagged, trust)
+    extra = {"reliable": verdict.reliable, "countable": verdict.countable, "reasons": list(verdict.reasons),
+             "sd_deg": verdict.sd_deg,
+             "benchmark_error_deg": verdict.benchmark_error_deg, "expected_error_deg": verdict.expected_error_deg,
+             "flagged": verdict.flagged}
     if not finite.any():
-        return AngleSummary(name, math.nan, math.nan, math.nan)
+        return AngleSummary(name, math.nan, math.nan, math.nan, **extra)
     lo, hi = float(np.nanmin(x)), float(np.nanmax(x))
-    reps = detect_repetitions(x, fs, settings, time)
-    s = AngleSummary(name, lo, hi, hi - lo, reps)
+    reps = detect_repetitions(x, fs, settings, time) if verdict.countable else []
+    if reps and sd is not None:
+        k = (trust or TrustSettings()).min_rep_excursion_sd
+        s_arr = np.asarray(sd, dtype=float)
+        kept = []
+        for r in reps:
+            w = s_arr[r.start_frame: r.end_frame + 1]
+            w = w[np.isfinite(w)]
+            if not w.size or r.excursion >= k * float(np.median(w)):
+                kept.append(replace(r, index=len(kept)))
+        reps = kept
+    s = AngleSummary(name, lo, hi, hi - lo, reps, **extra)
     if reps:
         s.mean_excursion = float(np.mean([r.excursion for r in reps]))
         s.mean_duration = float(np.mean([r.duration for r in reps]))
@@ -377,18 +545,29 @@ SUMMARY_ANGLES: tuple[str, ...] = (
 
 def session_summary(angles: AngleSeries, *, fps: float | None = None,
                     settings: RepetitionSettings | None = None, names: Sequence[str] | None = None,
-                    extra_settings: Mapping[str, Any] | None = None) -> SessionSummary:
-    """Summaries of the named angles (default :data:`SUMMARY_ANGLES`) and left/right asymmetry."""
+                    extra_settings: Mapping[str, Any] | None = None, sd: AngleSeries | None = None,
+                    flagged: Mapping[str, np.ndarray] | None = None, trust: TrustSettings | None = None
+                    ) -> SessionSummary:
+    """Summaries of the named angles (default :data:`SUMMARY_ANGLES`) and left/right asymmetry.
+
+    ``sd``: the angles' per-frame uncertainty [deg] (same names), ``flagged``: angle -> (T,) bool frames
+    flagged for it; both feed each angle's verdict (:func:`judge_angle`). The asymmetry compares only
+    angles reliable on both sides.
+    """
     fps = fps if fps is not None else sampling_rate(angles.time)
     st = settings or RepetitionSettings()
+    trust = trust or TrustSettings()
     names = [n for n in (names or SUMMARY_ANGLES) if n in angles]
-    summ = {n: summarize_angle(n, angles[n], fps, st, angles.time) for n in names}
+    summ = {n: summarize_angle(n, angles[n], fps, st, angles.time,
+                               sd=sd[n] if sd is not None and n in sd else None,
+                               flagged=(flagged or {}).get(n), trust=trust) for n in names}
     asym = []
     for n in names:
         if n.startswith("left_"):
             other = "right_" + n[5:]
-            if other in summ and math.isfinite(summ[n].range) and math.isfinite(summ[other].range):
+            if other in summ and math.isfinite(summ[n].range) and math.isfinite(summ[other].range) \
+                    and summ[n].reliable and summ[other].reliable:
                 asym.append(asymmetry(summ[n], summ[other], n[5:]))
     duration = float(angles.time[-1] - angles.time[0]) if len(angles) else 0.0
-    settings_out = {"repetitions": asdict(st), **dict(extra_settings or {})}
+    settings_out = {"repetitions": asdict(st), "trust": asdict(trust), **dict(extra_settings or {})}
     return SessionSummary(fps, duration, summ, asym, settings_out)

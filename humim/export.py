@@ -1,9 +1,15 @@
 """Results out: ``poses.csv`` (joint angles and world keypoints per frame) and ``summary.json``.
 
-``poses.csv`` header: ``frame,time,<joint>...,<keypoint>_x,<keypoint>_y,<keypoint>_z...``; joint
-angles in radians (metres for prismatic joints) under their URDF names, keypoints in world
-metres, one row per frame. :class:`PosesWriter` writes and flushes row by row, so a run that
-fails midway keeps every frame already done (:mod:`humim.results` keeps the folder consistent).
+``poses.csv`` header: ``frame,time,<joint>...[,<joint>_sd...],<keypoint>_x,<keypoint>_y,<keypoint>_z...
+[,flags]``; joint angles in radians (metres for prismatic joints) under their URDF names, with a
+tracking run's uncertainty ``<joint>_sd`` (same units, :mod:`humim.reliability`) beside them, keypoints
+in world metres, and ``flags``: why the frame is not reliable (names from
+:data:`humim.reliability.FLAGS` joined by ``;``, empty when nothing is against it); one row per frame.
+A frame without a visible person (flag ``no_person``) has ``nan`` values. :class:`PosesWriter` writes
+and flushes row by row, so a run that fails midway keeps every frame already done
+(:mod:`humim.results` keeps the folder consistent); when it closes, poses.csv is replaced in one step
+by the smoothed sequence (:mod:`humim.smoothing`) and the rows as tracked are kept in
+``poses_raw.csv`` (same columns).
 Whole files (summary.json, :func:`write_poses`, the exports) are written with :func:`atomic_file`:
 a reader sees the previous file or the complete new one, never a part.
 """
@@ -17,7 +23,7 @@ import json
 import math
 import os
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +37,13 @@ if TYPE_CHECKING:
     from .skeleton import Skeleton
 
 POSES_CSV = "poses.csv"
+POSES_RAW_CSV = "poses_raw.csv"  #: humim track: the estimate frame by frame, before smoothing
+#: The column of poses.csv that holds each frame's reliability flags.
+FLAGS_COLUMN = "flags"
+#: Name ending of a joint's uncertainty column.
+SD_SUFFIX = "_sd"
+#: Separator of the flag names in the ``flags`` column.
+FLAG_SEPARATOR = ";"
 SUMMARY_JSON = "summary.json"
 # The files other commands write into a result folder (named here, where humim.results can see them
 # without importing those commands' modules).
@@ -93,8 +106,11 @@ class PoseTrack:
         keypoint_names: keypoint names.
         frame: (T,) frame indices.
         time: (T,) seconds.
-        q: (T, nq) joint values [rad].
+        q: (T, nq) joint values [rad]; NaN where no person was visible.
         keypoints: (T, k, 3) world positions [m].
+        sd: (T, nq) uncertainty of q [rad] (one standard deviation), or None (the file has none).
+        flags: (T,) per frame the reliability flags raised (tuples of :data:`humim.reliability.FLAGS`
+            names, empty: nothing against the frame), or None (the file has none).
     """
 
     joint_names: list[str]
@@ -103,6 +119,8 @@ class PoseTrack:
     time: np.ndarray
     q: np.ndarray
     keypoints: np.ndarray
+    sd: np.ndarray | None = None
+    flags: list[tuple[str, ...]] | None = None
 
     def __len__(self) -> int:
         return len(self.frame)
@@ -121,43 +139,118 @@ class PoseTrack:
         except ValueError:
             raise ClipError(f"no joint {name!r} in poses; have {self.joint_names}") from None
 
+    def flagged(self, flag: str) -> np.ndarray:
+        """(T,) bool: the frames carrying ``flag`` (all False without flags)."""
+        if self.flags is None:
+            return np.zeros(len(self), bool)
+        return np.array([flag in f for f in self.flags], dtype=bool)
 
-def poses_header(joint_names: Sequence[str], keypoint_names: Sequence[str]) -> list[str]:
-    """Column names of poses.csv."""
+    def rows(self, index: np.ndarray | slice) -> PoseTrack:
+        """The track restricted to some rows (an index array, bool mask or slice)."""
+        idx = np.arange(len(self))[index]
+        return PoseTrack(list(self.joint_names), list(self.keypoint_names), self.frame[idx], self.time[idx],
+                         self.q[idx], self.keypoints[idx], None if self.sd is None else self.sd[idx],
+                         None if self.flags is None else [self.flags[i] for i in idx])
+
+
+def poses_header(joint_names: Sequence[str], keypoint_names: Sequence[str], *, uncertainty: bool = False
+                 ) -> list[str]:
+    """Column names of poses.csv (with ``uncertainty``: the ``<joint>_sd`` columns and ``flags``)."""
     cols = ["frame", "time", *joint_names]
+    if uncertainty:
+        cols += [f"{j}{SD_SUFFIX}" for j in joint_names]
     for k in keypoint_names:
         cols += [f"{k}_x", f"{k}_y", f"{k}_z"]
+    if uncertainty:
+        cols.append(FLAGS_COLUMN)
     return cols
 
 
 class PosesWriter:
-    """Incremental poses.csv writer (one flushed row per frame). Use as a context manager."""
+    """Incremental poses.csv writer (one flushed row per frame). Use as a context manager.
 
-    def __init__(self, path: str | Path, joint_names: Sequence[str], keypoint_names: Sequence[str]) -> None:
+    With ``uncertainty``, rows carry the joints' sd and the frame's flags. With ``finish`` (a function of the
+    :class:`PoseTrack` written, returning the one to keep, e.g. :func:`humim.smoothing.smooth_track`),
+    :meth:`close` writes the rows as they came to ``raw`` (poses_raw.csv) and then replaces ``path`` by
+    ``finish``'s track, each in one step: poses.csv always holds every frame done. Should ``finish``
+    fail, poses.csv keeps the rows as tracked and a HumimWarning says why.
+    """
+
+    def __init__(self, path: str | Path, joint_names: Sequence[str], keypoint_names: Sequence[str], *,
+                 uncertainty: bool = False, raw: str | Path | None = None,
+                 finish: Callable[[PoseTrack], PoseTrack] | None = None) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.joint_names, self.keypoint_names = list(joint_names), list(keypoint_names)
+        self.uncertainty = bool(uncertainty or finish is not None)
+        self.raw = None if raw is None else Path(raw)
+        self.finish = finish
         self._f = self.path.open("w", newline="")
         self._w = csv.writer(self._f)
-        self._w.writerow(poses_header(joint_names, keypoint_names))
+        self._w.writerow(poses_header(joint_names, keypoint_names, uncertainty=self.uncertainty))
         self._f.flush()
         self.nq = len(joint_names)
         self.nk = len(keypoint_names)
         self.rows = 0
+        self._kept: list[tuple[int, float, np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]] = []
+        self.finished: PoseTrack | None = None  #: what ``finish`` returned (after :meth:`close`)
+        self._closed = False
 
-    def write(self, frame: int, time: float, q: np.ndarray, keypoints: np.ndarray) -> None:
-        """Append one frame: q (nq,) [rad], keypoints (k, 3) [m, world]."""
+    def write(self, frame: int, time: float, q: np.ndarray, keypoints: np.ndarray, sd: np.ndarray | None = None,
+              flags: Sequence[str] = ()) -> None:
+        """Append one frame: q (nq,) [rad], keypoints (k, 3) [m, world], sd (nq,) [rad] (NaN when None) and
+        the frame's flags (written only by a writer made with ``uncertainty``)."""
         q = np.asarray(q, dtype=float).ravel()
         kp = np.asarray(keypoints, dtype=float).reshape(-1)
         if q.size != self.nq or kp.size != 3 * self.nk:
             raise ValueError(f"poses row has {q.size} joints / {kp.size // 3} keypoints, "
                              f"expected {self.nq} / {self.nk}")
-        self._w.writerow([int(frame), f"{time:.6f}", *(f"{v:.9g}" for v in q), *(f"{v:.9g}" for v in kp)])
+        row = [int(frame), f"{time:.6f}", *(f"{v:.9g}" for v in q)]
+        if self.uncertainty:
+            s = np.full(self.nq, np.nan) if sd is None else np.asarray(sd, dtype=float).ravel()
+            if s.size != self.nq:
+                raise ValueError(f"poses row has {s.size} sd values, expected {self.nq}")
+            fl = tuple(str(f) for f in flags)
+            if any(not f or FLAG_SEPARATOR in f or "," in f for f in fl):
+                raise ValueError(f"flags must be names without ';' or ',', got {fl}")
+            row += [f"{v:.6g}" for v in s]
+            row += [f"{v:.9g}" for v in kp]
+            row.append(FLAG_SEPARATOR.join(fl))
+            if self.finish is not None:
+                self._kept.append((int(frame), float(time), q.copy(), kp.reshape(-1, 3).copy(), s.copy(), fl))
+        else:
+            row += [f"{v:.9g}" for v in kp]
+        self._w.writerow(row)
         self._f.flush()
         self.rows += 1
 
+    def track(self) -> PoseTrack:
+        """The rows written so far (kept in memory by a writer with ``finish``)."""
+        k = self._kept
+        return PoseTrack(self.joint_names, self.keypoint_names, np.array([r[0] for r in k], dtype=int),
+                         np.array([r[1] for r in k], dtype=float), np.array([r[2] for r in k]).reshape(-1, self.nq),
+                         np.array([r[3] for r in k]).reshape(-1, self.nk, 3),
+                         sd=np.array([r[4] for r in k]).reshape(-1, self.nq), flags=[r[5] for r in k])
+
     def close(self) -> None:
-        """Close the file."""
+        """Close the file; with ``finish``, write poses_raw.csv and the finished poses.csv (see the class)."""
+        if self._closed:
+            return
+        self._closed = True
         self._f.close()
+        if self.finish is None or not self._kept:
+            return
+        raw = self.track()
+        if self.raw is not None:
+            write_poses(self.raw, raw)
+        try:
+            done = self.finish(raw)
+        except Exception as e:  # noqa: BLE001 - the rows as tracked are kept, and the reason said
+            warnings.warn(f"{self.path}: left as tracked, not smoothed ({type(e).__name__}: {e})", HumimWarning,
+                          stacklevel=2)
+            return
+        write_poses(self.path, done)
+        self.finished = done
 
     def __enter__(self) -> PosesWriter:
         return self
@@ -167,13 +260,16 @@ class PosesWriter:
 
 
 def write_poses(path: str | Path, track: PoseTrack) -> None:
-    """Write a whole PoseTrack to poses.csv (in one step: :func:`atomic_file`)."""
+    """Write a whole PoseTrack to poses.csv (in one step: :func:`atomic_file`); with its sd and flags when it
+    has either."""
     path = Path(path)
     tmp = _tmp_path(path)
+    extra = track.sd is not None or track.flags is not None
     try:
-        with PosesWriter(tmp, track.joint_names, track.keypoint_names) as w:
+        with PosesWriter(tmp, track.joint_names, track.keypoint_names, uncertainty=extra) as w:
             for i in range(len(track)):
-                w.write(int(track.frame[i]), float(track.time[i]), track.q[i], track.keypoints[i])
+                w.write(int(track.frame[i]), float(track.time[i]), track.q[i], track.keypoints[i],
+                        None if track.sd is None else track.sd[i], () if track.flags is None else track.flags[i])
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -202,20 +298,31 @@ def _names(value: Any, what: str, source: str) -> list[str] | None:
     return list(value)
 
 
+def _has_uncertainty(cols: Sequence[str]) -> bool:
+    """Whether poses.csv columns (after frame, time) end with ``flags`` (then they carry ``<joint>_sd`` too)."""
+    return bool(cols) and cols[-1] == FLAGS_COLUMN
+
+
 def split_columns(header: Sequence[str], path: str | Path, joint_names: Sequence[str] | None = None,
                   keypoint_names: Sequence[str] | None = None, source: str = "the names given") -> tuple[
                       list[str], list[str]]:
     """(joint names, keypoint names) of a poses.csv header ``frame,time,...``.
 
-    With names given (either half fixes the split), the columns must be exactly those joints then
-    the keypoints' ``_x, _y, _z`` triples. Without, the keypoints are the trailing run of complete
-    ``<name>_x, <name>_y, <name>_z`` triples: joints named ``*_x, *_y, *_z`` just before the keypoints
-    would be taken for one, which only the names (summary.json ``joint_names``) can tell apart.
+    With names given (either half fixes the split), the columns must be exactly those joints (with
+    uncertainty: then their ``<joint>_sd`` columns), then the keypoints' ``_x, _y, _z`` triples (with
+    uncertainty: then ``flags``). A header ending in ``flags`` has the uncertainty columns. Without names,
+    the keypoints are the trailing run of complete ``<name>_x, <name>_y, <name>_z`` triples, and with
+    uncertainty the columns before them are the joints then the same names ending in ``_sd``: joints named
+    ``*_x, *_y, *_z`` just before the keypoints would be taken for one, which only the names (summary.json
+    ``joint_names``) can tell apart.
     """
     cols = list(header[2:])
+    unc = _has_uncertainty(cols)
+    if unc:
+        cols = cols[:-1]
     if joint_names is not None:
         jn = list(joint_names)
-        rest = cols[len(jn):]
+        rest = cols[2 * len(jn) if unc else len(jn):]
         i = len(rest)
         kp = [rest[j][:-2] for j in range(0, i - i % 3, 3)]
         if keypoint_names is not None and kp != list(keypoint_names):
@@ -223,13 +330,19 @@ def split_columns(header: Sequence[str], path: str | Path, joint_names: Sequence
     elif keypoint_names is not None:
         kp = list(keypoint_names)
         jn = cols[:max(len(cols) - 3 * len(kp), 0)]
+        if unc:
+            jn = jn[:len(jn) // 2]
     else:
         i = len(cols)
         while i >= 3 and cols[i - 3].endswith("_x") and cols[i - 2:i] == [cols[i - 3][:-2] + "_y",
                                                                        cols[i - 3][:-2] + "_z"]:
             i -= 3
         jn, kp = cols[:i], [c[:-2] for c in cols[i::3]]
-    want = poses_header(jn, kp)[2:]
+        if unc:
+            jn = jn[:len(jn) // 2]
+    want = poses_header(jn, kp, uncertainty=unc)[2:]
+    if unc:
+        cols = [*cols, FLAGS_COLUMN]
     if cols != want:
         j = next((j for j, (a, b) in enumerate(zip(cols, want, strict=False)) if a != b), min(len(cols), len(want)))
         got = repr(cols[j]) if j < len(cols) else "no column"
@@ -282,16 +395,21 @@ def read_poses(path: str | Path, *, joint_names: Sequence[str] | None = None,
         hint = " (columns must be separated by commas)" if header and ";" in header[0] else ""
         raise ClipError(f"{path}: header must start with 'frame,time', got {got}{hint}")
     jn, kp = split_columns(header, path, joint_names, keypoint_names, source)
+    unc = _has_uncertainty(header[2:])
     n = len(header)
     if rows and (len(rows[-1][1]) < n or (len(rows[-1][1]) == n and not text.endswith(("\n", "\r"))
                                           and not rows[-1][1][-1].strip())):
         line, r = rows.pop()
         warnings.warn(f"{path}: line {line} is incomplete ({len(r)} of {n} columns; the file was cut short?): "
                       f"dropped, {len(rows)} complete rows kept", HumimWarning, stacklevel=2)
-    data = np.empty((len(rows), n))
+    data = np.empty((len(rows), n - unc))
+    flags: list[tuple[str, ...]] = []
     for i, (line, r) in enumerate(rows):
         if len(r) != n:
             raise ClipError(f"{path}: line {line} has {len(r)} columns, the header has {n}")
+        if unc:
+            flags.append(tuple(f.strip() for f in r[-1].split(FLAG_SEPARATOR) if f.strip()))
+            r = r[:-1]
         try:
             data[i] = r
         except ValueError:
@@ -313,10 +431,13 @@ def read_poses(path: str | Path, *, joint_names: Sequence[str] | None = None,
         warnings.warn(f"{path}: rows are not in frame order (line {rows[first][0]}: frame {int(frames[first])} "
                       f"after frame {int(frames[first - 1])}): sorted by frame", HumimWarning, stacklevel=2)
         data = data[order]
+        flags = [flags[i] for i in order] if unc else flags
     nq = len(jn)
+    sd = data[:, 2 + nq:2 + 2 * nq] if unc else None
+    k0 = 2 + 2 * nq if unc else 2 + nq
     return PoseTrack(
         jn, kp, data[:, 0].astype(int), data[:, 1], data[:, 2:2 + nq],
-        data[:, 2 + nq:].reshape(len(data), len(kp), 3),
+        data[:, k0:].reshape(len(data), len(kp), 3), sd=sd, flags=flags if unc else None,
     )
 
 
@@ -335,10 +456,12 @@ def drop_implausible(track: PoseTrack, skeleton: Skeleton | None = None, source:
     ``skeleton`` (joints matched by name) by more than :data:`LIMIT_TOLERANCE`; joint values without
     finite limits (or without a skeleton) and keypoint coordinates beyond +-:data:`ABSURD`. A keypoint
     with one such coordinate is dropped whole. The warning names ``source`` and counts the cells
-    dropped per joint (with the limits and the worst value) and the keypoints dropped.
+    dropped per joint (with the limits and the worst value) and the keypoints dropped. Frames flagged
+    ``no_person`` hold NaN by design (no pose is reported there) and are not counted.
     """
     q = np.array(track.q, dtype=float)
     kp = np.array(track.keypoints, dtype=float)
+    hidden = track.flagged("no_person")
     lo = np.full(q.shape[1], -ABSURD)
     hi = np.full(q.shape[1], ABSURD)
     if skeleton is not None:
@@ -350,8 +473,8 @@ def drop_implausible(track: PoseTrack, skeleton: Skeleton | None = None, source:
                 if np.isfinite(skeleton.upper[j]):
                     hi[i] = skeleton.upper[j] + LIMIT_TOLERANCE
     with np.errstate(invalid="ignore"):
-        bad_q = ~np.isfinite(q) | (q < lo) | (q > hi)
-        bad_kp = ~np.all(np.isfinite(kp) & (np.abs(kp) <= ABSURD), axis=-1)
+        bad_q = (~np.isfinite(q) | (q < lo) | (q > hi)) & ~hidden[:, None]
+        bad_kp = ~np.all(np.isfinite(kp) & (np.abs(kp) <= ABSURD), axis=-1) & ~hidden[:, None]
     if not (bad_q.any() or bad_kp.any()):
         return track
     parts = []
@@ -378,7 +501,9 @@ def drop_implausible(track: PoseTrack, skeleton: Skeleton | None = None, source:
                   f"NaN; {limits}): " + "; ".join(shown), HumimWarning, stacklevel=2)
     q[bad_q] = np.nan
     kp[bad_kp] = np.nan
-    return PoseTrack(list(track.joint_names), list(track.keypoint_names), track.frame, track.time, q, kp)
+    sd = None if track.sd is None else np.where(bad_q, np.nan, track.sd)
+    return PoseTrack(list(track.joint_names), list(track.keypoint_names), track.frame, track.time, q, kp, sd,
+                     None if track.flags is None else list(track.flags))
 
 
 def _is_number(v: str) -> bool:

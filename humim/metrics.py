@@ -21,6 +21,14 @@ keypoints and joints matched by name):
 * Non-finite estimates (a tracker may write NaN for a lost frame), and absurd ones (a coordinate
   beyond :data:`humim.export.ABSURD` = 1 km), are left out of the means and count as not tracked;
   ``n_nonfinite`` counts them.
+* Jitter (:func:`jitter_deg`): the RMS of the second difference of the joint angles,
+  ``q[t+1] - 2 q[t] + q[t-1]`` [deg], over every joint and every three consecutive frames whose values
+  are finite in both the estimate and the truth, for the estimate and for the truth on the same
+  frames (a smooth movement has a small one; noise from frame to frame a large one). With the
+  tracker's frame-by-frame estimate beside poses.csv (``poses_raw.csv``), its jitter too.
+* Uncertainty calibration (when poses.csv has ``<joint>_sd``): the fraction of (frame, joint) pairs
+  whose true value is within 2 sd of the estimate, and the median sd beside the median absolute error
+  (a calibrated sd is about the size of the error, not much larger).
 """
 
 from __future__ import annotations
@@ -34,7 +42,7 @@ import numpy as np
 
 from .camera import Camera
 from .exceptions import ClipError, InvalidParameter
-from .export import ABSURD, METRICS_JSON, POSES_CSV, SUMMARY_JSON, PoseTrack, read_poses, read_summary
+from .export import ABSURD, METRICS_JSON, POSES_CSV, POSES_RAW_CSV, SUMMARY_JSON, PoseTrack, read_poses, read_summary
 from .io import Truth
 from .io import load_truth as _io_load_truth
 
@@ -129,6 +137,91 @@ class JointError:
 
 
 @dataclass
+class Jitter:
+    """RMS second difference of the joint angles [deg] (see the module docstring).
+
+    Attributes:
+        estimate_deg: poses.csv's; truth_deg: the truth's on the same frame triples; ratio: their ratio.
+        raw_deg: the tracker's frame-by-frame estimate (poses_raw.csv) on the same triples, or None.
+        n_triples: (frame triple, joint) pairs counted.
+        per_joint: joint -> [estimate, truth] [deg].
+    """
+
+    estimate_deg: float
+    truth_deg: float
+    ratio: float | None
+    raw_deg: float | None
+    n_triples: int
+    per_joint: dict[str, list[float]] = field(default_factory=dict)
+
+
+@dataclass
+class Calibration:
+    """How well poses.csv's ``<joint>_sd`` describes its error (see the module docstring).
+
+    Attributes:
+        within_2sd: fraction of finite (frame, joint) pairs with |error| <= 2 sd.
+        median_sd_deg, median_abs_error_deg: medians over the same pairs [deg].
+        n_pairs: pairs counted.
+        per_joint: joint -> [within_2sd, median sd, median |error|].
+    """
+
+    within_2sd: float
+    median_sd_deg: float
+    median_abs_error_deg: float
+    n_pairs: int
+    per_joint: dict[str, list[float]] = field(default_factory=dict)
+
+
+def _wrap(d: np.ndarray) -> np.ndarray:
+    return (d + math.pi) % (2 * math.pi) - math.pi
+
+
+def second_differences(q: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """(F, n) second differences q[t+1] - 2 q[t] + q[t-1] of rows (F, n) at frame indices ``frames`` (F,):
+    NaN where the three frames are not consecutive (or the row is the first or last)."""
+    q = np.asarray(q, dtype=float)
+    f = np.asarray(frames)
+    out = np.full(q.shape, np.nan)
+    if len(q) >= 3:
+        ok = (f[2:] - f[1:-1] == 1) & (f[1:-1] - f[:-2] == 1)
+        d2 = _wrap(q[2:] - q[1:-1]) - _wrap(q[1:-1] - q[:-2])
+        out[1:-1] = np.where(ok[:, None], d2, np.nan)
+    return out
+
+
+def jitter_deg(est_q: np.ndarray, true_q: np.ndarray, frames: np.ndarray, names: list[str],
+               raw_q: np.ndarray | None = None) -> Jitter | None:
+    """:class:`Jitter` of estimated vs true joint values (F, n) [rad] at frames (F,); None without a triple."""
+    de, dt = second_differences(est_q, frames), second_differences(true_q, frames)
+    ok = np.isfinite(de) & np.isfinite(dt)
+    dr = second_differences(raw_q, frames) if raw_q is not None else None
+    if dr is not None:
+        ok &= np.isfinite(dr)
+    if not ok.any():
+        return None
+
+    def rms(d: np.ndarray, m: np.ndarray) -> float:
+        return float(np.degrees(np.sqrt(np.mean(d[m] ** 2)))) if m.any() else math.nan
+
+    e, t = rms(de, ok), rms(dt, ok)
+    per = {n: [rms(de[:, j], ok[:, j]), rms(dt[:, j], ok[:, j])] for j, n in enumerate(names) if ok[:, j].any()}
+    return Jitter(e, t, e / t if t > 0 else None, rms(dr, ok) if dr is not None else None, int(ok.sum()), per)
+
+
+def calibration(err_rad: np.ndarray, sd_rad: np.ndarray, names: list[str]) -> Calibration | None:
+    """:class:`Calibration` of signed errors (F, n) [rad] against sd (F, n) [rad]; None without a finite pair."""
+    a, sd = np.abs(np.asarray(err_rad, dtype=float)), np.asarray(sd_rad, dtype=float)
+    ok = np.isfinite(a) & np.isfinite(sd)
+    if not ok.any():
+        return None
+    per = {n: [float(np.mean(a[ok[:, j], j] <= 2 * sd[ok[:, j], j])), float(np.degrees(np.median(sd[ok[:, j], j]))),
+               float(np.degrees(np.median(a[ok[:, j], j])))] for j, n in enumerate(names) if ok[:, j].any()}
+    return Calibration(float(np.mean(a[ok] <= 2 * sd[ok])), float(np.degrees(np.median(sd[ok]))),
+                       float(np.degrees(np.median(a[ok]))), int(ok.sum()), per)
+
+
+@dataclass
 class Metrics:
     """Result of :func:`evaluate`; :meth:`to_dict` is what ``metrics.json`` holds.
 
@@ -148,6 +241,8 @@ class Metrics:
         mean_joint_error_deg: mean absolute joint error over matched joints and frames [deg].
         fps: frames per second of the tracking run (summary.json), or None.
         seconds_per_frame: its inverse, or None.
+        jitter: :class:`Jitter` of the joint angles, or None (no joint in both, or no three consecutive frames).
+        calibration: :class:`Calibration` of poses.csv's ``<joint>_sd``, or None (no sd columns).
         n_nonfinite: non-finite (frame, keypoint) estimates left out.
         unmatched_keypoints: truth keypoints the result does not report.
         notes: remarks (missing keypoints for an aggregate, frames without truth, ...).
@@ -171,6 +266,8 @@ class Metrics:
     mean_joint_error_deg: float | None
     fps: float | None
     seconds_per_frame: float | None
+    jitter: Jitter | None = None
+    calibration: Calibration | None = None
     n_nonfinite: int = 0
     unmatched_keypoints: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
@@ -201,8 +298,10 @@ def evaluate_tracks(
     tracked_threshold_mm: float = TRACKED_THRESHOLD_MM,
     result_dir: str = "",
     clip_dir: str = "",
+    raw: PoseTrack | None = None,
 ) -> Metrics:
-    """Metrics of an estimated :class:`PoseTrack` against :class:`Truth` (see the module docstring).
+    """Metrics of an estimated :class:`PoseTrack` against :class:`Truth` (see the module docstring);
+    ``raw``: the tracker's frame-by-frame estimate (poses_raw.csv), for its jitter.
 
     Raises:
         ClipError: no common keypoint or no common frame.
@@ -275,15 +374,26 @@ def evaluate_tracks(
 
     joints: dict[str, JointError] = {}
     jerr_all: list[np.ndarray] = []
-    for j, name in enumerate(est.joint_names):
-        if name not in truth.joint_names:
-            continue
+    common = [(j, name) for j, name in enumerate(est.joint_names) if name in truth.joint_names]
+    for j, name in common:
         d = est.q[er, j] - truth.q[tr, truth.joint_names.index(name)]
         d = np.degrees(np.abs((d + math.pi) % (2 * math.pi) - math.pi))
         joints[name] = JointError(_nanstat(np.mean, d), _nanstat(np.max, d))
         jerr_all.append(d)
     if truth.joint_names and not joints:
         notes.append("no joint name of poses.csv matches truth.npz: no joint-angle error")
+    jit = cal = None
+    if common:
+        cols, names_j = [j for j, _ in common], [n for _, n in common]
+        tq = truth.q[tr][:, [truth.joint_names.index(n) for n in names_j]]
+        raw_q = None
+        if raw is not None and list(raw.joint_names) == list(est.joint_names):
+            rows = {int(f): i for i, f in enumerate(raw.frame)}
+            if all(int(f) in rows for f in frames):
+                raw_q = raw.q[[rows[int(f)] for f in frames]][:, cols]
+        jit = jitter_deg(est.q[er][:, cols], tq, frames, names_j, raw_q)
+        if est.sd is not None:
+            cal = calibration(_wrap(est.q[er][:, cols] - tq), est.sd[er][:, cols], names_j)
 
     summary = read_summary(Path(result_dir)) if result_dir else {}
     fps, spf = _fps_from_summary(summary)
@@ -293,7 +403,8 @@ def evaluate_tracks(
         median_3d_error_mm=_nanstat(np.median, err3), mean_2d_error_px=_nanstat(np.mean, err2),
         fraction_tracked=tracked, tracked_threshold_mm=float(tracked_threshold_mm), joints=joints,
         mean_joint_error_deg=_nanstat(np.mean, np.concatenate(jerr_all)) if jerr_all else None,
-        fps=fps, seconds_per_frame=spf, n_nonfinite=n_nonfinite, unmatched_keypoints=unmatched,
+        fps=fps, seconds_per_frame=spf, jitter=jit, calibration=cal, n_nonfinite=n_nonfinite,
+        unmatched_keypoints=unmatched,
         notes=notes, frames=frames, errors_3d_mm=err3, errors_2d_px=err2,
     )
 
@@ -309,7 +420,8 @@ def evaluate(
     """Compare ``result_dir/poses.csv`` with ``clip_dir/truth.npz`` (camera from ``clip_dir/scene.json``).
 
     Frames/s come from ``result_dir/summary.json`` (``fps``, ``frames_per_second`` or
-    ``seconds_per_frame``, at top level or one level down) if present.
+    ``seconds_per_frame``, at top level or one level down) if present; the raw estimate's jitter from
+    ``result_dir/poses_raw.csv`` when there is one.
 
     Raises:
         ClipError: missing poses.csv, truth.npz or scene.json, a malformed file, or no common
@@ -323,8 +435,9 @@ def evaluate(
         raise ClipError(f"{result_dir / POSES_CSV} has no rows")
     truth = load_truth(clip_dir)
     camera = _load_camera(clip_dir)
+    raw = read_poses(result_dir / POSES_RAW_CSV) if (result_dir / POSES_RAW_CSV).is_file() else None
     m = evaluate_tracks(est, truth, camera, tracked_threshold_mm=tracked_threshold_mm,
-                        result_dir=str(result_dir), clip_dir=str(clip_dir))
+                        result_dir=str(result_dir), clip_dir=str(clip_dir), raw=raw)
     tracked_on = read_summary(result_dir).get("clip")
     folder = clip_dir if clip_dir.is_dir() else clip_dir.parent
     if isinstance(tracked_on, str) and Path(tracked_on).is_absolute() and Path(tracked_on).is_dir() \
@@ -361,6 +474,16 @@ def format_table(metrics: Metrics) -> str:
         lines.append(f"  {'joint':<{jw}}  {'mean deg':>8}  {'max deg':>8}")
         for k, e in m.joints.items():
             lines.append(f"  {k:<{jw}}  {_f(e.mean_abs_deg, '8.2f')}  {_f(e.max_abs_deg, '8.2f')}")
+    if m.jitter is not None:
+        j = m.jitter
+        raw = f", frame by frame (poses_raw.csv) {j.raw_deg:.3f}" if j.raw_deg is not None else ""
+        ratio = f" = {j.ratio:.2f} x the truth's" if j.ratio is not None else ""
+        lines.append(f"jitter (RMS second difference of joint angles): estimate {j.estimate_deg:.3f} deg{ratio} "
+                     f"({j.truth_deg:.3f}){raw}")
+    if m.calibration is not None:
+        c = m.calibration
+        lines.append(f"uncertainty: truth within 2 sd in {100 * c.within_2sd:.1f} % of (frame, joint) pairs; "
+                     f"median sd {c.median_sd_deg:.2f} deg, median |error| {c.median_abs_error_deg:.2f} deg")
     fps = f"{m.fps:.2f}" if m.fps is not None else "- (no fps in summary.json)"
     lines.append(f"frames/s: {fps}")
     lines += [f"note: {n}" for n in m.notes]

@@ -7,6 +7,8 @@ fails midway (an unreadable frame, an interrupt) keeps every frame already done,
 
 from __future__ import annotations
 
+import functools
+import math
 import sys
 import time
 import warnings
@@ -21,7 +23,7 @@ import numpy as np
 from .body import BodyShape, apply_body
 from .camera import Camera
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidParameter
-from .export import KEYPOINTS2D_NPZ, POSES_CSV, PosesWriter, write_json
+from .export import KEYPOINTS2D_NPZ, POSES_CSV, POSES_RAW_CSV, PosesWriter, write_json
 from .fitting import (
     FitSettings,
     body_frames,
@@ -41,8 +43,10 @@ from .observation import (
     align_background,
     complete_background,
 )
+from .reliability import FrameReliability
 from .results import ResultFolder, closes_result_folders
 from .skeleton import Skeleton
+from .smoothing import SmoothingSettings, smooth_track
 from .trackers import TrackerSettings, make_tracker, refine_initial_pose
 
 
@@ -75,20 +79,49 @@ class TrackSummary:
     body: dict[str, Any] = field(default_factory=dict)
     detections: dict[str, Any] = field(default_factory=dict)
     estimated: list[str] = field(default_factory=list)
+    reliability: dict[str, Any] = field(default_factory=dict)
 
 
 #: an init.json end-effector this far from where the IK could put it is reported [m]
 _UNREACHED_WARN = 0.02
 
 
+#: A joint value this far outside its limits [rad] is rounding, clamped with a warning; further out, a value
+#: that read as degrees would be within the limits is refused (init.json is in radians).
+_LIMIT_SLACK = 0.1
+
+
+def prismatic_joints(skeleton: Skeleton) -> set[str]:
+    """Names of the skeleton's prismatic joints (values in metres; the others are angles)."""
+    model = skeleton.model
+    return {n for n in skeleton.joint_names if model.joints[model.getJointId(n)].shortname().startswith(
+        ("JointModelP", "JointModelPrismatic"))}
+
+
+def init_from_degrees(init: dict[str, Any], skeleton: Skeleton, source: str = "init.json") -> dict[str, Any]:
+    """A copy of an init.json (or keyframe) whose ``joints`` angles are given in degrees, in radians
+    (prismatic joints, in metres, unchanged); ClipError naming ``source`` when a value is not a number."""
+    if not isinstance(init, dict) or not isinstance(init.get("joints") or {}, dict):
+        return init
+    metres = prismatic_joints(skeleton)
+    out: dict[str, float] = {}
+    for n, v in (init.get("joints") or {}).items():
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise ClipError(f"{source}: joints[{n!r}] must be a number, got {v!r}")
+        out[n] = float(v) if n in metres else math.radians(float(v))
+    return {**init, "joints": out}
+
+
 def initial_pose(skeleton: Skeleton, init: dict[str, Any], source: str = "init.json") -> np.ndarray:
     """q at the first frame from init.json: ``joints`` (name -> rad) and/or ``end_effectors`` (role -> xyz).
 
     Joints not named take the rest pose. With end-effector positions, IK finds the pose nearest the
-    joints (given ones, else rest) that reaches them. Values outside the joint limits are clamped and
-    an end-effector the IK cannot reach within 2 cm is kept as near as it gets; both are reported
-    as :class:`~humim.exceptions.HumimWarning` naming the joint or role (degrees given for radians
-    show up this way).
+    joints (given ones, else rest) that reaches them. Angles that look like degrees (a value more than
+    2 pi, or values outside the joint limits that read as degrees would all be within them) are refused
+    with a ClipError that says how to give them (radians, or ``humim track --degrees``:
+    :func:`init_from_degrees`): clamping them would start the tracker in a wrong pose. Other values
+    outside the limits are clamped, and an end-effector the IK cannot reach within 2 cm is kept as near
+    as it gets; both are reported as :class:`~humim.exceptions.HumimWarning` naming the joint or role.
     """
     if not isinstance(init, dict) or not (init.get("joints") or init.get("end_effectors")):
         raise ClipError(f"{source}: needs 'joints' {{name: angle}} and/or 'end_effectors' {{name: [x, y, z]}}")
@@ -101,12 +134,19 @@ def initial_pose(skeleton: Skeleton, init: dict[str, Any], source: str = "init.j
         raise ClipError(f"{source}: {e}") from e
     outside = [(n, q[i], skeleton.lower[i], skeleton.upper[i]) for i, n in enumerate(skeleton.joint_names)
                if not skeleton.lower[i] - 1e-9 <= q[i] <= skeleton.upper[i] + 1e-9]
+    metres = prismatic_joints(skeleton)
+    angles = {n: float(v) for n, v in joints.items() if n not in metres and n in skeleton.joint_names}
+    far = [n for n, v, lo, hi in outside if n in angles and not lo - _LIMIT_SLACK <= v <= hi + _LIMIT_SLACK]
+    as_degrees = all(skeleton.lower[skeleton.joint_index(n)] - 1e-9 <= math.radians(v)
+                     <= skeleton.upper[skeleton.joint_index(n)] + 1e-9 for n, v in angles.items())
+    if any(abs(v) > 2 * np.pi for v in angles.values()) or (far and as_degrees):
+        shown = ", ".join(f"{n} = {angles[n]:g}" for n in (far or list(angles))[:4])
+        raise ClipError(f"{source}: joint angles look like degrees ({shown}; radians expected): give them in "
+                        "radians, or pass --degrees (humim track --degrees) to have them converted")
     if outside:
         listed = ", ".join(f"{n} = {v:g} not in [{lo:.3g}, {hi:.3g}]" for n, v, lo, hi in outside[:6])
         more = f" and {len(outside) - 6} more" if len(outside) > 6 else ""
-        hint = " (the values look like degrees; angles are radians)" if any(
-            abs(v) > 2 * np.pi for _, v, _, _ in outside) else ""
-        warnings.warn(f"{source}: joint value(s) outside the URDF limits, clamped: {listed}{more}{hint}",
+        warnings.warn(f"{source}: joint value(s) outside the URDF limits, clamped: {listed}{more}",
                       HumimWarning, stacklevel=2)
     q = skeleton.clamp(q)
     ee = init.get("end_effectors") or {}
@@ -668,7 +708,12 @@ def track_clip(
     refined_keys: list[int] = []
     done = 0
     error: str | None = None
-    writer = PosesWriter(result.path / POSES_CSV, skeleton.joint_names, kp_names)
+    # per frame: uncertainty and flags (humim.reliability); poses.csv smoothed when the run ends, the frames
+    # as tracked kept in poses_raw.csv (humim.smoothing)
+    trust = FrameReliability(skeleton, c.camera, obs, settings.n_particles, c.fps, detections=evidence is not None)
+    writer = PosesWriter(result.path / POSES_CSV, skeleton.joint_names, kp_names, raw=result.path / POSES_RAW_CSV,
+                         finish=functools.partial(smooth_track, fps=c.fps, keypoints_of=skeleton.keypoint_positions,
+                                                  lower=skeleton.lower, upper=skeleton.upper, known=sorted(keys)))
     ov = VideoWriter(result.path / "overlay.mp4", c.fps, (c.camera.width, c.camera.height)) if overlay else None
     overlay_note = ("estimated, not given: " + "; ".join(e.split(" (")[0] for e in person.estimated)) \
         if person.estimated else ""
@@ -698,10 +743,16 @@ def track_clip(
                     if rk.applied:
                         refined_keys.append(index)
                 trk.reset(qk, keys.get(index - 1))
-            st = trk.step(obs.prepare(image, frame_keypoints(index), **masks(index)))
+            prepared = obs.prepare(image, frame_keypoints(index), **masks(index))
+            st = trk.step(prepared)
             for k, v in st.seconds.items():
                 stage[k] = stage.get(k, 0.0) + v
-            writer.write(index, index / c.fps, st.q, skeleton.keypoint_positions(st.q))
+            t_rel = time.perf_counter()
+            kp_est = skeleton.keypoint_positions(st.q)
+            assessed = trust(index, st, prepared, kp_est)
+            rel = time.perf_counter() - t_rel
+            stage["reliability"] = stage.get("reliability", 0.0) + rel
+            writer.write(index, index / c.fps, st.q, kp_est, assessed.sd, assessed.flags)
             if ov is not None:
                 ov.write(draw_skeleton(image, c.camera, skeleton, st.q, note=overlay_note))
             if live is not None:
@@ -710,7 +761,7 @@ def track_clip(
                     truth_q = c.truth.q[index]
                 live.update(image, st.q, truth_q=truth_q)
             done += 1
-            stage["output"] = stage.get("output", 0.0) + (time.perf_counter() - t_dec - st.seconds["total"])
+            stage["output"] = stage.get("output", 0.0) + (time.perf_counter() - t_dec - st.seconds["total"] - rel)
             if progress and done % 10 == 0 and done < total:
                 _progress(done, total, t0)
     except (HumimError, KeyboardInterrupt) as e:
@@ -744,6 +795,8 @@ def track_clip(
             body=person.body,
             detections=person.detection_note,
             estimated=person.estimated,
+            reliability={**trust.summary(), "raw": POSES_RAW_CSV if writer.finished is not None else None,
+                         "smoothing": asdict(SmoothingSettings()) if writer.finished is not None else None},
         )
         result.close(asdict(summary))
     return summary

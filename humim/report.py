@@ -15,6 +15,7 @@ import html
 import io
 import json
 import math
+import re
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -23,11 +24,25 @@ from typing import Any
 
 import numpy as np
 
-from .angles import ANGLE_SIGNS, SIDES, AngleSeries, KeypointMap, SegmentMap, axis_name, body_axes, compute_angles
+from .angles import (
+    ANGLE_SIGNS,
+    SIDES,
+    AngleSeries,
+    KeypointMap,
+    SegmentMap,
+    angle_sd_from_q,
+    axis_name,
+    body_axes,
+    compute_angles,
+    neutral_keypoints,
+)
 from .clinical import (
+    BENCHMARK_ERROR_DEG,
+    BENCHMARK_SETUP,
     DEFAULT_CUTOFF_HZ,
     RepetitionSettings,
     SessionSummary,
+    TrustSettings,
     fill_gaps,
     filter_angles,
     normal_range,
@@ -48,6 +63,7 @@ from .export import (
     read_summary,
     write_json,
 )
+from .reliability import flags_for
 from .skeleton import DEFAULT_END_EFFECTORS, DEFAULT_REST, DEFAULT_URDF, Skeleton
 
 #: Keypoint pairs drawn as bones on the snapshots (those present in the track).
@@ -65,7 +81,8 @@ PLOT_GROUPS: dict[str, tuple[str, ...]] = {
     "Neck": ("neck_flexion", "neck_lateral_bend", "neck_rotation"),
 }
 SIDE_COLOURS = {"left": "#1f77b4", "right": "#d62728", None: "#2ca02c"}
-NORMAL_COLOUR = "#b8e6b8"
+NORMAL_COLOUR = "#2e8b57"
+UNRELIABLE_COLOUR = "#9a9a9a"
 
 
 def _require_matplotlib() -> Any:
@@ -88,7 +105,9 @@ class Analysis:
         folder: result folder; track: its poses; summary: its summary.json (or {}).
         skeleton: the skeleton used for frame-based angles (None: keypoints only).
         fps: frame rate [Hz]; raw, angles: unfiltered and filtered angles [deg].
-        session: repetition / asymmetry / normal-range summary of the filtered angles.
+        sd: the angles' per-frame uncertainty [deg] (one sd, from poses.csv's ``<joint>_sd``), or None.
+        session: repetition / asymmetry / normal-range summary of the filtered angles, with each angle's
+            verdict (reliable, expected error, reasons).
         settings: analysis settings (filter, method, repetition detection).
         notes: what limited the analysis (clip not found, no clinical angles and why, ...), as warned.
     """
@@ -103,6 +122,7 @@ class Analysis:
     session: SessionSummary
     settings: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    sd: AngleSeries | None = None
 
 
 def result_fps(track: PoseTrack, summary: dict[str, Any]) -> float:
@@ -205,7 +225,9 @@ def resolve_skeleton(track: PoseTrack, clip: str | Path | None = None, summary: 
     else:
         if named is not None:
             tried = list(dict.fromkeys(str(c.absolute()) for c in candidates))
-            problem = f"it was not found (tried {', '.join(tried)})"
+            folders = [t for t in tried if Path(t).is_dir()]
+            problem = (f"{folders[0]} exists but is not a clip folder (no scene.json)" if folders else
+                       f"it was not found (tried {', '.join(tried)})")
     sk = _tracked(lambda root: Skeleton.from_urdf(DEFAULT_URDF, end_effectors=DEFAULT_END_EFFECTORS,
                                                   rest=DEFAULT_REST, root=root), summary, folder)
     ok = set(sk.joint_names) <= set(track.joint_names)
@@ -249,7 +271,7 @@ def _checked_time(track: PoseTrack, fps: float, source: str) -> PoseTrack:
     warnings.warn(f"{source}: {int(bad.sum())} time cell(s) not finite or absurd (e.g. frame {int(track.frame[i])}: "
                   f"{t[i]:.4g} s) replaced by frame / fps ({fps:.4g} frames/s)", HumimWarning, stacklevel=3)
     return PoseTrack(track.joint_names, track.keypoint_names, track.frame, np.where(bad, expected + offset, t),
-                     track.q, track.keypoints)
+                     track.q, track.keypoints, track.sd, track.flags)
 
 
 def load_result(folder: str | Path, clip: str | Path | None = None
@@ -318,7 +340,8 @@ def track_angles(track: PoseTrack, skeleton: Skeleton | None, *, method: str = "
 
 def analyze(folder: str | Path, clip: str | Path | None = None, *, cutoff: float | None = DEFAULT_CUTOFF_HZ,
             method: str = "auto", repetitions: RepetitionSettings | None = None,
-            segments: SegmentMap | None = None, kmap: KeypointMap | None = None) -> Analysis:
+            segments: SegmentMap | None = None, kmap: KeypointMap | None = None,
+            trust: TrustSettings | None = None) -> Analysis:
     """Angles, filtering and session summary of a result folder.
 
     Args:
@@ -327,6 +350,7 @@ def analyze(folder: str | Path, clip: str | Path | None = None, *, cutoff: float
         cutoff: low-pass cutoff [Hz] (None or 0: no filtering).
         method: ``auto`` / ``frames`` / ``keypoints`` (see :func:`humim.angles.compute_angles`).
         repetitions: repetition detection settings.
+        trust: when an angle counts as reliable (:class:`humim.clinical.TrustSettings`).
         segments, kmap: which skeleton frames / keypoints are the anatomical segments (default
             humim's model's names). When the default names are not in the skeleton / track, the
             analysis has no clinical angles and says why in ``notes`` (also a HumimWarning);
@@ -351,14 +375,43 @@ def analyze(folder: str | Path, clip: str | Path | None = None, *, cutoff: float
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", HumimWarning)  # already reported by compute_angles
         axes = body_axes(track.keypoints, track.keypoint_names, kmap)
+        sd = angle_uncertainty(track, skeleton, raw, segments=segments, kmap=kmap)
+    flagged = angle_flags(track, raw.names)
     settings = {"filter": {"type": "Butterworth low-pass, zero lag (sosfiltfilt)", "order": 4,
                            "cutoff_hz": cutoff} if cutoff else None,
                 "method": raw.method, "fps": fps,
                 "skeleton": str(skeleton.urdf_path) if skeleton is not None and skeleton.urdf_path else None,
                 "world_up": axis_name(axes[:, 2]) if axes is not None else None,
                 **({"notes": notes} if notes else {})}
-    session = session_summary(angles, fps=fps, settings=rep, extra_settings=settings)
-    return Analysis(folder, track, summary, skeleton, fps, raw, angles, session, settings, notes)
+    session = session_summary(angles, fps=fps, settings=rep, extra_settings=settings, sd=sd, flagged=flagged,
+                              trust=trust)
+    return Analysis(folder, track, summary, skeleton, fps, raw, angles, session, settings, notes, sd)
+
+
+def angle_uncertainty(track: PoseTrack, skeleton: Skeleton | None, angles: AngleSeries, *,
+                      segments: SegmentMap | None = None, kmap: KeypointMap | None = None) -> AngleSeries | None:
+    """Per-frame sd [deg] of frame-based clinical angles from poses.csv's ``<joint>_sd``
+    (:func:`humim.angles.angle_sd_from_q`, with the body axes :func:`humim.angles.compute_angles` uses);
+    None without sd columns, a skeleton, or frame-based angles."""
+    if track.sd is None or skeleton is None or angles.method != "frames" or not angles.names:
+        return None
+    cols = [track.joint_names.index(n) for n in skeleton.joint_names]
+    neutral = neutral_keypoints(skeleton, track.keypoint_names)
+    axes = body_axes(track.keypoints, track.keypoint_names, kmap, neutral)
+    sd = angle_sd_from_q(skeleton, track.q[:, cols], track.sd[:, cols], track.time, segments=segments, axes=axes)
+    return sd.with_values(sd.values[:, [sd.names.index(n) for n in angles.names]]) if sd.names != angles.names \
+        else sd
+
+
+def angle_flags(track: PoseTrack, names: Sequence[str]) -> dict[str, np.ndarray] | None:
+    """Angle -> (T,) bool: the frames carrying a flag that concerns it (:func:`humim.reliability.flags_for`);
+    None without flags. Frames without a person are left out (their angles are NaN)."""
+    if track.flags is None:
+        return None
+    out = {}
+    for n in names:
+        out[n] = np.array([bool(flags_for(n, f)) and "no_person" not in f for f in track.flags], dtype=bool)
+    return out
 
 
 # ---------------------------------------------------------------------------------------------- plots
@@ -375,8 +428,20 @@ def _label(family: str) -> str:
     return family.replace("_", " ")
 
 
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[first, last] index pairs of the runs of True in a bool array."""
+    m = np.concatenate([[False], np.asarray(mask, bool), [False]])
+    d = np.flatnonzero(np.diff(m.astype(int)))
+    return [(int(a), int(b) - 1) for a, b in zip(d[::2], d[1::2], strict=True)]
+
+
 def plot_group(an: Analysis, title: str, families: Sequence[str]) -> str | None:
-    """Base64 PNG of one plot group (one panel per angle family, left/right), or None if all NaN."""
+    """Base64 PNG of one plot group (one panel per angle family, left/right), or None if all NaN.
+
+    A reliable angle is drawn in its side's colour with a band of +-2 sd (its uncertainty); one that is
+    not reliable in grey, dashed, and said so in the legend. The normal adult limits are dashed lines
+    (when within the plotted range), frames without a visible person a grey band.
+    """
     plt = _require_matplotlib()
     panels = []
     for fam in families:
@@ -388,23 +453,35 @@ def plot_group(an: Analysis, title: str, families: Sequence[str]) -> str | None:
         return None
     fig, axes = plt.subplots(len(panels), 1, figsize=(9, 2.3 * len(panels)), sharex=True, squeeze=False)
     t = an.angles.time
+    hidden = an.track.flagged("no_person")
     for ax, (fam, cols) in zip(axes[:, 0], panels, strict=True):
-        nr = normal_range(fam)
-        if nr is not None:
-            lo = nr.low if nr.low is not None else 0.0
-            hi = nr.high if nr.high is not None else 0.0
-            ax.axhspan(lo, hi, color=NORMAL_COLOUR, alpha=0.45, lw=0, label="normal range")
+        for k, (a, b) in enumerate(_runs(hidden)):
+            ax.axvspan(t[a], t[b], color="#cccccc", alpha=0.6, lw=0, label="no person visible" if k == 0 else None)
         for side, c in cols:
-            ax.plot(t, an.angles[c], color=SIDE_COLOURS[side], lw=1.6, label=side or fam.split("_")[0])
             summ = an.session.angles.get(c)
+            ok = summ is None or summ.reliable
+            colour = SIDE_COLOURS[side] if ok else UNRELIABLE_COLOUR
+            label = (side or fam.split("_")[0]) + ("" if ok else " (not reliable)")
+            x = an.angles[c]
+            if ok and an.sd is not None and c in an.sd:
+                sd = an.sd[c]
+                ax.fill_between(t, x - 2 * sd, x + 2 * sd, color=colour, alpha=0.15, lw=0)
+            ax.plot(t, x, color=colour, lw=1.6 if ok else 1.2, ls="-" if ok else "--", label=label)
             if summ is not None and summ.repetitions:
                 pk = [r.peak_frame for r in summ.repetitions]
-                ax.plot(t[pk], an.angles[c][pk], "v", color=SIDE_COLOURS[side], ms=6)
+                ax.plot(t[pk], x[pk], "v", color=colour, ms=6)
         vals = np.concatenate([an.angles[c] for _, c in cols])
         vals = vals[np.isfinite(vals)]
         if vals.size:
             pad = max(5.0, 0.1 * float(np.ptp(vals)))
-            ax.set_ylim(float(vals.min()) - pad, float(vals.max()) + pad)
+            lo_y, hi_y = float(vals.min()) - pad, float(vals.max()) + pad
+            ax.set_ylim(lo_y, hi_y)
+            nr = normal_range(fam)
+            shown = False
+            for limit in (nr.low, nr.high) if nr is not None else ():
+                if limit is not None and lo_y < limit < hi_y:
+                    ax.axhline(limit, color=NORMAL_COLOUR, ls=":", lw=1.4, label=None if shown else "normal limit")
+                    shown = True
         ax.set_ylabel(f"{_label(fam)} [deg]", fontsize=8)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="upper right", ncol=3)
@@ -515,14 +592,47 @@ def _fmt(v: Any, nd: int = 1) -> str:
     return html.escape(str(v))
 
 
-def _table(header: Sequence[str], rows: Sequence[Sequence[Any]], cls: str = "") -> str:
+class Cell(str):
+    """A table cell already written as HTML (not escaped again)."""
+
+
+def _cell(v: Any) -> str:
+    return str(v) if isinstance(v, Cell) else _fmt(v)
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[Any]], cls: str = "",
+           row_classes: Sequence[str] | None = None) -> str:
     h = "".join(f"<th>{html.escape(c)}</th>" for c in header)
-    body = "".join("<tr>" + "".join(f"<td>{_fmt(v)}</td>" for v in r) + "</tr>" for r in rows)
+    rc = list(row_classes) if row_classes is not None else [""] * len(rows)
+    body = "".join((f"<tr class='{c}'>" if c else "<tr>") + "".join(f"<td>{_cell(v)}</td>" for v in r) + "</tr>"
+                   for r, c in zip(rows, rc, strict=True))
     return f'<table class="{cls}"><thead><tr>{h}</tr></thead><tbody>{body}</tbody></table>'
 
 
+#: An absolute path in a text (POSIX or a Windows drive), shown by its last component only.
+_ABSOLUTE_PATH = re.compile(r"(?<![\w.~/\\])(?:[A-Za-z]:\\|/)(?:[^\s'\",;()\[\]{}<>]+[/\\])*([^\s'\",;()\[\]{}<>/\\]+)")
+
+
+def local_paths_hidden(text: str) -> str:
+    """``text`` with every absolute path replaced by its last component (a report leaves the machine it
+    was made on: the folders of that machine say nothing to its reader, and may say too much)."""
+    return _ABSOLUTE_PATH.sub(lambda m: m.group(1), text)
+
+
+def _setting(v: Any) -> Any:
+    """A settings value as shown: numbers with 4 significant digits (0.05 stays 0.05, 0.001 stays 0.001), paths
+    without their folders."""
+    if isinstance(v, bool) or v is None:
+        return json.dumps(v)
+    if isinstance(v, float):
+        return f"{v:.4g}" if math.isfinite(v) else "–"
+    if isinstance(v, str):
+        return local_paths_hidden(v)
+    return v
+
+
 def _flatten(d: Any, prefix: str = "") -> list[tuple[str, Any]]:
-    """Nested dict -> (dotted key, value) rows; long lists summarised."""
+    """Nested dict -> (dotted key, value) rows; long lists summarised, values as :func:`_setting` shows them."""
     if isinstance(d, dict) and d:
         out: list[tuple[str, Any]] = []
         for k, v in d.items():
@@ -530,9 +640,9 @@ def _flatten(d: Any, prefix: str = "") -> list[tuple[str, Any]]:
         return out
     if isinstance(d, list) and len(d) > 8:
         return [(prefix, f"[{len(d)} values]")]
-    if isinstance(d, list | bool | dict) or d is None:
-        return [(prefix, json.dumps(d))]
-    return [(prefix, d)]
+    if isinstance(d, list | dict):
+        return [(prefix, local_paths_hidden(json.dumps(d)))]
+    return [(prefix, _setting(d))]
 
 
 CSS = """
@@ -540,9 +650,13 @@ body{font-family:system-ui,Segoe UI,Helvetica,Arial,sans-serif;margin:24px;color
 h1{font-size:22px;margin-bottom:4px} h2{font-size:17px;margin-top:28px;border-bottom:1px solid #ddd}
 table{border-collapse:collapse;font-size:12px;margin:8px 0} th,td{border:1px solid #ccc;padding:3px 7px}
 th{background:#f0f3f7} td{text-align:right} td:first-child{text-align:left}
+tr.unreliable td{color:#8a8a8a;background:#f6f6f6} span.why{display:inline-block;text-align:left;font-size:11px;
+max-width:380px}
 .snaps{display:flex;flex-wrap:wrap;gap:10px} figure{margin:0} figcaption{font-size:11px;max-width:360px}
 .note{font-size:12px;color:#555} img.plot{max-width:100%}
 .warn{font-size:13px;background:#fff6e0;border:1px solid #e0b84d;padding:6px 12px;margin:10px 0}
+.trust{font-size:13px;background:#eef4fb;border:1px solid #7fa7d6;padding:6px 14px;margin:12px 0}
+.trust h2{border:none;margin-top:6px}
 """
 
 
@@ -592,31 +706,163 @@ def _filter_text(f: dict[str, Any] | None) -> str:
     return f"{f.get('type')}, order {f.get('order')}, cutoff {f.get('cutoff_hz')} Hz"
 
 
+def report_title(an: Analysis) -> str:
+    """What the report is about: the tracked clip's name (summary.json ``clip``), else the result folder's."""
+    clip = an.summary.get("clip") if isinstance(an.summary.get("clip"), str) else ""
+    name = Path(clip).name if clip else ""
+    folder = an.folder.resolve().name
+    if name and name != folder:
+        return f"Movement report: {name} (result {folder})"
+    return f"Movement report: {name or folder}"
+
+
+def _angle_label(name: str) -> str:
+    return name.replace("_", " ")
+
+
+def _list(names: Sequence[str]) -> str:
+    return ", ".join(_angle_label(n) for n in names) if names else "none"
+
+
+def trust_box(an: Analysis) -> list[str]:
+    """The "how far to trust this" sentences (plain text) at the top of the report."""
+    summ = an.summary or {}
+    lines: list[str] = []
+    bg = str(summ.get("background") or "")
+    det = summ.get("detections") or {}
+    setup = ["one camera"]
+    estimated = [str(e) for e in summ.get("estimated") or []]
+    setup.append("its position and lens estimated from the video" if any(e.startswith("camera") for e in estimated)
+                 else "calibrated (scene.json)" if summ else "set-up not recorded (no summary.json)")
+    if bg:
+        setup.append("the empty scene recorded (background.png)" if bg.startswith("background.png")
+                     else "no recording of the empty scene (estimated from the video)")
+    src = str(det.get("source") or "")
+    if src:
+        setup.append("2-D keypoint detections not used" if src.startswith("none") else
+                     f"2-D keypoint detections from {local_paths_hidden(src)}")
+    lines.append("Recorded with " + ", ".join(setup) + ". From one camera, movement toward or away from it is "
+                 "measured least well (depth): shoulder and elbow flexion seen from the front, rotations about a "
+                 "limb's own axis (forearm rotation, neck rotation).")
+    given = []
+    root = summ.get("root") or {}
+    if root.get("mode"):
+        given.append(f"the pelvis {'held fixed' if root['mode'] == 'fixed' else 'free to move'} "
+                     f"(decided by {local_paths_hidden(str(root.get('decided_by') or 'default'))})")
+    body = summ.get("body") or {}
+    if body.get("source"):
+        given.append(f"body proportions: {body['source']}")
+    if estimated or given:
+        lines.append("Estimated rather than given: " + "; ".join([*(local_paths_hidden(e) for e in estimated),
+                                                                   *given]) + ".")
+    if BENCHMARK_ERROR_DEG:
+        ranked = sorted(BENCHMARK_ERROR_DEG.items(), key=lambda kv: kv[1])
+        lines.append(f"In the benchmarks ({BENCHMARK_SETUP}) the mean error of an angle was between "
+                     f"{ranked[0][1]:.0f} deg ({_angle_label(ranked[0][0])}) and {ranked[-1][1]:.0f} deg "
+                     f"({_angle_label(ranked[-1][0])}); each angle's is in the tables below. Without a recorded "
+                     "empty scene, or for a person unlike the model, expect more.")
+    rel = summ.get("reliability") or {}
+    n = len(an.track)
+    if an.track.flags is not None:
+        flagged = sum(1 for f in an.track.flags if f)
+        counts = {}
+        for f in an.track.flags:
+            for k in f:
+                counts[k] = counts.get(k, 0) + 1
+        if flagged:
+            lines.append(f"{flagged} of {n} frames are flagged less reliable ("
+                         + ", ".join(f"{FLAG_TEXT.get(k, k)}: {v}" for k, v in counts.items()) + ").")
+        hidden = an.track.flagged("no_person")
+        if hidden.any():
+            runs = _runs(hidden)
+            spans = ", ".join(f"{int(an.track.frame[a])}–{int(an.track.frame[b])}" if b > a else
+                              f"{int(an.track.frame[a])}" for a, b in runs[:6]) + (", ..." if len(runs) > 6 else "")
+            lines.append(f"No person was visible in {int(hidden.sum())} frames ({spans}): no pose and no angle "
+                         "is given there.")
+    else:
+        lines.append("This result carries no uncertainty (it was tracked before humim recorded one, or written by "
+                     "another program): each angle is judged from the benchmarks only.")
+    if not rel and an.track.flags is not None and summ:
+        lines.append("summary.json does not count the flags (an edited result?).")
+    sess = an.session.angles
+    good = [k for k, v in sess.items() if v.reliable]
+    counted = [k for k, v in sess.items() if not v.reliable and v.countable and v.count]
+    def accuracy(k: str) -> str:
+        v = sess[k]
+        parts = [f"sd {v.sd_deg:.0f} deg here" if v.sd_deg is not None else "",
+                 f"{v.benchmark_error_deg:.0f} deg in the benchmarks" if v.benchmark_error_deg is not None else ""]
+        parts = [p for p in parts if p]
+        return f"{_angle_label(k)} ({', '.join(parts)})" if parts else _angle_label(k)
+
+    lines.append("Reliable here: " + (", ".join(accuracy(k) for k in good) or "no angle") + ".")
+    if counted:
+        lines.append("Repetitions counted, but the range not reliable: " + _list(counted) + ".")
+    withheld = [k for k, v in sess.items() if not v.reliable and k not in counted]
+    if withheld:
+        lines.append("Not reliable (in grey, ranges withheld; the reasons are in the table): "
+                     + _list(withheld) + ".")
+    return lines
+
+
+#: Plain words for the frame flags (humim.reliability.FLAGS).
+FLAG_TEXT = {"no_person": "no person visible", "low_ess": "the tracker unsure (few particles fit)",
+             "poor_mask": "the person's outline poorly separated from the scene",
+             "left_hand_lost": "left hand not found", "right_hand_lost": "right hand not found",
+             "left_depth_motion": "left arm moving toward or away from the camera",
+             "right_depth_motion": "right arm moving toward or away from the camera"}
+
+
 def render_html(an: Analysis, snaps: Sequence[tuple[str, str]] = ()) -> str:
     """The report page (self-contained HTML)."""
-    name = html.escape(an.folder.name)
-    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>humim report: {name}"
+    title = html.escape(report_title(an))
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{title}"
              f"</title><style>{CSS}</style></head><body>"]
-    parts.append(f"<h1>humim clinical report — {html.escape(an.folder.name)}</h1>")
+    parts.append(f"<h1>{title}</h1>")
     parts.append(f"<p class='note'>{len(an.track)} frames at {an.fps:.3g} frames/s "
                  f"({an.session.duration:.1f} s); angles from {html.escape(an.raw.method)}; "
                  f"filter: {html.escape(_filter_text(an.settings.get('filter')))}.</p>")
+    parts.append("<div class='trust'><h2>How far to trust this</h2><ul>"
+                 + "".join(f"<li>{html.escape(t)}</li>" for t in trust_box(an)) + "</ul></div>")
     notes = input_notes(an.summary, len(an.track))
     notes[:0] = [n[0].upper() + n[1:] + "." for n in an.notes]
     if notes:
         parts.append("<div class='warn'><b>About the input</b><ul>"
-                     + "".join(f"<li>{html.escape(n)}</li>" for n in notes) + "</ul></div>")
-    # session table
-    rows = []
+                     + "".join(f"<li>{html.escape(local_paths_hidden(n))}</li>" for n in notes) + "</ul></div>")
+    # session tables: the reliable angles as measured; the others greyed, ranges withheld, with the reasons
+    def errors(s: Any) -> list[Any]:
+        return [s.sd_deg, s.benchmark_error_deg]
+
+    rows, others, other_classes = [], [], []
     for name, s in an.session.angles.items():
         nr = normal_range(name)
         normal = f"{_fmt(nr.low, 0)} to {_fmt(nr.high, 0)}" if nr else "–"
-        rows.append([name, s.count, s.min, s.max, s.range, s.mean_excursion, s.mean_duration,
-                     s.max_peak_speed, normal, s.percent_of_normal_high, s.percent_of_normal_low])
+        if s.reliable:
+            rows.append([name, *errors(s), s.count, s.min, s.max, s.range, s.mean_excursion, s.mean_duration,
+                         s.max_peak_speed, normal, s.percent_of_normal_high, s.percent_of_normal_low])
+        else:
+            reps = s.count if s.countable else Cell("not counted")
+            others.append([name, *errors(s), reps, Cell(f"<span class='why'>{html.escape('; '.join(s.reasons))}"
+                                                        "</span>")])
+            other_classes.append("unreliable")
     parts.append("<h2>Session summary</h2>")
-    parts.append(_table(["angle", "repetitions", "min [deg]", "max [deg]", "range [deg]",
-                         "mean excursion [deg]", "mean duration [s]", "peak speed [deg/s]",
-                         "normal range [deg]", "% normal (+)", "% normal (−)"], rows, "summary"))
+    head = ["angle", "uncertainty here, sd [deg]", "benchmark error [deg]", "repetitions"]
+    parts.append(_table([*head, "min [deg]", "max [deg]", "range [deg]", "mean excursion [deg]", "mean duration [s]",
+                         "peak speed [deg/s]", "normal range [deg]", "max as % of normal", "min as % of normal"],
+                        rows, "summary") if rows else "<p>No angle is reliable in this recording.</p>")
+    if others:
+        parts.append("<h3 style='font-size:14px'>Not reliable in this recording (ranges withheld)</h3>")
+        parts.append(_table([*head, "why"], others, "unreliable", other_classes))
+    parts.append("<p class='note'><b>Uncertainty here</b>: the median over the frames of the angle's standard "
+                 "deviation, from the tracker (the true angle was within 2 sd of the estimate in about 85-95 % of the "
+                 "frames in the benchmarks). <b>Benchmark error</b>: the mean error measured for that angle "
+                 f"({html.escape(BENCHMARK_SETUP)}). An angle is <b>not reliable</b> when one camera measures it "
+                 "poorly, when its uncertainty here is large, when its range is within what the tracker's errors "
+                 "alone produce, or when most of its frames are flagged. Repetitions are counted only where the "
+                 "movement clears the minimum excursion (with hysteresis) and its uncertainty; they may be counted "
+                 "on an angle whose range is not reliable. <b>max as % of normal</b>: the largest angle reached, "
+                 "as a percentage of the normal adult limit in the positive direction (e.g. 90 deg of a 180 deg "
+                 "normal flexion is 50 %); <b>min as % of normal</b>: the same for the negative direction "
+                 "(extension, adduction, external rotation), where the normal range has one.</p>")
     parts.append("<p class='note'>Normal adult ranges: American Academy of Orthopaedic Surgeons (1965), "
                  "Greene &amp; Heckman, <i>The Clinical Measurement of Joint Motion</i> (AAOS 1994), "
                  "Norkin &amp; White, <i>Measurement of Joint Motion</i> (5th ed., 2016). Signs: "
@@ -624,25 +870,31 @@ def render_html(an: Analysis, snaps: Sequence[tuple[str, str]] = ()) -> str:
                              for k, v in ANGLE_SIGNS.items())
                  + ".</p>")
     if an.session.asymmetry:
-        parts.append("<h2>Left / right asymmetry</h2>")
+        parts.append("<h2>Left / right asymmetry</h2><p class='note'>Only angles reliable on both sides.</p>")
         parts.append(_table(["angle", "left [deg]", "right [deg]", "right − left [deg]",
                              "symmetry index [%]", "left reps", "right reps"],
                             [[a.angle, a.left, a.right, a.difference, a.symmetry_index, a.left_count,
                               a.right_count] for a in an.session.asymmetry]))
     # repetitions
-    rep_rows = [[name, r.index + 1, r.start_time, r.end_time, r.duration, r.min, r.max, r.excursion,
-                 r.peak_speed] for name, s in an.session.angles.items() for r in s.repetitions]
+    rep_rows, rep_classes = [], []
+    for name, s in an.session.angles.items():
+        for r in s.repetitions:
+            rng = [r.min, r.max, r.excursion] if s.reliable else [None, None, r.excursion]
+            rep_rows.append([name, r.index + 1, r.start_time, r.end_time, r.duration, *rng, r.peak_speed])
+            rep_classes.append("" if s.reliable else "unreliable")
     parts.append("<h2>Repetitions</h2>")
     parts.append(_table(["angle", "#", "start [s]", "end [s]", "duration [s]", "min [deg]", "max [deg]",
-                         "excursion [deg]", "peak speed [deg/s]"], rep_rows, "reps") if rep_rows
+                         "excursion [deg]", "peak speed [deg/s]"], rep_rows, "reps", rep_classes) if rep_rows
                  else "<p>No repetitions detected.</p>")
     # plots
-    parts.append("<h2>Angles over time</h2><p class='note'>Shaded band: normal adult range; triangles: "
-                 "repetition peaks. Left side blue, right side red.</p>")
-    for title, fams in PLOT_GROUPS.items():
-        png = plot_group(an, title, fams)
+    parts.append("<h2>Angles over time</h2><p class='note'>Coloured: reliable angles, with a band of ±2 standard "
+                 "deviations (the tracker's uncertainty); grey, dashed: not reliable. Dotted green lines: normal "
+                 "adult limits (where within the plot); grey bands: no person visible; triangles: repetition "
+                 "peaks. Left side blue, right side red.</p>")
+    for title_, fams in PLOT_GROUPS.items():
+        png = plot_group(an, title_, fams)
         if png:
-            parts.append(f"<img class='plot' alt='{html.escape(title)}' src='data:image/png;base64,{png}'>")
+            parts.append(f"<img class='plot' alt='{html.escape(title_)}' src='data:image/png;base64,{png}'>")
     if snaps:
         parts.append("<h2>Snapshots at the extremes of motion</h2><div class='snaps'>")
         for png, cap in snaps:
@@ -659,19 +911,33 @@ def render_html(an: Analysis, snaps: Sequence[tuple[str, str]] = ()) -> str:
     return "\n".join(parts)
 
 
+def clinical_json(an: Analysis) -> dict[str, Any]:
+    """What clinical.json holds: the session summary (per angle its range, repetitions, normal-range
+    comparison and verdict: ``reliable``, ``countable``, ``reasons``, ``expected_error_deg``, ``sd_deg``,
+    ``benchmark_error_deg``, ``flagged``), the asymmetries, the settings, and the frames without a person."""
+    out = an.session.to_json()
+    out["title"] = report_title(an)
+    hidden = an.track.flagged("no_person")
+    out["frames"] = {"total": len(an.track), "without_person": int(hidden.sum()),
+                     "flagged": None if an.track.flags is None else sum(1 for f in an.track.flags if f),
+                     "uncertainty": an.sd is not None}
+    return out
+
+
 def write_report(folder: str | Path, clip: str | Path | None = None, *, out: str | Path | None = None,
                  cutoff: float | None = DEFAULT_CUTOFF_HZ, method: str = "auto",
                  repetitions: RepetitionSettings | None = None, n_snapshots: int = 4,
-                 segments: SegmentMap | None = None, kmap: KeypointMap | None = None) -> Path:
+                 segments: SegmentMap | None = None, kmap: KeypointMap | None = None,
+                 trust: TrustSettings | None = None) -> Path:
     """Analyse a result folder and write ``report.html`` (default: in the folder) and ``clinical.json``.
 
     Without clinical angles (see :func:`analyze`) the report is still written, saying why at the top.
     """
     _require_matplotlib()
     an = analyze(folder, clip, cutoff=cutoff, method=method, repetitions=repetitions, segments=segments,
-                 kmap=kmap)
+                 kmap=kmap, trust=trust)
     snaps = snapshots(an, clip, n_snapshots) if clip is not None else []
     out = Path(out) if out is not None else an.folder / REPORT_HTML
     atomic_write_text(out, render_html(an, snaps))
-    write_json(out.parent / CLINICAL_JSON, an.session.to_json())
+    write_json(out.parent / CLINICAL_JSON, clinical_json(an))
     return out

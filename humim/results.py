@@ -60,6 +60,7 @@ from .export import (
     MOTION_BVH,
     OVERLAY_MP4,
     POSES_CSV,
+    POSES_RAW_CSV,
     REPORT_HTML,
     SCENE_ESTIMATED_JSON,
     SUMMARY_JSON,
@@ -75,7 +76,7 @@ except ImportError:  # pragma: no cover - Windows: no flock; concurrent runs int
 
 #: Files humim writes into a result folder. A re-run deletes the earlier run's copies of these (they
 #: describe its poses.csv) and moves anything else in the folder into the new result.
-RESULT_FILES = (POSES_CSV, SUMMARY_JSON, OVERLAY_MP4, KEYPOINTS2D_NPZ, BODY_JSON, SCENE_ESTIMATED_JSON,
+RESULT_FILES = (POSES_CSV, POSES_RAW_CSV, SUMMARY_JSON, OVERLAY_MP4, KEYPOINTS2D_NPZ, BODY_JSON, SCENE_ESTIMATED_JSON,
                 INIT_ESTIMATED_JSON, METRICS_JSON, REPORT_HTML, CLINICAL_JSON, ANGLES_CSV, MARKERS_TRC, MOTION_BVH)
 #: Files derived from poses.csv by other commands (named when a re-run deletes them).
 DERIVED_FILES = (METRICS_JSON, REPORT_HTML, CLINICAL_JSON, ANGLES_CSV, MARKERS_TRC, MOTION_BVH, OVERLAY_MP4)

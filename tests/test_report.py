@@ -179,7 +179,9 @@ def test_report_renders_in_chromium(result_and_clip, tmp_path):
         return int((np.abs(img - rgb).sum(axis=2) < tol).sum())
 
     assert count(LEFT_RGB) > 500 and count(RIGHT_RGB) > 500  # left / right angle curves
-    assert count((223, 244, 223), 12) > 5000  # the shaded normal-range band (alpha-blended #b8e6b8)
+    # no normal-range band filling the plots (it used to cover every panel); the limits are lines, drawn where
+    # they fall within a panel (here none: 0-100 deg of flexion against -60 / 180)
+    assert count((223, 244, 223), 12) < 500
 
 
 def test_input_notes_in_the_report(result_and_clip, tmp_path):

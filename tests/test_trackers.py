@@ -138,11 +138,22 @@ def test_init_values_outside_limits_and_unreachable_targets_are_warned(clip: Pat
     from humim.exceptions import HumimWarning
 
     sk = load_clip(clip).skeleton()
-    with pytest.warns(HumimWarning, match=r"init\.json: joint value.*clamped: left_elbow_flexion = 4 not in"):
-        q = initial_pose(sk, {"joints": {"left_elbow_flexion": 4.0}})
-    assert q[sk.joint_index("left_elbow_flexion")] == sk.upper[sk.joint_index("left_elbow_flexion")]
-    with pytest.warns(HumimWarning, match="look like degrees"):
-        initial_pose(sk, {"joints": {"left_elbow_flexion": 45.0, "left_shoulder_abduction": 30.0}})
+    hi = sk.upper[sk.joint_index("left_elbow_flexion")]
+    # just outside the limit (rounding): clamped with a warning
+    with pytest.warns(HumimWarning, match=r"init\.json: joint value.*clamped: left_elbow_flexion = 2\.65 not in"):
+        q = initial_pose(sk, {"joints": {"left_elbow_flexion": 2.65}})
+    assert q[sk.joint_index("left_elbow_flexion")] == hi
+    # degrees given for radians: refused, not clamped into a wrong pose; converted they are the pose meant
+    for joints in ({"left_elbow_flexion": 45.0, "left_shoulder_abduction": 30.0}, {"left_elbow_flexion": 4.0}):
+        with pytest.raises(ClipError, match=r"init\.json: joint angles look like degrees.*--degrees"):
+            initial_pose(sk, {"joints": joints})
+    from humim.pipeline import init_from_degrees
+
+    q = initial_pose(sk, init_from_degrees({"joints": {"left_elbow_flexion": 45.0}}, sk))
+    assert q[sk.joint_index("left_elbow_flexion")] == pytest.approx(np.pi / 4)
+    # beyond the limit but not degrees either (as degrees it is outside too): clamped and warned
+    with pytest.warns(HumimWarning, match="clamped: left_elbow_flexion = -1"):
+        initial_pose(sk, {"joints": {"left_elbow_flexion": -1.0}})
     with pytest.warns(HumimWarning, match=r"out of the skeleton's reach.*left_hand \d+ cm off"):
         initial_pose(sk, {"end_effectors": {"left_hand": [5.0, 5.0, 5.0]}})
 

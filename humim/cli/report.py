@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..clinical import DEFAULT_CUTOFF_HZ, RepetitionSettings
+from ..clinical import DEFAULT_CUTOFF_HZ, RepetitionSettings, TrustSettings
 
 MAPPING_HELP = ("For a URDF other than humim's model: --segments names the skeleton frames of the anatomical "
                 "segments, e.g. '{\"pelvis\": \"pelvis\", \"thorax\": \"chest\", \"head\": \"skull\", "
@@ -50,8 +50,9 @@ def _run(args: argparse.Namespace) -> int:
     cutoff = None if args.no_filter else args.cutoff
     reps = RepetitionSettings(min_prominence=args.min_prominence, min_duration=args.min_duration,
                               min_excursion_deg=args.min_excursion)
+    trust = TrustSettings(max_sd_deg=args.max_sd, min_range_sd=args.min_range_sd)
     out = write_report(args.dir, args.clip, out=args.out, cutoff=cutoff, method=args.method, repetitions=reps,
-                       n_snapshots=args.snapshots, **mapping_args(args))
+                       n_snapshots=args.snapshots, trust=trust, **mapping_args(args))
     print(f"wrote {out}", file=sys.stderr)
     return 0
 
@@ -60,9 +61,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``report`` subcommand."""
     p = sub.add_parser("report", help="clinical report (angles, repetitions, normal ranges) of a result",
                        description="Write DIR/report.html (self-contained: plots and snapshots embedded) and "
-                                   "DIR/clinical.json from DIR/poses.csv; with CLIP, add video snapshots at "
-                                   "the extremes of motion and use the clip's URDF (else the clip named by "
-                                   "summary.json, else the default model). " + MAPPING_HELP)
+                                   "DIR/clinical.json from DIR/poses.csv: per angle whether it is reliable and the "
+                                   "error to expect, ranges and repetitions only where they hold; with CLIP, add "
+                                   "video snapshots at the extremes of motion and use the clip's URDF (else the clip "
+                                   "named by summary.json, else the default model). " + MAPPING_HELP)
     p.add_argument("dir", help="result folder (poses.csv, summary.json)")
     p.add_argument("clip", nargs="?", default=None, help="clip folder (scene.json, video.mp4); optional")
     p.add_argument("--out", default=None, help="output HTML file (default DIR/report.html)")
@@ -78,6 +80,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="minimum repetition excursion [deg]")
     p.add_argument("--min-duration", type=float, default=RepetitionSettings.min_duration,
                    help="minimum repetition duration [s]")
+    p.add_argument("--max-sd", type=float, default=TrustSettings.max_sd_deg, metavar="DEG",
+                   help="an angle whose uncertainty (sd) exceeds this in a quarter of the frames is not reliable "
+                        "(default %(default)s)")
+    p.add_argument("--min-range-sd", type=float, default=TrustSettings.min_range_sd, metavar="K",
+                   help="an angle's range must be at least K times its median sd to be shown as movement "
+                        "(default %(default)s)")
     p.add_argument("--snapshots", type=int, default=4, help="number of video snapshots (with CLIP)")
     add_allow_incomplete(p)
     p.set_defaults(func=_run)

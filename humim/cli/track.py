@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from dataclasses import replace
+from typing import Any
 
-from ..pipeline import read_keyframes, track_clip
+from ..exceptions import ClipError
+from ..pipeline import init_from_degrees, read_keyframes, track_clip
 from ..trackers import TRACKERS, InitRefinement, TrackerSettings
 
 
@@ -67,12 +70,27 @@ def _run(args: argparse.Namespace) -> int:
         clip.floor = args.floor
     if args.package_path:
         clip.package_path = [*args.package_path, *clip.package_path]
+    if args.degrees:
+        clip = _init_in_radians(clip)
     summary = track_clip(clip, args.out, tracker=args.tracker, settings=settings_from_args(args),
                          overlay=args.overlay, view=args.view, max_frames=args.max_frames,
                          keyframes=_keyframes(args, clip), **person_options(args))
     print(f"tracked {summary.frames_done}/{summary.frames_total} frames with {summary.tracker} "
           f"({args.particles} particles) at {summary.frames_per_second:.1f} frames/s -> {args.out}")
     return 0
+
+
+def _init_in_radians(clip: Any) -> Any:
+    """The clip with init.json's joint angles read as degrees and converted (said on stderr)."""
+    from ..skeleton import Skeleton
+
+    path = clip.init_path or clip.folder / "init.json"
+    if not clip.init.get("joints"):
+        raise ClipError(f"--degrees: {path} gives no joint angles to convert")
+    sk = Skeleton.from_urdf(clip.urdf, root="free", package_dirs=clip.package_path)  # every joint, none locked
+    init = init_from_degrees(clip.init, sk, str(path))
+    print(f"{path}: {len(init['joints'])} joint angle(s) read as degrees, converted to radians", file=sys.stderr)
+    return replace(clip, init=init, _skeletons={})  # skeletons built anew: locked joints take the converted values
 
 
 def _keyframes(args: argparse.Namespace, clip: object) -> dict[int, object] | None:
@@ -122,6 +140,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         ".toml, Qualisys .qca.txt; docs/calibration.md); :NAME picks one of several cameras "
                         "(default: the one named like the video)")
     p.add_argument("--init", default=None, help="init.json for a plain video file")
+    p.add_argument("--degrees", action="store_true",
+                   help="init.json's joint angles are in degrees: convert them (default: radians; values that look "
+                        "like degrees are refused)")
     p.add_argument("--keyframes", default=None, metavar="JSON",
                    help='known poses, {"frames": {"<frame>": {"joints": {...}}}} (entries as init.json): '
                         "the tracker restarts from each")
