@@ -63,7 +63,7 @@ from .export import (
     read_summary,
     write_json,
 )
-from .reliability import flags_for
+from .reliability import FLAGS, flags_for
 from .skeleton import DEFAULT_END_EFFECTORS, DEFAULT_REST, DEFAULT_URDF, Skeleton
 
 #: Keypoint pairs drawn as bones on the snapshots (those present in the track).
@@ -770,8 +770,9 @@ def trust_box(an: Analysis) -> list[str]:
             for k in f:
                 counts[k] = counts.get(k, 0) + 1
         if flagged:
+            order = sorted(counts, key=lambda k: FLAGS.index(k) if k in FLAGS else len(FLAGS))
             lines.append(f"{flagged} of {n} frames are flagged less reliable ("
-                         + ", ".join(f"{FLAG_TEXT.get(k, k)}: {v}" for k, v in counts.items()) + ").")
+                         + ", ".join(f"{FLAG_TEXT.get(k, k)}: {counts[k]}" for k in order) + ").")
         hidden = an.track.flagged("no_person")
         if hidden.any():
             runs = _runs(hidden)

@@ -453,3 +453,31 @@ def test_auto_falls_back_to_keypoints_then_names_both(other_skeleton, rng):
                                            r"keypoint-based angles: KeypointMap.pelvis: unknown keypoint"):
         compute_angles(tr, other_skeleton)
     assert compute_angles(tr, other_skeleton, segments=OTHER_MAP).method == "frames"
+
+
+def test_angle_sd_matches_sampling(upper_body):
+    """First-order propagation of independent joint sd against the spread of the angles of sampled poses:
+    for sd of 1 deg the linearisation error is O(sd^2) relative, well under the 5 % tolerance (4000 samples:
+    the sampled sd itself is within ~2.2 % at 2 sigma)."""
+    from humim.angles import angle_sd_from_q
+
+    sk = upper_body.copy()
+    rng = np.random.default_rng(3)
+    q = sk.q_from_dict({"left_shoulder_abduction": 0.9, "left_elbow_flexion": 0.7, "right_shoulder_flexion": 0.6,
+                        "right_elbow_flexion": 1.0, "neck_flexion": 0.2, "lumbar_flexion": 0.1})
+    sd = np.full(sk.nq, np.radians(1.0))
+    sd[sk.joint_index("left_wrist_flexion")] = 0.0  # a joint known exactly adds nothing
+    got = angle_sd_from_q(sk, q[None], sd[None])
+    samples = q + rng.normal(0, 1, (4000, sk.nq)) * sd
+    a = angles_from_q(sk, samples)
+    spread = np.nanstd(a.values, axis=0)
+    names = ["trunk_flexion", "neck_flexion", "left_shoulder_abduction", "left_elbow_flexion",
+             "right_shoulder_flexion", "right_elbow_flexion", "left_shoulder_internal_rotation"]
+    for n in names:
+        assert got[n][0] == pytest.approx(spread[a.names.index(n)], rel=0.05), n
+    # a non-finite joint value or sd: NaN for the angles it moves, the others kept
+    bad = sd.copy()
+    bad[sk.joint_index("right_elbow_flexion")] = np.nan
+    out = angle_sd_from_q(sk, np.stack([q, q]), np.stack([sd, bad]))
+    assert np.isnan(out["right_elbow_flexion"][1]) and np.isfinite(out["left_elbow_flexion"][1])
+    assert out["right_elbow_flexion"][0] == pytest.approx(got["right_elbow_flexion"][0])

@@ -151,3 +151,51 @@ def test_normal_ranges_cover_named_angles():
         warnings.simplefilter("error")
         s = session_summary(AngleSeries(np.arange(3) / 30, ["trunk_flexion"], np.full((3, 1), np.nan)))
     assert math.isnan(s.angles["trunk_flexion"].range)
+
+
+# ------------------------------------------------------------------------------------------ trust
+def test_hysteresis_does_not_split_a_repetition(rng):
+    # one excursion to 90 deg with a dip of 30 deg at the top (a pause, noise): one repetition, not two
+    t = np.arange(0, 6, 1 / FS)
+    x = 90 * np.exp(-(((t - 3) / 1.0) ** 2)) - 30 * np.exp(-(((t - 3) / 0.15) ** 2))
+    assert len(detect_repetitions(x, FS, RepetitionSettings(hysteresis=0.5))) == 1
+    # two real repetitions with a return to rest between them stay two
+    y = 90 * (np.exp(-(((t - 2) / 0.5) ** 2)) + np.exp(-(((t - 4) / 0.5) ** 2)))
+    assert len(detect_repetitions(y, FS)) == 2
+    # an excursion that never comes back is not a repetition
+    assert detect_repetitions(np.clip((t - 3) * 60, 0, 90), FS) == []
+
+
+def test_judge_angle_and_counting_only_where_it_holds():
+    from humim.clinical import TrustSettings, judge_angle, summarize_angle
+
+    t, x = exercise(3, amp=90)
+    T = len(x)
+    ok = judge_angle("right_shoulder_abduction", x, np.full(T, 3.0), np.zeros(T, bool))
+    assert ok.reliable and ok.countable and ok.sd_deg == 3.0
+    assert ok.expected_error_deg == max(3.0, ok.benchmark_error_deg)
+    # one camera does not see forearm rotation: not reliable, not counted, whatever this recording says
+    v = judge_angle("left_forearm_pronation", x, np.full(T, 3.0))
+    assert not v.reliable and not v.countable and "one camera" in v.reasons[0]
+    # a range within what its uncertainty alone produces: no movement shown
+    v = judge_angle("trunk_flexion", 0.2 * x, np.full(T, 6.0))  # 18 deg range, sd 6
+    assert not v.reliable and not v.countable and "within what its uncertainty" in v.reasons[0]
+    # uncertain, but a movement far beyond it: counted, range not reliable
+    v = judge_angle("right_elbow_flexion", x, np.full(T, 14.0))
+    assert not v.reliable and v.countable
+    # flagged frames
+    v = judge_angle("right_shoulder_abduction", x, np.full(T, 3.0), np.ones(T, bool))
+    assert not v.reliable and not v.countable and "flagged" in v.reasons[0]
+    # without any uncertainty: only the benchmarks decide
+    assert judge_angle("right_shoulder_abduction", x).reliable
+    s = summarize_angle("left_forearm_pronation", x, FS, sd=np.full(T, 3.0))
+    assert s.count == 0 and not s.reliable and s.reasons
+    s = summarize_angle("right_elbow_flexion", x, FS, sd=np.full(T, 14.0))
+    assert s.count == 3 and not s.reliable and s.countable
+    # a repetition must clear min_rep_excursion_sd x its sd
+    s = summarize_angle("right_elbow_flexion", x, FS, sd=np.full(T, 14.0), trust=TrustSettings(min_rep_excursion_sd=7))
+    assert s.count == 0
+    js = session_summary(AngleSeries(t, ["right_elbow_flexion"], x[:, None]),
+                         sd=AngleSeries(t, ["right_elbow_flexion"], np.full((T, 1), 14.0))).to_json()
+    elbow = js["angles"]["right_elbow_flexion"]
+    assert elbow["reliable"] is False and elbow["countable"] is True and elbow["count"] == 3

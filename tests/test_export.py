@@ -129,3 +129,75 @@ def test_drop_implausible_values(upper_body):
     assert sorted(zip(*np.nonzero(dropped), strict=True)) == [(1, e), (3, w), (4, len(sk.joint_names))]
     assert got.q[2, e] == bad.q[2, e] and np.isnan(got.keypoints[0, 2]).all()
     assert np.isfinite(got.keypoints[0, [0, 1, 3]]).all() and np.isfinite(bad.q[1, e])  # the input untouched
+
+
+# ------------------------------------------------------------------------------------------ uncertainty columns
+def with_trust(tr: PoseTrack) -> PoseTrack:
+    n = len(tr)
+    flags = [(), ("low_ess",), ("no_person",), (), ("left_hand_lost", "left_depth_motion"), ()][:n]
+    sd = np.abs(np.random.default_rng(2).normal(0.1, 0.02, tr.q.shape))
+    return PoseTrack(tr.joint_names, tr.keypoint_names, tr.frame, tr.time, tr.q, tr.keypoints, sd, flags)
+
+
+def test_sd_and_flags_round_trip_and_split_without_names(tmp_path):
+    tr = with_trust(track(["a", "cervical_x", "b"], ["head", "pelvis"]))
+    write_poses(tmp_path / "poses.csv", tr)
+    header = (tmp_path / "poses.csv").read_text().splitlines()[0].split(",")
+    assert header == ["frame", "time", "a", "cervical_x", "b", "a_sd", "cervical_x_sd", "b_sd", "head_x", "head_y",
+                      "head_z", "pelvis_x", "pelvis_y", "pelvis_z", "flags"]
+    got = read_poses(tmp_path)  # no summary.json: split by the header alone
+    same(got, tr)
+    np.testing.assert_allclose(got.sd, tr.sd, rtol=1e-5)  # 6 significant digits
+    assert got.flags == tr.flags
+    assert got.flagged("no_person").tolist() == [False, False, True, False, False, False]
+    same(read_poses(tmp_path, joint_names=tr.joint_names), tr)
+    same(read_poses(tmp_path, keypoint_names=tr.keypoint_names), tr)
+    plain = track(["a"], ["head"])
+    write_poses(tmp_path / "plain.csv", plain)  # a track without sd keeps the plain layout
+    assert read_poses(tmp_path / "plain.csv").sd is None and read_poses(tmp_path / "plain.csv").flags is None
+
+
+def test_writer_keeps_the_raw_rows_and_replaces_poses_with_the_finished_track(tmp_path):
+    from humim.export import PosesWriter
+
+    tr = with_trust(track(["a", "b"], ["head"]))
+
+    def finish(t: PoseTrack) -> PoseTrack:
+        return PoseTrack(t.joint_names, t.keypoint_names, t.frame, t.time, t.q + 1.0, t.keypoints, t.sd, t.flags)
+
+    with PosesWriter(tmp_path / "poses.csv", tr.joint_names, tr.keypoint_names, raw=tmp_path / "poses_raw.csv",
+                     finish=finish) as w:
+        for i in range(len(tr)):
+            w.write(int(tr.frame[i]), float(tr.time[i]), tr.q[i], tr.keypoints[i], tr.sd[i], tr.flags[i])
+        # while the run goes on, poses.csv holds the rows as tracked, flushed one by one
+        assert len(read_poses(tmp_path / "poses.csv")) == len(tr)
+    np.testing.assert_allclose(read_poses(tmp_path / "poses_raw.csv").q, tr.q, rtol=1e-8)
+    done = read_poses(tmp_path / "poses.csv")
+    np.testing.assert_allclose(done.q, tr.q + 1.0, rtol=1e-8)
+    assert done.flags == tr.flags
+
+    def broken(t: PoseTrack) -> PoseTrack:
+        raise ValueError("no")
+
+    with pytest.warns(HumimWarning, match="left as tracked, not smoothed"):
+        with PosesWriter(tmp_path / "p2.csv", tr.joint_names, tr.keypoint_names, finish=broken) as w:
+            w.write(0, 0.0, tr.q[0], tr.keypoints[0], tr.sd[0], ())
+    np.testing.assert_allclose(read_poses(tmp_path / "p2.csv").q, tr.q[:1], rtol=1e-8)
+    with pytest.raises(ValueError, match="flags"):
+        PosesWriter(tmp_path / "p3.csv", ["a"], [], uncertainty=True).write(0, 0.0, [0.0], np.zeros((0, 3)),
+                                                                            None, ("a;b",))
+
+
+def test_hidden_frames_are_not_implausible(tmp_path):
+    from humim.export import drop_implausible
+
+    tr = with_trust(track(["a", "b"], ["head"]))
+    q, kp = tr.q.copy(), tr.keypoints.copy()
+    q[2], kp[2] = np.nan, np.nan  # the no_person frame holds NaN by design
+    hidden = PoseTrack(tr.joint_names, tr.keypoint_names, tr.frame, tr.time, q, kp, tr.sd, tr.flags)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert drop_implausible(hidden) is hidden
+    q[3, 0] = np.nan  # a NaN elsewhere is still said
+    with pytest.warns(HumimWarning, match="dropped 1 joint value"):
+        drop_implausible(PoseTrack(tr.joint_names, tr.keypoint_names, tr.frame, tr.time, q, kp, tr.sd, tr.flags))

@@ -307,3 +307,39 @@ def test_absurd_estimates_count_as_not_tracked(tmp_path, rng):
     m = evaluate(tmp_path / "res", tmp_path / "clip")
     assert m.n_nonfinite == 1 and m.mean_3d_error_mm == pytest.approx(0.0, abs=TOL_MM)
     assert any("1 non-finite (or beyond 1000 m) keypoint estimate(s) left out" in n for n in m.notes)
+
+
+def test_jitter_and_uncertainty_calibration_closed_forms(tmp_path, rng):
+    """An estimate = truth + alternating +-a has second differences of +-4a (jitter 4a, the truth's 0 for a
+    linear truth); the raw file beside it is scored too; sd columns give the fraction within 2 sd exactly."""
+    from humim.metrics import second_differences
+
+    kp, _, _ = make_clip(tmp_path / "clip", rng)
+    t = np.arange(T)
+    q_true = np.c_[0.01 * t, 0.02 * t, 0.5 * np.sin(0.3 * t)]  # the third joint curves: a truth with jitter
+    truth = dict(np.load(tmp_path / "clip" / "truth.npz"))
+    truth["q"] = q_true
+    np.savez(tmp_path / "clip" / "truth.npz", **truth)
+    a = np.radians(1.0)
+    wiggle = a * (-1.0) ** t
+    q_est = q_true + wiggle[:, None]
+    sd = np.full(q_est.shape, 0.55 * a)  # the error a is 1.8 sd: within 2 sd
+    sd[::3, 0] = a / 4  # ... except every third frame of joint j_a (error 4 sd)
+    res = tmp_path / "res"
+    write_poses(res / "poses.csv", PoseTrack(JOINTS, KP, t, t / 30.0, q_est, kp, sd, [()] * T))
+    write_poses(res / "poses_raw.csv", PoseTrack(JOINTS, KP, t, t / 30.0, q_est + wiggle[:, None], kp))
+    m = evaluate(res, tmp_path / "clip")
+    truth_d2 = second_differences(q_true, t)
+    expected_truth = np.degrees(np.sqrt(np.nanmean(truth_d2**2)))
+    ours = second_differences(q_est, t) - truth_d2  # = +-4a exactly on every interior frame
+    np.testing.assert_allclose(np.abs(ours[1:-1]), 4 * a, rtol=1e-6)
+    assert m.jitter.truth_deg == pytest.approx(expected_truth, rel=1e-6)
+    assert m.jitter.n_triples == 3 * (T - 2)
+    assert m.jitter.per_joint["j_a"][0] == pytest.approx(4.0, rel=1e-5)  # linear truth: 4a = 4 deg
+    assert m.jitter.raw_deg > m.jitter.estimate_deg  # the raw estimate wiggles twice as much
+    assert m.jitter.ratio == pytest.approx(m.jitter.estimate_deg / m.jitter.truth_deg)
+    n_out = len(range(0, T, 3))
+    assert m.calibration.within_2sd == pytest.approx(1 - n_out / (3 * T), abs=1e-12)
+    assert m.calibration.median_abs_error_deg == pytest.approx(1.0, rel=1e-6)
+    assert m.calibration.per_joint["j_b"][0] == 1.0
+    assert "jitter" in format_table(m) and "within 2 sd" in format_table(m)

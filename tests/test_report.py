@@ -301,3 +301,61 @@ def test_the_tracked_body_is_the_results_skeleton(tmp_path):
     got = resolve_skeleton(tr, None, summary, res)
     assert got is not None
     np.testing.assert_allclose(got.keypoint_positions(tr.q[5]), tr.keypoints[5], atol=1e-9)
+
+
+def test_report_says_how_far_to_trust_it(tmp_path):
+    """With poses.csv's uncertainty and flags: clinical.json says per angle whether it is reliable (a clean,
+    certain flexion exercise: the flexion is; forearm rotation from one camera is not), frames without a
+    person get no angle and are said, the title is the clip's, the settings keep their digits, and no local
+    path of the machine reaches the page."""
+    sk = Skeleton.default()
+    tr = flexion_exercise(sk)
+    T = len(tr)
+    q, kp = tr.q.copy(), tr.keypoints.copy()
+    hidden = slice(60, 70)  # frames 60-69: no person visible
+    q[hidden], kp[hidden] = np.nan, np.nan
+    flags = [()] * T
+    flags[60:70] = [("no_person",)] * 10
+    flags[10:14] = [("left_hand_lost",)] * 4
+    sd = np.full(q.shape, np.radians(1.0))
+    sd[hidden] = np.nan
+    res, clip = tmp_path / "result", tmp_path / "session_12"
+    write_poses(res / "poses.csv", PoseTrack(tr.joint_names, tr.keypoint_names, tr.frame, tr.time, q, kp, sd, flags))
+    make_clip(clip, T)
+    write_json(res / "summary.json", finished(T, tracker="end-effector", fps_video=FPS, clip=str(clip.resolve()),
+                                              out=str(res.resolve()),
+                                              settings={"ee_sigma": 0.05, "ik": {"tolerance": 0.001}},
+                                              background="background.png", estimated=["body (segment lengths)"],
+                                              reliability={"frames": T, "no_person_frames": 10}))
+    out = write_report(res, clip)
+    page = out.read_text()
+    js = json.loads((res / "clinical.json").read_text())
+    a = js["angles"]
+    assert a["right_shoulder_flexion"]["reliable"] is True and a["right_shoulder_flexion"]["count"] == N_REPS
+    assert a["left_forearm_pronation"]["reliable"] is False and a["left_forearm_pronation"]["reasons"]
+    assert all(isinstance(v["reliable"], bool) for v in an_angles(js))
+    assert js["frames"]["without_person"] == 10 and js["title"].startswith("Movement report: session_12")
+    an = analyze(res, clip)
+    assert np.isnan(an.angles["right_shoulder_flexion"][60:70]).all()
+    assert np.isfinite(an.angles["right_shoulder_flexion"][:60]).all()
+    box = page.split("How far to trust this")[1].split("</div>")[0]
+    assert "No person was visible in 10 frames (60–69)" in box and "body (segment lengths)" in box
+    assert "Reliable here:" in box and "right shoulder flexion" in box.split("Reliable here:")[1]
+    assert "<h1>Movement report: session_12 (result result)</h1>" in page
+    assert "<td>0.05</td>" in page and "<td>0.001</td>" in page  # not rounded to 0.1 and 0.0
+    assert str(tmp_path) not in page and str(tmp_path.resolve()) not in page
+    assert "max as % of normal</b>" in page  # the columns are explained on the page
+
+
+def an_angles(js: dict) -> list[dict]:
+    return list(js["angles"].values())
+
+
+def test_a_summary_clip_that_is_not_a_clip_is_said_so(tmp_path):
+    tr = flexion_exercise(Skeleton.default(), 1)
+    res = tmp_path / "result"
+    write_poses(res / "poses.csv", tr)
+    (tmp_path / "notaclip").mkdir()
+    write_json(res / "summary.json", finished(len(tr), fps_video=FPS, clip=str(tmp_path / "notaclip")))
+    with pytest.warns(HumimWarning, match=r"notaclip exists but is not a clip folder \(no scene.json\)"):
+        analyze(res)

@@ -743,3 +743,53 @@ def test_background_png_from_a_moved_camera_is_aligned(clip: Path, tmp_path: Pat
     m = re.match(r"background\.png, translated by \(([-+.\d]+), ([-+.\d]+)\) px", summary.background)
     assert m and abs(float(m[1]) + 4) < 0.3 and abs(float(m[2]) + 2) < 0.3, summary.background
     assert track_clip(clip, tmp_path / "still", max_frames=1, progress=False).background == "background.png"
+
+
+def test_frames_without_the_person_are_flagged_not_posed(clip: Path, tmp_path: Path) -> None:
+    """Frames replaced by the empty scene mid-clip (issue #20 item 6): flagged no_person, warned, counted in
+    summary.json; poses.csv has no pose there (NaN), poses_raw.csv keeps the tracker's guess; every frame
+    carries its joints' uncertainty; the smoothed poses.csv shakes less than the frames as tracked."""
+    from humim.exceptions import HumimWarning
+
+    gap = tmp_path / "gap"
+    shutil.copytree(clip, gap)
+    frames = sorted((gap / "frames").iterdir())
+    empty = cv2.imread(str(gap / "background.png"))
+    for f in frames[20:28]:
+        cv2.imwrite(str(f), empty)
+    out = tmp_path / "res"
+    with pytest.warns(HumimWarning, match="frame 20: no person visible"):
+        track_clip(gap, out, settings=TrackerSettings(n_particles=10, seed=0), detections=False, progress=False)
+    summary = json.loads((out / "summary.json").read_text())
+    rel = summary["reliability"]
+    assert rel["no_person_runs"] == [[20, 27]] and rel["no_person_frames"] == 8 and rel["raw"] == "poses_raw.csv"
+    poses, raw = read_poses(out), read_poses(out / "poses_raw.csv")
+    assert len(poses) == len(raw) == summary["frames_done"] == 45
+    assert np.isnan(poses.q[20:28]).all() and np.isnan(poses.keypoints[20:28]).all()
+    assert np.isfinite(raw.q[20:28]).all() and np.isfinite(poses.q[:20]).all() and np.isfinite(poses.q[28:]).all()
+    assert poses.flags[20:28] == [("no_person",)] * 8 and raw.flags == poses.flags
+    assert np.isfinite(poses.sd[:20]).all() and (poses.sd[:20] > 0).all()
+    m = evaluate(out, clip)
+    assert m.jitter is not None and m.jitter.raw_deg is not None and m.jitter.estimate_deg < m.jitter.raw_deg
+    assert m.calibration is not None and 0 < m.calibration.within_2sd <= 1
+    assert m.n_nonfinite == 8 * len(poses.keypoint_names)  # not scored as poses
+
+
+def test_cli_degrees(clip: Path, tmp_path: Path, capsys) -> None:
+    """init.json in degrees is refused, and read as degrees with --degrees."""
+    from humim.cli import main
+
+    deg = tmp_path / "deg"
+    shutil.copytree(clip, deg)
+    init = json.loads((deg / "init.json").read_text())
+    init["joints"] = {k: float(np.degrees(v)) for k, v in init["joints"].items()}
+    (deg / "init.json").write_text(json.dumps(init))
+    args = ["track", str(deg), "--out", str(tmp_path / "r"), "--max-frames", "2", "--no-detect", "--particles", "5"]
+    assert main(args) == 1
+    assert "look like degrees" in capsys.readouterr().err
+    assert main([*args, "--degrees"]) == 0
+    assert "read as degrees, converted to radians" in capsys.readouterr().err
+    q0 = read_poses(tmp_path / "r" / "poses_raw.csv").q[0]
+    sk = load_clip(clip).skeleton()
+    want = initial_pose(sk, load_clip(clip).init)
+    assert np.degrees(np.abs(q0 - want)).max() < 15  # started at init.json's pose (then refined on frame 0)

@@ -27,13 +27,17 @@ def export_result(folder: str | Path, formats: list[str], *, clip: str | Path | 
     without humim's segment names, motion.bvh without the skeleton) is reported as a HumimWarning
     and the others are still written; HumimError when none could be. Values no pose can have are
     dropped first (:func:`humim.report.load_result`, warned); each file is written whole or not at
-    all (a poses.csv without rows writes none). Frames with missing values: angles.csv has empty
-    cells there, markers.trc empty marker cells (missing markers), motion.bvh the gaps interpolated.
+    all (a poses.csv without rows writes none). Frames with missing values (a frame without a visible
+    person has none): angles.csv has empty cells there, markers.trc empty marker cells (missing
+    markers), motion.bvh the gaps interpolated. With poses.csv's ``<joint>_sd``, angles.csv has each
+    angle's uncertainty ``<angle>_sd`` [deg] (one sd, unfiltered) after the angles.
     """
-    from ..angles import body_axes, neutral_keypoints
+    import numpy as np
+
+    from ..angles import AngleSeries, body_axes, neutral_keypoints
     from ..clinical import filter_angles
     from ..formats import ANGLES_CSV, MARKERS_TRC, MOTION_BVH, write_angles_csv, write_bvh, write_trc
-    from ..report import MAPPING_HINT, load_result, track_angles
+    from ..report import MAPPING_HINT, angle_uncertainty, load_result, track_angles
 
     folder = Path(folder)
     out = Path(out) if out is not None else folder
@@ -50,8 +54,13 @@ def export_result(folder: str | Path, formats: list[str], *, clip: str | Path | 
             if segments is not None or kmap is not None:
                 raise
             raise HumimError(f"clinical angles not computed: {e}; {MAPPING_HINT}") from None
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", HumimWarning)  # compute_angles reported it
+            sd = angle_uncertainty(track, skeleton, a, segments=segments, kmap=kmap)
         if cutoff:
             a = filter_angles(a, fps, cutoff)
+        if sd is not None:  # each angle's uncertainty beside it, <angle>_sd [deg]
+            a = AngleSeries(a.time, [*a.names, *(f"{n}_sd" for n in sd.names)], np.c_[a.values, sd.values], a.method)
         return write_angles_csv(out / ANGLES_CSV, a, track.frame)
 
     def trc() -> Path:
@@ -97,7 +106,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``export`` subcommand."""
     p = sub.add_parser("export", help="export a result as angles.csv, markers.trc (OpenSim), motion.bvh",
                        description="angles.csv: clinical angles [deg] per frame (low-passed unless "
-                                   "--no-filter); markers.trc: keypoints in mm, y-up (X forward, Y up, "
+                                   "--no-filter), and their uncertainty <angle>_sd [deg] when poses.csv has one; "
+                                   "markers.trc: keypoints in mm, y-up (X forward, Y up, "
                                    "Z right); motion.bvh: the skeleton animation (OFFSETs in cm by default, "
                                    "y-up). The world's up axis is read from the data (pelvis -> neck, snapped "
                                    "to the nearest world axis), so a y-up URDF exports upright too. With "
