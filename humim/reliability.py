@@ -34,6 +34,9 @@ tracker's :class:`~humim.trackers.TrackStep` and the frame as the observation mo
     or no 2-D detection in a clip that has detections while the likelihood falls far below its running
     level (an occlusion). Its pose is not presented: poses.csv has NaN there (the tracker's own
     estimate stays in poses_raw.csv), the exports and the report leave it out.
+  - ``poor_fit``: the frame is explained far worse than usual: the best particle's log-likelihood more
+    than :attr:`ReliabilitySettings.poor_fit_nats` below its running level. The tracker has lost the
+    person or a limb (as after frames without the person, until it finds them again).
   - ``low_ess``: the particles' effective sample size below :attr:`ReliabilitySettings.min_ess` of
     their number: one particle explains the frame far better than the others (the filter is losing).
   - ``poor_mask``: the foreground mask matches the estimated body poorly (1 - Dice above
@@ -67,10 +70,10 @@ from .skeleton import Skeleton
 
 SIDES = ("left", "right")
 #: Every flag a frame can carry, in the order they are written.
-FLAGS: tuple[str, ...] = ("no_person", "low_ess", "poor_mask", "left_hand_lost", "right_hand_lost",
+FLAGS: tuple[str, ...] = ("no_person", "poor_fit", "low_ess", "poor_mask", "left_hand_lost", "right_hand_lost",
                           "left_depth_motion", "right_depth_motion")
 #: Flags that concern the whole body (the others concern one side's arm).
-BODY_FLAGS: tuple[str, ...] = ("no_person", "low_ess", "poor_mask")
+BODY_FLAGS: tuple[str, ...] = ("no_person", "poor_fit", "low_ess", "poor_mask")
 
 
 def flags_for(angle_or_joint: str, flags: tuple[str, ...] | list[str]) -> list[str]:
@@ -96,6 +99,7 @@ class ReliabilitySettings:
         flooded_foreground: the mask holds more than this multiple of the running foreground size [1].
         likelihood_drop: the best particle's log-likelihood this far below its running median,
             in units of its running spread (median absolute deviation, at least 1 nat) [1].
+        poor_fit_nats: ``poor_fit`` when the likelihood is this far below its running level [nats].
         hand_background: a hand's silhouette term (fraction of its visible pixels outside the foreground)
             above this counts as not found [1].
         depth_speed: ``*_depth_motion`` when a hand or elbow moves faster than this along the camera axis
@@ -107,13 +111,14 @@ class ReliabilitySettings:
     sigma_px: float = 4.0
     prior_scale: float = 0.4
     particle_scale: float = 2.0
-    fit_deg_per_nat: float = 0.5
+    fit_deg_per_nat: float = 1.0
     level_seconds: float = 10.0
     min_ess: float = 0.1
     poor_mask: float = 0.35
     empty_foreground: float = 0.25
     flooded_foreground: float = 4.0
     likelihood_drop: float = 8.0
+    poor_fit_nats: float = 30.0
     hand_background: float = 0.6
     depth_speed: float = 0.3
     depth_fraction: float = 0.8
@@ -121,7 +126,7 @@ class ReliabilitySettings:
 
     def __post_init__(self) -> None:
         for name in ("sigma_px", "prior_scale", "particle_scale", "depth_speed", "likelihood_drop",
-                     "flooded_foreground", "level_seconds"):
+                     "flooded_foreground", "level_seconds", "poor_fit_nats"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise InvalidParameter(f"ReliabilitySettings.{name} must be a positive number, got {v!r}")
@@ -284,6 +289,8 @@ class FrameReliability:
         occluded = no_detection and drop > st.likelihood_drop
         if empty or flooded or occluded:
             flags.append("no_person")
+        elif deficit > st.poor_fit_nats:
+            flags.append("poor_fit")
         if ess < st.min_ess:
             flags.append("low_ess")
         mismatch = terms.get("silhouette")

@@ -806,7 +806,9 @@ def trust_box(an: Analysis) -> list[str]:
 
 
 #: Plain words for the frame flags (humim.reliability.FLAGS).
-FLAG_TEXT = {"no_person": "no person visible", "low_ess": "the tracker unsure (few particles fit)",
+FLAG_TEXT = {"no_person": "no person visible",
+             "poor_fit": "explained far worse than usual (the tracker may have lost the person or a limb)",
+             "low_ess": "the tracker unsure (few particles fit)",
              "poor_mask": "the person's outline poorly separated from the scene",
              "left_hand_lost": "left hand not found", "right_hand_lost": "right hand not found",
              "left_depth_motion": "left arm moving toward or away from the camera",

@@ -15,7 +15,7 @@ bridged by the model.
 The measurement noise is the jitter of the clip itself, per joint: the robust spread (1.4826 x the
 median absolute deviation) of the tracked values' second differences over sqrt(6) (the second
 difference of white noise of sd s has sd sqrt(6) s), larger by ``flagged_factor`` in frames flagged
-``low_ess`` or ``poor_mask``. Not the frame's uncertainty (:mod:`humim.reliability`): that one measures
+``poor_fit``, ``low_ess`` or ``poor_mask``. Not the frame's uncertainty (:mod:`humim.reliability`): that one measures
 the whole error, most of which lasts for many frames (depth taken wrongly, an arm configuration kept),
 and smoothing with it over-smooths the joints one camera sees least (measured in
 ``benchmarks/trust.py``: on an elbow-flexion clip it raised the 3-D error from 64 to 68-95 mm, where this
@@ -46,8 +46,8 @@ class SmoothingSettings:
         method: ``"rts"`` (the smoother of this module) or ``"none"`` (poses.csv = the tracker's estimate).
         accel: acceleration noise [rad s^-1.5] (m s^-1.5 for prismatic joints): larger follows faster
             changes of rate and keeps more jitter.
-        flagged_factor: the measurement noise is this many times larger in frames flagged ``low_ess`` or
-            ``poor_mask`` [1].
+        flagged_factor: the measurement noise is this many times larger in frames flagged ``poor_fit``,
+            ``low_ess`` or ``poor_mask`` [1].
         rate_sd: prior uncertainty of the first frame's rate [rad/s].
         min_noise: smallest measurement noise used [rad]: a frame never counts as exact.
     """
@@ -189,7 +189,7 @@ def smooth_track(track: PoseTrack, fps: float, settings: SmoothingSettings | Non
     else:
         z = np.where(hide[:, None], np.nan, track.q)
         noise = np.tile(jitter_noise(z, settings.min_noise), (T, 1))
-        flagged = track.flagged("low_ess") | track.flagged("poor_mask")
+        flagged = track.flagged("low_ess") | track.flagged("poor_mask") | track.flagged("poor_fit")
         noise[flagged] *= settings.flagged_factor
         fixed = np.isin(track.frame, np.asarray(list(known), dtype=int)) & ~hide
         noise[fixed] = settings.min_noise * 1e-3

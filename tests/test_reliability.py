@@ -78,12 +78,15 @@ def test_flags_no_person_low_ess_and_summary(upper_body, camera):
     s = rel.summary()
     assert s["frames"] == 14 and s["no_person_frames"] == 3 and s["no_person_runs"] == [[10, 11], [13, 13]]
     assert s["flagged"]["low_ess"] == 1 and s["frames_flagged"] == 4 and set(s["flagged"]) == set(FLAGS)
-    # the likelihood deficit widens the uncertainty: 0.5 deg per nat below the running level
+    # the likelihood deficit widens the uncertainty: fit_deg_per_nat degrees per nat below the running level
     a = rel(14, _step(q, np.zeros(sk.nq), ll=-30.0 - 20.0), _frame(2100), kp)
     b = rel(15, _step(q, np.zeros(sk.nq)), _frame(2100), kp)
     i = sk.joint_index("lumbar_lateral")
     assert a.details["likelihood_deficit"] == pytest.approx(20.0, abs=0.5)
-    assert a.sd[i] ** 2 - b.sd[i] ** 2 == pytest.approx(math.radians(0.5 * a.details["likelihood_deficit"]) ** 2,
+    assert a.flags == () and b.flags == ()
+    assert rel(16, _step(q, ll=-30.0 - 45.0), _frame(2100), kp).flags == ("poor_fit",)  # 45 nats below: lost
+    k = ReliabilitySettings().fit_deg_per_nat
+    assert a.sd[i] ** 2 - b.sd[i] ** 2 == pytest.approx(math.radians(k * a.details["likelihood_deficit"]) ** 2,
                                                         rel=0.05)
 
 
