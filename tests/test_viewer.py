@@ -499,6 +499,13 @@ def test_playback_shows_the_requested_row(tmp_path: Path, upper_body: Skeleton) 
         out = post_ok(srv, "frame", {"index": 3})
         np.testing.assert_allclose(out["q"], q[3], atol=1e-8)
         assert api_post(srv, "frame", {"index": 9})[0] == 400
+    # a frame without a visible person (no pose in poses.csv: NaN) hides the skeleton instead of failing
+    data.q[2] = np.nan
+    with ViewerServer(port=0, home="/viewer/play.html") as srv:
+        session = PlaybackSession(srv, data)
+        out = post_ok(srv, "frame", {"index": 2})
+        assert out["q"] == [None] * len(q[2])
+        assert session.show(1) > 0
 
 
 def test_cli_view_and_pose_print_their_url(

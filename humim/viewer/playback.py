@@ -24,7 +24,7 @@ from ..exceptions import ClipError, InvalidParameter
 from ..export import PoseTrack, read_poses
 from ..skeleton import Skeleton
 from .posing import serve
-from .scene import SceneStyle, SkeletonScene, encode_jpeg
+from .scene import SceneStyle, SkeletonScene, encode_jpeg, set_property
 from .server import ViewerServer, json_int
 
 
@@ -138,7 +138,12 @@ class PlaybackSession:
         if not 0 <= index < len(self):
             raise InvalidParameter(f"frame index {index} outside 0..{len(self) - 1}")
         d = self.data
-        cmds = self.scene.pose_commands(d.q[index])
+        q = d.q[index]
+        skeleton = f"{self.scene.root}/skeleton"
+        if np.isfinite(q).all():
+            cmds = [set_property(skeleton, "visible", True), *self.scene.pose_commands(q)]
+        else:  # no person visible there: poses.csv gives no pose (docs/trust.md), the skeleton is hidden
+            cmds = [set_property(skeleton, "visible", False)]
         cmds += self.scene.truth_commands(None if d.truth_q is None else d.truth_q[index])
         img = d.jpeg[index]
         self.index = index
@@ -177,7 +182,7 @@ class PlaybackSession:
             "index": index,
             "seq": seq,
             "time": float(self.data.time[index]),
-            "q": self.data.q[index].tolist(),
+            "q": [float(v) if np.isfinite(v) else None for v in self.data.q[index]],
         }
 
 
