@@ -27,8 +27,8 @@ angle the report does not count is a miss); jitter of poses.csv at most 1.5 x th
 error no worse than poses_raw.csv's (+1 mm); the truth within 2 sd in at least 85 % of (frame, joint)
 pairs.
 
-``--table`` prints the per-angle mean errors to paste into ``humim.clinical.BENCHMARK_ERROR_DEG``
-(the median over clips, both sides pooled).
+``--table`` prints the per-angle errors to paste into ``humim.clinical.BENCHMARK_ERROR_DEG``
+(:func:`benchmark_table`: the mean over the clips where the angle moves, both sides).
 """
 
 from __future__ import annotations
@@ -195,14 +195,23 @@ DETAIL = {"ranges_within_15_deg": "ranges_off", "no_reps_on_still_angles": "reps
           "exact_counts_on_exercised": "wrong_counts"}
 
 
+#: An angle counts as moving in a clip when its true range is at least this [deg] (benchmark_table).
+MOVING_DEG = 30.0
+
+
 def benchmark_table(clips: list[dict[str, Any]]) -> dict[str, float]:
-    """Per angle family: the median over clips of the mean error (both sides pooled) [deg]."""
-    per: dict[str, list[float]] = {}
+    """Per angle family, the error to expect with one camera [deg]: the mean over the clips (both sides) where the
+    angle moves (true range >= :data:`MOVING_DEG`), else over all clips: an angle that stays still is easy to get
+    right, and says little about how well one camera follows it."""
+    moving: dict[str, list[float]] = {}
+    every: dict[str, list[float]] = {}
     for c in clips:
         for n, v in c["angles"].items():
             fam = n.split("_", 1)[1] if n.startswith(("left_", "right_")) else n
-            per.setdefault(fam, []).append(v["mae_deg"])
-    return {k: float(np.median(v)) for k, v in per.items()}
+            every.setdefault(fam, []).append(v["mae_deg"])
+            if v["truth_range"] >= MOVING_DEG:
+                moving.setdefault(fam, []).append(v["mae_deg"])
+    return {k: float(np.mean(moving.get(k) or v)) for k, v in every.items()}
 
 
 def main(argv: list[str] | None = None) -> int:

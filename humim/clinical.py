@@ -74,14 +74,15 @@ NORMAL_RANGES: dict[str, NormalRange] = {
 
 
 #: Mean absolute error [deg] of each angle with one camera (and background.png), as measured by
-#: ``benchmarks/trust.py`` on held-out synthetic clips (abduction, elbow flexion, shoulder flexion, head
-#: turns; EE-25, seeds the tuning did not use; the median over clips of the smoothed poses.csv's error).
-#: Regenerate with ``python benchmarks/trust.py --table``. The set-up's own numbers: README, clinical section.
+#: ``benchmarks/trust.py`` (``--table``) on four synthetic clips (12 s at 15 fps, 640x480: abduction, elbow
+#: flexion, shoulder flexion, head turns; seeds 61-64; EE-25, seed 2, no detector): the mean over the clips where
+#: the angle moves (true range >= 30 deg, both sides) of the smoothed poses.csv's error, else over all four.
+#: The README's clinical section has the whole measurement.
 BENCHMARK_ERROR_DEG: dict[str, float] = {
-    "trunk_flexion": 5.0, "trunk_lateral_bend": 1.0, "trunk_rotation": 4.0,
-    "neck_flexion": 11.0, "neck_lateral_bend": 3.0, "neck_rotation": 20.0,
-    "shoulder_flexion": 10.0, "shoulder_abduction": 3.0, "shoulder_internal_rotation": 8.0,
-    "elbow_flexion": 18.0, "forearm_pronation": 35.0,
+    "trunk_flexion": 5.0, "trunk_lateral_bend": 0.4, "trunk_rotation": 2.9,
+    "neck_flexion": 12.8, "neck_lateral_bend": 2.6, "neck_rotation": 30.7,
+    "shoulder_flexion": 21.2, "shoulder_abduction": 4.1, "shoulder_internal_rotation": 5.6,
+    "elbow_flexion": 24.2, "forearm_pronation": 32.1,
 }
 #: What the benchmark numbers were measured with (said beside them in the report).
 BENCHMARK_SETUP = "one calibrated camera, a recorded empty scene (background.png), synthetic clips"

@@ -126,19 +126,23 @@ def test_repetitions_robust(rng):
 def test_session_summary_asymmetry_and_norms():
     t, right = exercise(4, amp=90)
     _, left = exercise(4, amp=72)
-    names = ["left_shoulder_flexion", "right_shoulder_flexion"]
+    names = ["left_shoulder_abduction", "right_shoulder_abduction"]
     s = session_summary(AngleSeries(t, names, np.c_[left, right]))
     assert s.fps == pytest.approx(FS)
-    assert s.angles["right_shoulder_flexion"].count == 4 == s.angles["left_shoulder_flexion"].count
+    assert s.angles["right_shoulder_abduction"].count == 4 == s.angles["left_shoulder_abduction"].count
     (a,) = s.asymmetry
-    assert a.angle == "shoulder_flexion"
+    assert a.angle == "shoulder_abduction"
     assert a.difference == pytest.approx(18.0, abs=0.3)
     assert a.symmetry_index == pytest.approx(100 * 18 / 81, abs=0.5)  # 100 (R - L) / mean(R, L)
-    r = s.angles["right_shoulder_flexion"]
-    assert r.normal_high == 180 and r.normal_low == -60
+    r = s.angles["right_shoulder_abduction"]
+    assert r.normal_high == 180 and r.normal_low is None
     assert r.percent_of_normal_high == pytest.approx(50.0, abs=0.1)
     js = s.to_json()
-    assert js["angles"]["right_shoulder_flexion"]["count"] == 4
+    assert js["angles"]["right_shoulder_abduction"]["count"] == 4
+    # shoulder flexion, which one camera measures poorly, is counted but left out of the asymmetry
+    fl = session_summary(AngleSeries(t, ["left_shoulder_flexion", "right_shoulder_flexion"], np.c_[left, right]))
+    assert fl.angles["right_shoulder_flexion"].count == 4 and not fl.angles["right_shoulder_flexion"].reliable
+    assert fl.asymmetry == []
 
 
 def test_normal_ranges_cover_named_angles():

@@ -28,15 +28,17 @@ CHROMIUM = "/usr/bin/chromium"
 LEFT_RGB, RIGHT_RGB = (0x1F, 0x77, 0xB4), (0xD6, 0x27, 0x28)  # report.SIDE_COLOURS
 
 
-def flexion_exercise(sk: Skeleton, n_reps: int = N_REPS, period: float = 2.0) -> PoseTrack:
-    """Both shoulders flex 0 -> 100 deg (right) / 80 deg (left) and back, n times, elbows bent 30 deg."""
+def flexion_exercise(sk: Skeleton, n_reps: int = N_REPS, period: float = 2.0, movement: str = "flexion") -> PoseTrack:
+    """Both shoulders flex (``movement="abduction"``: abduct) 0 -> 100 deg (right) / 80 deg (left) and back, n times,
+    elbows bent 30 deg. (One camera measures shoulder flexion poorly, abduction well: the report calls the first
+    not reliable, the second reliable.)"""
     t = np.arange(0, n_reps * period + 1.0, 1 / FPS)
     phase = np.clip(t - 0.5, 0, n_reps * period)
     wave = 0.5 * (1 - np.cos(2 * np.pi * phase / period))
     Q = np.zeros((len(t), sk.nq))  # anatomical neutral: clinical flexion = the flexion joint here
     Q[:, [sk.joint_index("left_elbow_flexion"), sk.joint_index("right_elbow_flexion")]] = np.radians(30)
-    Q[:, sk.joint_index("right_shoulder_flexion")] = np.radians(100 * wave)
-    Q[:, sk.joint_index("left_shoulder_flexion")] = np.radians(80 * wave)
+    Q[:, sk.joint_index(f"right_shoulder_{movement}")] = np.radians(100 * wave)
+    Q[:, sk.joint_index(f"left_shoulder_{movement}")] = np.radians(80 * wave)
     kp = np.array([sk.keypoint_positions(q) for q in Q])
     return PoseTrack(sk.joint_names, list(sk.keypoints), np.arange(len(t)), t, Q, kp)
 
@@ -48,7 +50,7 @@ def result_and_clip(tmp_path_factory) -> tuple[Path, Path]:
     res, clip = root / "result", root / "clip"
     res.mkdir()
     clip.mkdir()
-    tr = flexion_exercise(sk)
+    tr = flexion_exercise(sk, movement="abduction")
     write_poses(res / "poses.csv", tr)
     write_json(res / "summary.json", finished(len(tr), tracker="end_effector", fps_video=FPS,
                                                settings={"particles": 25, "seed": 7}))
@@ -91,14 +93,15 @@ def test_report_content(result_and_clip):
     assert len(imgs) >= 4 + 4  # plot groups (shoulder, elbow, trunk, neck) + snapshots
     for b in imgs:
         assert b[:8] == b"\x89PNG\r\n\x1a\n"
-    # repetition table: exactly N_REPS flexion repetitions per side
+    # repetition table: exactly N_REPS abduction repetitions per side
     reps = html.split("<h2>Repetitions</h2>")[1].split("<h2>")[0]
     for side in ("left", "right"):
-        assert re.findall(rf"<tr><td>{side}_shoulder_flexion</td><td>(\d)</td>", reps) == ["1", "2", "3"]
+        assert re.findall(rf"<tr><td>{side}_shoulder_abduction</td><td>(\d)</td>", reps) == ["1", "2", "3"]
     summary = json.loads((res / "clinical.json").read_text())
-    assert summary["angles"]["right_shoulder_flexion"]["count"] == N_REPS
-    assert summary["angles"]["right_shoulder_flexion"]["max"] == pytest.approx(100, abs=1.0)
-    (asym,) = [a for a in summary["asymmetry"] if a["angle"] == "shoulder_flexion"]
+    assert summary["angles"]["right_shoulder_abduction"]["count"] == N_REPS
+    assert summary["angles"]["right_shoulder_abduction"]["reliable"] is True
+    assert summary["angles"]["right_shoulder_abduction"]["max"] == pytest.approx(100, abs=1.0)
+    (asym,) = [a for a in summary["asymmetry"] if a["angle"] == "shoulder_abduction"]
     assert asym["difference"] == pytest.approx(20, abs=1.0)
     # settings from summary.json and the analysis
     assert "settings.particles" in html and "Butterworth" in html and "end_effector" in html
@@ -111,7 +114,7 @@ def test_snapshots_show_projected_skeleton(result_and_clip):
     from humim.report import snapshot_frames, snapshots
 
     picks = snapshot_frames(an, 4)
-    assert any("shoulder flexion max" in c for _, c in picks)
+    assert any("shoulder abduction max" in c for _, c in picks)
     snaps = snapshots(an, clip, 4, width=320)  # same size as the video: pixels line up with the camera
     assert len(snaps) == 4
     cam = Camera.from_json(clip / "scene.json")
@@ -305,11 +308,11 @@ def test_the_tracked_body_is_the_results_skeleton(tmp_path):
 
 def test_report_says_how_far_to_trust_it(tmp_path):
     """With poses.csv's uncertainty and flags: clinical.json says per angle whether it is reliable (a clean,
-    certain flexion exercise: the flexion is; forearm rotation from one camera is not), frames without a
+    certain abduction exercise: the abduction is; forearm rotation from one camera is not), frames without a
     person get no angle and are said, the title is the clip's, the settings keep their digits, and no local
     path of the machine reaches the page."""
     sk = Skeleton.default()
-    tr = flexion_exercise(sk)
+    tr = flexion_exercise(sk, movement="abduction")
     T = len(tr)
     q, kp = tr.q.copy(), tr.keypoints.copy()
     hidden = slice(60, 70)  # frames 60-69: no person visible
@@ -331,16 +334,16 @@ def test_report_says_how_far_to_trust_it(tmp_path):
     page = out.read_text()
     js = json.loads((res / "clinical.json").read_text())
     a = js["angles"]
-    assert a["right_shoulder_flexion"]["reliable"] is True and a["right_shoulder_flexion"]["count"] == N_REPS
+    assert a["right_shoulder_abduction"]["reliable"] is True and a["right_shoulder_abduction"]["count"] == N_REPS
     assert a["left_forearm_pronation"]["reliable"] is False and a["left_forearm_pronation"]["reasons"]
     assert all(isinstance(v["reliable"], bool) for v in an_angles(js))
     assert js["frames"]["without_person"] == 10 and js["title"].startswith("Movement report: session_12")
     an = analyze(res, clip)
-    assert np.isnan(an.angles["right_shoulder_flexion"][60:70]).all()
-    assert np.isfinite(an.angles["right_shoulder_flexion"][:60]).all()
+    assert np.isnan(an.angles["right_shoulder_abduction"][60:70]).all()
+    assert np.isfinite(an.angles["right_shoulder_abduction"][:60]).all()
     box = page.split("How far to trust this")[1].split("</div>")[0]
     assert "No person was visible in 10 frames (60–69)" in box and "body (segment lengths)" in box
-    assert "Reliable here:" in box and "right shoulder flexion" in box.split("Reliable here:")[1]
+    assert "Reliable here:" in box and "right shoulder abduction" in box.split("Reliable here:")[1].split(".")[0]
     assert "<h1>Movement report: session_12 (result result)</h1>" in page
     assert "<td>0.05</td>" in page and "<td>0.001</td>" in page  # not rounded to 0.1 and 0.0
     assert str(tmp_path) not in page and str(tmp_path.resolve()) not in page
