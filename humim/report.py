@@ -752,13 +752,15 @@ def trust_box(an: Analysis) -> list[str]:
     body = summ.get("body") or {}
     if body.get("source"):
         given.append(f"body proportions: {body['source']}")
-    if estimated or given:
-        lines.append("Estimated rather than given: " + "; ".join([*(local_paths_hidden(e) for e in estimated),
-                                                                   *given]) + ".")
+    none = "nothing: camera, first pose and body come from the clip's files"
+    lines.append("Estimated rather than given: "
+                 + ("; ".join(local_paths_hidden(e) for e in estimated) if estimated else none) + ".")
+    if given:
+        lines.append("Decided for this run: " + "; ".join(given) + ".")
     if BENCHMARK_ERROR_DEG:
         ranked = sorted(BENCHMARK_ERROR_DEG.items(), key=lambda kv: kv[1])
         lines.append(f"In the benchmarks ({BENCHMARK_SETUP}) the mean error of an angle was between "
-                     f"{ranked[0][1]:.0f} deg ({_angle_label(ranked[0][0])}) and {ranked[-1][1]:.0f} deg "
+                     f"{ranked[0][1]:.2g} deg ({_angle_label(ranked[0][0])}) and {ranked[-1][1]:.2g} deg "
                      f"({_angle_label(ranked[-1][0])}); each angle's is in the tables below. Without a recorded "
                      "empty scene, or for a person unlike the model, expect more.")
     rel = summ.get("reliability") or {}
