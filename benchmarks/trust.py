@@ -133,7 +133,7 @@ def measure(result: Path, clip: Path) -> dict[str, Any]:
         }
     cal = m.calibration
     out = {
-        "result": str(result), "clip": str(clip), "frames": m.n_frames,
+        "result": result.name, "clip": clip.name, "frames": m.n_frames,  # names: the folders are this machine's
         "error_3d_mm": {"raw": m_raw.mean_3d_error_mm, "smoothed": m.mean_3d_error_mm},
         "jitter_deg": {"raw": jr.estimate_deg if jr else None, "smoothed": m.jitter.estimate_deg if m.jitter else None,
                        "truth": m.jitter.truth_deg if m.jitter else None},
