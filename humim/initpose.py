@@ -6,6 +6,7 @@ Depends on the skeleton and the IK only. ``joints`` (name -> rad) and/or ``end_e
 
 from __future__ import annotations
 
+import math
 import warnings
 from pathlib import Path
 from typing import Any
@@ -17,20 +18,48 @@ from .ik import PositionGoal, PostureGoal, solve_ik
 from .io import read_json
 from .skeleton import Skeleton
 
-__all__ = ["initial_pose", "read_keyframes"]
+__all__ = ["init_from_degrees", "initial_pose", "prismatic_joints", "read_keyframes"]
 
 #: an init.json end-effector this far from where the IK could put it is reported [m]
 _UNREACHED_WARN = 0.02
+
+
+#: A joint value this far outside its limits [rad] is rounding, clamped with a warning; further out, a value
+#: that read as degrees would be within the limits is refused (init.json is in radians).
+_LIMIT_SLACK = 0.1
+
+
+def prismatic_joints(skeleton: Skeleton) -> set[str]:
+    """Names of the skeleton's prismatic joints (values in metres; the others are angles)."""
+    model = skeleton.model
+    return {n for n in skeleton.joint_names if model.joints[model.getJointId(n)].shortname().startswith(
+        ("JointModelP", "JointModelPrismatic"))}
+
+
+def init_from_degrees(init: dict[str, Any], skeleton: Skeleton, source: str = "init.json") -> dict[str, Any]:
+    """A copy of an init.json (or keyframe) whose ``joints`` angles are given in degrees, in radians
+    (prismatic joints, in metres, unchanged); ClipError naming ``source`` when a value is not a number."""
+    if not isinstance(init, dict) or not isinstance(init.get("joints") or {}, dict):
+        return init
+    metres = prismatic_joints(skeleton)
+    out: dict[str, float] = {}
+    for n, v in (init.get("joints") or {}).items():
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise ClipError(f"{source}: joints[{n!r}] must be a number, got {v!r}")
+        out[n] = float(v) if n in metres else math.radians(float(v))
+    return {**init, "joints": out}
 
 
 def initial_pose(skeleton: Skeleton, init: dict[str, Any], source: str = "init.json") -> np.ndarray:
     """q at the first frame from init.json: ``joints`` (name -> rad) and/or ``end_effectors`` (role -> xyz).
 
     Joints not named take the rest pose. With end-effector positions, IK finds the pose nearest the
-    joints (given ones, else rest) that reaches them. Values outside the joint limits are clamped and
-    an end-effector the IK cannot reach within 2 cm is kept as near as it gets; both are reported
-    as :class:`~humim.exceptions.HumimWarning` naming the joint or role (degrees given for radians
-    show up this way).
+    joints (given ones, else rest) that reaches them. Angles that look like degrees (a value more than
+    2 pi, or values outside the joint limits that read as degrees would all be within them) are refused
+    with a ClipError that says how to give them (radians, or ``humim track --degrees``:
+    :func:`init_from_degrees`): clamping them would start the tracker in a wrong pose. Other values
+    outside the limits are clamped, and an end-effector the IK cannot reach within 2 cm is kept as near
+    as it gets; both are reported as :class:`~humim.exceptions.HumimWarning` naming the joint or role.
     """
     if not isinstance(init, dict) or not (init.get("joints") or init.get("end_effectors")):
         raise ClipError(f"{source}: needs 'joints' {{name: angle}} and/or 'end_effectors' {{name: [x, y, z]}}")
@@ -43,12 +72,19 @@ def initial_pose(skeleton: Skeleton, init: dict[str, Any], source: str = "init.j
         raise ClipError(f"{source}: {e}") from e
     outside = [(n, q[i], skeleton.lower[i], skeleton.upper[i]) for i, n in enumerate(skeleton.joint_names)
                if not skeleton.lower[i] - 1e-9 <= q[i] <= skeleton.upper[i] + 1e-9]
+    metres = prismatic_joints(skeleton)
+    angles = {n: float(v) for n, v in joints.items() if n not in metres and n in skeleton.joint_names}
+    far = [n for n, v, lo, hi in outside if n in angles and not lo - _LIMIT_SLACK <= v <= hi + _LIMIT_SLACK]
+    as_degrees = all(skeleton.lower[skeleton.joint_index(n)] - 1e-9 <= math.radians(v)
+                     <= skeleton.upper[skeleton.joint_index(n)] + 1e-9 for n, v in angles.items())
+    if any(abs(v) > 2 * np.pi for v in angles.values()) or (far and as_degrees):
+        shown = ", ".join(f"{n} = {angles[n]:g}" for n in (far or list(angles))[:4])
+        raise ClipError(f"{source}: joint angles look like degrees ({shown}; radians expected): give them in "
+                        "radians, or pass --degrees (humim track --degrees) to have them converted")
     if outside:
         listed = ", ".join(f"{n} = {v:g} not in [{lo:.3g}, {hi:.3g}]" for n, v, lo, hi in outside[:6])
         more = f" and {len(outside) - 6} more" if len(outside) > 6 else ""
-        hint = " (the values look like degrees; angles are radians)" if any(
-            abs(v) > 2 * np.pi for _, v, _, _ in outside) else ""
-        warnings.warn(f"{source}: joint value(s) outside the URDF limits, clamped: {listed}{more}{hint}",
+        warnings.warn(f"{source}: joint value(s) outside the URDF limits, clamped: {listed}{more}",
                       HumimWarning, stacklevel=2)
     q = skeleton.clamp(q)
     ee = init.get("end_effectors") or {}

@@ -7,6 +7,7 @@ fails midway (an unreadable frame, an interrupt) keeps every frame already done,
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 import warnings
@@ -21,7 +22,7 @@ import numpy as np
 from .body import BodyShape, apply_body
 from .camera import Camera
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidParameter
-from .export import KEYPOINTS2D_NPZ, POSES_CSV, PosesWriter, write_json
+from .export import KEYPOINTS2D_NPZ, POSES_CSV, POSES_RAW_CSV, PosesWriter, write_json
 from .fitting import (
     FitSettings,
     body_frames,
@@ -32,6 +33,7 @@ from .fitting import (
     fit_pose,
     place_camera,
 )
+from .initpose import init_from_degrees as init_from_degrees
 from .initpose import initial_pose as initial_pose  # humim.pipeline.initial_pose, as before
 from .initpose import read_keyframes as read_keyframes
 from .io import Clip, VideoWriter, load_clip, write_scene
@@ -43,8 +45,10 @@ from .observation import (
     align_background,
     complete_background,
 )
+from .reliability import FrameReliability
 from .results import ResultFolder, closes_result_folders
 from .skeleton import Skeleton
+from .smoothing import SmoothingSettings, smooth_track
 from .trackers import TrackerSettings, make_tracker, refine_initial_pose
 
 
@@ -79,6 +83,7 @@ class TrackSummary:
     estimated: list[str] = field(default_factory=list)
     video: str = ""
     urdf: str = ""
+    reliability: dict[str, Any] = field(default_factory=dict)
 
 
 #: silhouette mismatch 1 - Dice of frame 0 above which the foreground mask is reported as poor
@@ -628,7 +633,12 @@ def track_clip(
     refined_keys: list[int] = []
     done = 0
     error: str | None = None
-    writer = PosesWriter(result.path / POSES_CSV, skeleton.joint_names, kp_names)
+    # per frame: uncertainty and flags (humim.reliability); poses.csv smoothed when the run ends, the frames
+    # as tracked kept in poses_raw.csv (humim.smoothing)
+    trust = FrameReliability(skeleton, c.camera, obs, settings.n_particles, c.fps, detections=evidence is not None)
+    writer = PosesWriter(result.path / POSES_CSV, skeleton.joint_names, kp_names, raw=result.path / POSES_RAW_CSV,
+                         finish=functools.partial(smooth_track, fps=c.fps, keypoints_of=skeleton.keypoint_positions,
+                                                  lower=skeleton.lower, upper=skeleton.upper, known=sorted(keys)))
     ov = VideoWriter(result.path / "overlay.mp4", c.fps, (c.camera.width, c.camera.height)) if overlay else None
     overlay_note = ("estimated, not given: " + "; ".join(e.split(" (")[0] for e in person.estimated)) \
         if person.estimated else ""
@@ -665,7 +675,12 @@ def track_clip(
             for k, v in st.seconds.items():
                 stage[k] = stage.get(k, 0.0) + v
             stage["prepare"] = stage.get("prepare", 0.0) + t_prep
-            writer.write(index, index / c.fps, st.q, skeleton.keypoint_positions(st.q))
+            t_rel = time.perf_counter()
+            kp_est = skeleton.keypoint_positions(st.q)
+            assessed = trust(index, st, prepared, kp_est)
+            rel = time.perf_counter() - t_rel
+            stage["reliability"] = stage.get("reliability", 0.0) + rel
+            writer.write(index, index / c.fps, st.q, kp_est, assessed.sd, assessed.flags)
             if ov is not None:
                 ov.write(draw_skeleton(image, c.camera, skeleton, st.q, note=overlay_note))
             if live is not None:
@@ -674,7 +689,8 @@ def track_clip(
                     truth_q = c.truth.q[index]
                 live.update(image, st.q, truth_q=truth_q)
             done += 1
-            stage["output"] = stage.get("output", 0.0) + (time.perf_counter() - t_dec - st.seconds["total"] - t_prep)
+            stage["output"] = stage.get("output", 0.0) + (time.perf_counter() - t_dec - st.seconds["total"] - t_prep
+                                                          - rel)
             if progress and done % 10 == 0 and done < total:
                 _progress(done, total, t0)
     except (HumimError, KeyboardInterrupt) as e:
@@ -710,6 +726,8 @@ def track_clip(
             estimated=person.estimated,
             video=str(Path(c.video).resolve()),
             urdf=str(Path(c.urdf).resolve()),
+            reliability={**trust.summary(), "raw": POSES_RAW_CSV if writer.finished is not None else None,
+                         "smoothing": asdict(SmoothingSettings()) if writer.finished is not None else None},
         )
         result.close(asdict(summary))
     return summary
