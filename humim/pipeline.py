@@ -169,6 +169,9 @@ def _progress(done: int, total: int, t0: float, final: bool = False) -> None:
 #: The body is fitted on ``FitSettings.frames`` frames (:func:`humim.fitting.fit_body`), chosen among the
 #: first :data:`_BODY_SECONDS` seconds.
 _BODY_SECONDS = 10.0
+#: After frames without a person, the tracker starts again from the detections of the first frame with this
+#: many model keypoints detected (:func:`humim.fitting.first_pose`).
+_REACQUIRE_KEYPOINTS = 6
 #: The default model's height [m] (``scripts/make_upper_body_urdf.py``): a plain video's scale prior.
 MODEL_HEIGHT = 1.75
 
@@ -648,6 +651,9 @@ def track_clip(
 
         live = LiveViewer(skeleton, c.camera)  # prints its URL
     t0 = time.perf_counter()
+    absent = False  # frames without a person since the last one with them
+    last_good = q0
+    reacquired: list[int] = []
 
     def frames():
         yield 0, first
@@ -668,6 +674,13 @@ def track_clip(
                     if rk.applied:
                         refined_keys.append(index)
                 trk.reset(qk, keys.get(index - 1))
+            elif absent and evidence is not None and (kp := frame_keypoints(index)) is not None \
+                    and kp.n_detected >= _REACQUIRE_KEYPOINTS:
+                # the person is back after frames without them: start again from where the detections say
+                found = first_pose(skeleton, c.camera, evidence, kp, last_good, settings=FitSettings())
+                trk.reset(found.q)
+                reacquired.append(index)
+                absent = False
             t_prep = time.perf_counter()
             prepared = obs.prepare(image, frame_keypoints(index), **masks(index))
             t_prep = time.perf_counter() - t_prep
@@ -681,6 +694,10 @@ def track_clip(
             rel = time.perf_counter() - t_rel
             stage["reliability"] = stage.get("reliability", 0.0) + rel
             writer.write(index, index / c.fps, st.q, kp_est, assessed.sd, assessed.flags)
+            if "no_person" in assessed.flags:
+                absent = True
+            elif not absent:
+                last_good = st.q
             if ov is not None:
                 ov.write(draw_skeleton(image, c.camera, skeleton, st.q, note=overlay_note))
             if live is not None:
@@ -726,7 +743,8 @@ def track_clip(
             estimated=person.estimated,
             video=str(Path(c.video).resolve()),
             urdf=str(Path(c.urdf).resolve()),
-            reliability={**trust.summary(), "raw": POSES_RAW_CSV if writer.finished is not None else None,
+            reliability={**trust.summary(), "reacquired_at": reacquired,
+                         "raw": POSES_RAW_CSV if writer.finished is not None else None,
                          "smoothing": asdict(SmoothingSettings()) if writer.finished is not None else None},
         )
         result.close(asdict(summary))

@@ -210,3 +210,28 @@ def test_a_plain_video_alone_gives_joint_angles(tmp_path: Path) -> None:
     assert {"first pose", "body (segment lengths)"} <= set(s["estimated"])
     assert any(e.startswith("camera placement") for e in s["estimated"])
     assert (out / "scene_estimated.json").is_file() and (out / "init_estimated.json").is_file()
+
+
+def test_the_person_is_found_again_after_frames_without_them(clip: Path, tmp_path: Path) -> None:
+    """Frames 12-17 show the empty scene (no person, no detection): they are flagged, and at the first
+    frame with the person back the tracker starts again from the detections, so the frames after the
+    gap are tracked as well as those before it (the 2-D error there within 2 px of before)."""
+    import shutil
+
+    import cv2
+
+    folder = tmp_path / "gap"
+    shutil.copytree(clip, folder)
+    empty = cv2.imread(str(folder / "background.png"))
+    frames = sorted((folder / "frames").iterdir())
+    for f in frames[12:18]:
+        cv2.imwrite(str(f), empty)
+    det = truth_detections(folder, noise_px=1.0)
+    det.uv[12:18] = np.nan
+    det.confidence[12:18] = 0.0
+    out = tmp_path / "out"
+    s = track_clip(folder, out, detections=det, body="model", progress=False)
+    assert s.reliability["reacquired_at"] == [18], s.reliability
+    m = evaluate(out, folder)
+    before, after = np.nanmean(m.errors_2d_px[:12]), np.nanmean(m.errors_2d_px[18:])
+    assert after < before + 2.0, (before, after)
