@@ -215,32 +215,6 @@ PROVENANCE: dict[str, Provenance] = {
         command="humim bench image_conditions --jobs 2", later=TRACKING_CHANGES_1217),
     "detect.json": Provenance(
         digest="3eba0a6bcf31fe2e", date="2026-12-17", commit="`7c4557e`", command="humim bench detect"),
-    "real.json": Provenance(
-        digest="59c16d48593ad41b", date="2026-12-17", commit="`0362fd8`", command="humim bench real --data DIR",
-        later=("`00d8d88` (2026-12-17): the detector's 3-D arm directions are off by default "
-               "(`KeypointParams.alpha_direction` 0; it was 2).",
-               "`88f316e` (2026-12-17): a standing person with no URDF named is no longer tracked with the bundled "
-               "full body (`d977fe1` had chosen it, 20 minutes before this file was committed: which of the two "
-               "its runs used is not recorded), and the legs count as standing from other thresholds.",
-               "`79ee124` (2026-12-17): with the detector's person masks as the foreground (these videos have no "
-               "background.png), no background is estimated and frame 0's first pose is scored on the mask."),
-        notes=("The *default* rows were tracked with the 3-D arm directions on; the default now has them off, as "
-               "the *no 3-D arm directions* rows do (the changes below aside). The jumps to the detected rays were "
-               "on, as they are by default again (`0362fd8` turned them off, `45f1ba2` back on for a video without "
-               "background.png).",)),
-    "model_mismatch.json": Provenance(
-        digest="9925a1471204599e", date="2026-12-17", commit="`72c3729` (tracked with `track_clip` as of `5c42894`)",
-        command="humim bench model_mismatch --seeds 1 --seconds 8",
-        later=("`c32194f` (2026-12-17): loose sleeves and trouser legs are drawn straight above the elbow and knee; "
-               "the *loose* clips here were rendered before.",
-               "`5ca1286`, `b8989ea` (2026-12-17): the end-effector tracker's IK solved in one batch, and the IK as "
-               "one Levenberg-Marquardt loop.",
-               "`80ee0a7`, `f07f6f7` (2026-12-17): the person's set-up as merged; with `body=None`, which the "
-               "*fitted* mode passes, the body is now fitted only when the set-up says nothing of the person, so "
-               "the seated clips (init.json, a calibrated camera) now keep the model's body: the *seated, fitted* "
-               "rows below were fitted (their summary.json said \"fitted to the detections\").",
-               "`8396bbb` (2026-12-17): jumps to the detected rays only for a clip without background.png; these "
-               "runs had them on (every clip with detections did then), their clips have a background.png.")),
 }
 
 
