@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 from collections.abc import Iterable
 
 
@@ -11,6 +13,18 @@ class HumimError(Exception):
 
 class InvalidParameter(HumimError, ValueError):
     """A parameter has a wrong value (NaN, out of range, not SPD, ...)."""
+
+
+def check_numbers(settings: object, names: Iterable[str], *, positive: bool) -> None:
+    """Raise :class:`InvalidParameter` unless each named attribute of ``settings`` (a settings
+    dataclass) is a finite real number, > 0 when ``positive`` else >= 0; the message names the class
+    and the field."""
+    for name in names:
+        v = getattr(settings, name)
+        ok = isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
+        if not (ok and (v > 0 if positive else v >= 0)):
+            bound = "> 0" if positive else ">= 0"
+            raise InvalidParameter(f"{type(settings).__name__}.{name} must be a finite number {bound}, got {v!r}")
 
 
 class ShapeError(InvalidParameter):

@@ -33,7 +33,7 @@ from scipy.optimize import least_squares
 
 from .body import FACTOR_RANGE, BodyScaler, BodyShape, segment_lengths
 from .camera import Camera
-from .exceptions import InvalidParameter
+from .exceptions import InvalidParameter, check_numbers
 from .observation.keypoints import FrameKeypoints, KeypointEvidence, landmark_mid, standing
 from .skeleton import Skeleton
 
@@ -72,11 +72,8 @@ class FitSettings:
     max_nfev: int = 60
 
     def __post_init__(self) -> None:
-        for name in ("pose_sigma", "root_sigma", "torso_sigma", "flat_sigma", "posture_sigma", "fit_sigma_px",
-                     "length_sigma", "scale_sigma"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise InvalidParameter(f"FitSettings.{name} must be finite and > 0, got {v!r}")
+        check_numbers(self, ("pose_sigma", "root_sigma", "torso_sigma", "flat_sigma", "posture_sigma", "fit_sigma_px",
+                             "length_sigma", "scale_sigma"), positive=True)
         if not isinstance(self.frames, int) or self.frames < 1:
             raise InvalidParameter(f"FitSettings.frames must be an int >= 1, got {self.frames!r}")
 

@@ -64,7 +64,7 @@ from typing import Any
 import numpy as np
 
 from .camera import Camera
-from .exceptions import HumimWarning, InvalidParameter
+from .exceptions import HumimWarning, InvalidParameter, check_numbers
 from .export import FLAG_SEPARATOR as FLAG_SEPARATOR
 from .skeleton import Skeleton
 
@@ -125,11 +125,8 @@ class ReliabilitySettings:
     window: int = 30
 
     def __post_init__(self) -> None:
-        for name in ("sigma_px", "prior_scale", "particle_scale", "depth_speed", "likelihood_drop",
-                     "flooded_foreground", "level_seconds", "poor_fit_nats"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise InvalidParameter(f"ReliabilitySettings.{name} must be a positive number, got {v!r}")
+        check_numbers(self, ("sigma_px", "prior_scale", "particle_scale", "depth_speed", "likelihood_drop",
+                             "flooded_foreground", "level_seconds", "poor_fit_nats"), positive=True)
         for name in ("min_ess", "poor_mask", "empty_foreground", "hand_background", "depth_fraction"):
             v = getattr(self, name)
             if not (math.isfinite(v) and 0 <= v <= 1):

@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .exceptions import InvalidParameter, ShapeError
+from .exceptions import InvalidParameter, ShapeError, check_numbers
 
 if TYPE_CHECKING:
     from .export import PoseTrack
@@ -61,10 +61,7 @@ class SmoothingSettings:
     def __post_init__(self) -> None:
         if self.method not in ("rts", "none"):
             raise InvalidParameter(f"smoothing method must be 'rts' or 'none', got {self.method!r}")
-        for name in ("accel", "rate_sd", "min_noise", "flagged_factor"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise InvalidParameter(f"SmoothingSettings.{name} must be a positive number, got {v!r}")
+        check_numbers(self, ("accel", "rate_sd", "min_noise", "flagged_factor"), positive=True)
 
 
 def jitter_noise(q: np.ndarray, floor: float = 0.0) -> np.ndarray:

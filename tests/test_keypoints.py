@@ -180,3 +180,21 @@ def test_fit_settings_are_checked() -> None:
         FitSettings(pose_sigma=0)
     with pytest.raises(Exception, match="hfov"):
         Camera.from_fov(640, 480, 200.0)
+
+
+@pytest.mark.parametrize("cls, field", [
+    ("humim.fitting:FitSettings", "pose_sigma"),
+    ("humim.observation.keypoints:KeypointParams", "alpha"),
+    ("humim.reliability:ReliabilitySettings", "sigma_px"),
+    ("humim.smoothing:SmoothingSettings", "accel"),
+    ("humim.observation.likelihood:LikelihoodParams", "alpha_colour"),
+])
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -1.0, "1", True])
+def test_settings_refuse_non_numbers_naming_class_and_field(cls, field, bad):
+    import importlib
+
+    from humim.exceptions import InvalidParameter
+
+    mod, name = cls.split(":")
+    with pytest.raises(InvalidParameter, match=rf"{name}\.{field} must be a finite number"):
+        getattr(importlib.import_module(mod), name)(**{field: bad})

@@ -45,7 +45,7 @@ import numpy as np
 from ..camera import Camera
 from ..detect import KEYPOINT_LANDMARKS
 from ..detect import mirror_name as _mirror
-from ..exceptions import InvalidParameter
+from ..exceptions import InvalidParameter, check_numbers
 from ..skeleton import Skeleton
 
 #: Model keypoint name -> the detector landmarks whose mean it is (:data:`humim.detect.KEYPOINT_LANDMARKS`).
@@ -126,11 +126,8 @@ class KeypointParams:
     alpha_direction: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("alpha", "sigma_torso", "sigma_min_px", "sigma_default_px", "swap_penalty", "alpha_floor",
-                     "alpha_direction"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise InvalidParameter(f"KeypointParams.{name} must be finite and >= 0, got {v!r}")
+        check_numbers(self, ("alpha", "sigma_torso", "sigma_min_px", "sigma_default_px", "swap_penalty", "alpha_floor",
+                             "alpha_direction"), positive=False)
         if not 0.0 <= self.min_confidence <= 1.0:
             raise InvalidParameter(f"KeypointParams.min_confidence must be in [0, 1], got {self.min_confidence!r}")
         if not (np.isfinite(self.floor_sigma) and self.floor_sigma > 0):

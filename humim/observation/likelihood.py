@@ -82,7 +82,7 @@ import cv2
 import numpy as np
 
 from ..camera import Camera
-from ..exceptions import InvalidParameter, ShapeError
+from ..exceptions import InvalidParameter, ShapeError, check_numbers
 from ..skeleton import Skeleton
 from .background import foreground_mask
 from .emd import SlicedEMD, emd_exact, polar_marginal_emd
@@ -166,11 +166,8 @@ class LikelihoodParams:
     keypoints: KeypointParams = field(default_factory=KeypointParams)
 
     def __post_init__(self) -> None:
-        for name in ("alpha_colour", "alpha_texture", "alpha_background", "alpha_missed", "alpha_silhouette",
-                     "scale", "fg_threshold", "dark_value"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise InvalidParameter(f"LikelihoodParams.{name} must be finite and >= 0, got {v!r}")
+        check_numbers(self, ("alpha_colour", "alpha_texture", "alpha_background", "alpha_missed", "alpha_silhouette",
+                             "scale", "fg_threshold", "dark_value"), positive=False)
         if self.occluded_distance is not None and not 0 <= self.occluded_distance <= 1:
             raise InvalidParameter(f"LikelihoodParams.occluded_distance must be in [0, 1], "
                                    f"got {self.occluded_distance}")
