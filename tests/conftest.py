@@ -1,6 +1,10 @@
-"""Shared pytest fixtures: ``rng`` (seeded generator) and ``upper_body`` (the default skeleton)."""
+"""Shared pytest fixtures: ``rng`` (seeded generator), ``upper_body`` (the default skeleton) and ``browser``
+(headless Chromium, for the tests marked ``browser``)."""
 
 from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 import pytest
@@ -22,3 +26,20 @@ def upper_body() -> Skeleton:
     when a test runs kinematics concurrently or needs isolation.
     """
     return Skeleton.default()
+
+
+@pytest.fixture(scope="session")
+def browser() -> Iterator[Any]:
+    """One Playwright + Chromium for the whole session (Playwright allows one instance per process, so every
+    browser test module shares this one)."""
+    from humim.viewer.browser import find_chromium, launch
+
+    chromium = find_chromium()
+    if chromium is None:
+        pytest.skip("no Chromium found (apt-get install chromium, or set HUMIM_CHROMIUM); CI installs it")
+    pw_mod = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+    pw = pw_mod.sync_playwright().start()
+    b = launch(pw, chromium)
+    yield b
+    b.close()
+    pw.stop()

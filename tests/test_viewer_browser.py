@@ -20,7 +20,7 @@ import pytest
 from humim.camera import Camera
 from humim.skeleton import Skeleton
 from humim.viewer import LiveViewer, ViewerServer
-from humim.viewer.browser import CHROMIUM_ARGS, find_chromium, launch, wait_displayed
+from humim.viewer.browser import CHROMIUM_ARGS, find_chromium, wait_displayed
 from humim.viewer.posing import PosingSession, load_skeleton
 
 pytestmark = pytest.mark.browser
@@ -35,19 +35,6 @@ MIN_FRAME_SHARE = 0.01
 MIN_SKELETON_SHARE = 0.005
 #: IK success tolerance [mm].
 IK_TOL_MM = 1.0
-
-
-@pytest.fixture(scope="session")
-def browser() -> Iterator[Any]:
-    """One Playwright + Chromium for the whole session (Playwright allows one instance per process)."""
-    if CHROMIUM is None:
-        pytest.skip("no Chromium found (apt-get install chromium, or set HUMIM_CHROMIUM); CI installs it")
-    pw_mod = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
-    pw = pw_mod.sync_playwright().start()
-    b = launch(pw, CHROMIUM)
-    yield b
-    b.close()
-    pw.stop()
 
 
 def screenshot(page: Any) -> np.ndarray:

@@ -15,8 +15,8 @@ from collections.abc import Sequence
 from ..exceptions import HumimError, HumimWarning
 
 #: Subcommand modules, in the order ``humim --help`` lists them.
-COMMANDS = ("demo", "synth", "detect", "init", "track", "calib", "eval", "view", "pose", "report", "export", "bench",
-            "ik")
+COMMANDS = ("demo", "synth", "detect", "init", "track", "live", "calib", "eval", "view", "pose", "report", "export",
+            "bench", "ik")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -12,6 +12,7 @@ nothing is encoded or sent at all.
 from __future__ import annotations
 
 import functools
+import json
 import sys
 import threading
 import time
@@ -62,6 +63,7 @@ class LiveViewer:
             half the frames shown and three times the lag).
         style: colours and sizes.
         print_url: print the page URL on stderr.
+        home: the page the URL opens (``/viewer/live.html``; ``humim live`` serves ``/viewer/session.html``).
 
     Use as a context manager, or call :meth:`close`.
     """
@@ -78,6 +80,7 @@ class LiveViewer:
         in_flight: int = 1,
         style: SceneStyle | None = None,
         print_url: bool = True,
+        home: str = "/viewer/live.html",
     ) -> None:
         if not max_rate > 0:
             raise InvalidParameter(f"LiveViewer max_rate must be > 0 updates/s, got {max_rate}")
@@ -88,7 +91,7 @@ class LiveViewer:
         if int(in_flight) < 1:
             raise InvalidParameter(f"LiveViewer in_flight must be >= 1, got {in_flight}")
         self.in_flight = int(in_flight)
-        self.server = ViewerServer(host=host, port=port, home="/viewer/live.html")
+        self.server = ViewerServer(host=host, port=port, home=home)
         self.server.send(self.scene.setup_commands())
         self.server.send(self.scene.pose_commands(skeleton.rest()))
         self.stats = LiveStats()
@@ -112,6 +115,9 @@ class LiveViewer:
         q: np.ndarray,
         goals: Mapping[str, Any] | Sequence[Any] | None = None,
         truth_q: np.ndarray | None = None,
+        *,
+        info: Mapping[str, Any] | None = None,
+        t: float | None = None,
     ) -> None:
         """Show a new frame (non-blocking; the newest update supersedes unsent ones).
 
@@ -120,6 +126,10 @@ class LiveViewer:
             q: estimated joint vector (nq,) [rad].
             goals: end-effector goals: name -> world position (3,) [m], or objects with ``.target``.
             truth_q: ground-truth joint vector (nq,), or None to hide the truth skeleton.
+            info: data shown with this update (the page gets it as ``msg.live`` in its ``humim.onDisplay``
+                listeners, when the update is on screen): JSON values, no NaN or infinity (use None).
+            t: ``time.time()`` the update stands for, e.g. when its frame was captured [s] (default:
+                now): the page's lag (``humim.lags``) is measured from it.
         """
         t0 = time.perf_counter()
         q = np.array(q, dtype=float)
@@ -128,11 +138,19 @@ class LiveViewer:
         img = None if image_bgr is None else np.array(image_bgr, copy=True)
         tq = None if truth_q is None else np.array(truth_q, dtype=float)
         gl = None if goals is None else (dict(goals) if isinstance(goals, Mapping) else list(goals))
+        extra = None
+        if info is not None:
+            try:  # the page's JSON.parse refuses NaN: a bad value is the caller's error, not a frozen page
+                json.dumps(info, allow_nan=False)
+            except (TypeError, ValueError) as e:
+                raise InvalidParameter(f"LiveViewer.update: info must be JSON without NaN or infinity ({e})") from None
+            extra = {"live": dict(info)}
+        stamp = time.time() if t is None else float(t)
         with self._cond:
             prev = self._latest
             if img is None and prev is not None:
                 img = prev[0]  # an unsent image is not lost when the next update has none
-            self._latest = (img, q, gl, tq, time.time())
+            self._latest = (img, q, gl, tq, stamp, extra)
             self.stats.updates += 1
             self._cond.notify()
         self.stats.update_seconds += time.perf_counter() - t0
@@ -166,7 +184,7 @@ class LiveViewer:
             if item is None:
                 continue
             t0 = time.perf_counter()
-            img, q, goals, tq, t_update = item
+            img, q, goals, tq, t_update, extra = item
             try:
                 cmds = self.scene.pose_commands(q)
                 cmds += self.scene.goal_commands(goals)
@@ -182,9 +200,10 @@ class LiveViewer:
                         self.scene.image_path,
                         jpeg=jpeg,
                         image_command=functools.partial(self.scene.frame_command, jpeg),
+                        **(extra or {}),
                     )
                 else:
-                    self.server.send_update([pack(c) for c in cmds], last_seq, t_update)
+                    self.server.send_update([pack(c) for c in cmds], last_seq, t_update, **(extra or {}))
                 self.stats.sent += 1
             except Exception as e:  # noqa: BLE001 - a bad update must not kill the viewer
                 print(f"humim viewer: update failed: {e}", file=sys.stderr)
