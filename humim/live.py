@@ -73,6 +73,14 @@ T = TypeVar("T")
 SETUP_DIR = "setup"
 #: A frame of the source that does not arrive within this time ends a camera session [s].
 CAMERA_TIMEOUT = 5.0
+#: Without init.json the set-up starts at the first frame with at least PERSON_LANDMARKS of the detector's
+#: landmarks above PERSON_CONFIDENCE (a person in view; setup_person needs 4 of the model's keypoints).
+PERSON_LANDMARKS = 8
+PERSON_CONFIDENCE = 0.5
+#: The detector starts its mean detection time plus JIT_SPREAD mean absolute deviations plus JIT_MARGIN [s]
+#: before the tracker expects its frame (:class:`DetectorThread`).
+JIT_SPREAD = 2.0
+JIT_MARGIN = 0.005
 #: Silhouette mismatch 1 - Dice of the first frame above which the foreground mask is reported as poor
 #: (as :func:`humim.pipeline.track_clip` does).
 POOR_MASK = 0.3
@@ -192,7 +200,12 @@ class FrameSource:
         if fps is not None and not (math.isfinite(fps) and fps > 0):
             raise InvalidParameter(f"--fps must be a positive number of frames per second, got {fps!r}")
         if self.is_camera:
-            self.cap = cv2.VideoCapture(int(source))
+            level = cv2.utils.logging.getLogLevel()
+            cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # (a missing camera: our one line)
+            try:
+                self.cap = cv2.VideoCapture(int(source))
+            finally:
+                cv2.utils.logging.setLogLevel(level)
             if not self.cap.isOpened():
                 raise ClipError(f"camera {self.name}: cannot be opened (no such camera, or it is in use)")
         else:
@@ -303,7 +316,10 @@ class DetectorThread(threading.Thread):
     """Runs humim's 2-D detector on the newest captured frame, one frame ahead of the tracker.
 
     The detector (:class:`~humim.detect.PoseDetector`, created and used in this thread only) takes a
-    frame from ``inbox`` once the tracker has taken the previous detection from ``outbox``. Construct,
+    frame from ``inbox`` once the tracker has taken the previous detection from ``outbox``, and just in
+    time: when the tracker said when it expects the next one (:attr:`expected_take`), detection starts
+    that long before it as detection takes (plus a margin), on the newest frame then. A slow tracker
+    thus gets a frame about one detection old instead of one tracking step older. Construct,
     :meth:`start`, then :meth:`wait_ready` (MediaPipe takes about a second to start) before capture.
     """
 
@@ -315,6 +331,10 @@ class DetectorThread(threading.Thread):
         self.error: BaseException | None = None
         self.description = ""
         self.detected = 0
+        #: ``time.monotonic()`` at which the tracker expects to take the next detection (0: at once)
+        self.expected_take = 0.0
+        self.detect_ema = 0.0  #: running mean of the detection time [s]
+        self.detect_dev = 0.0  #: running mean absolute deviation of the detection time [s]
 
     def stop(self) -> None:
         """Ask the thread to stop."""
@@ -343,6 +363,9 @@ class DetectorThread(threading.Thread):
             while not self._halt.is_set():
                 if not self.outbox.wait_empty(0.1):  # the tracker has not taken the last one yet
                     continue
+                start = self.expected_take - (self.detect_ema + JIT_SPREAD * self.detect_dev) - JIT_MARGIN
+                while not self._halt.is_set() and (wait := start - time.monotonic()) > 0:
+                    time.sleep(min(wait, 0.02))
                 if self._halt.is_set():
                     break
                 frame = self.inbox.take(0.1)
@@ -352,7 +375,12 @@ class DetectorThread(threading.Thread):
                     continue
                 t0 = time.perf_counter()
                 frame.pose = det(frame.image)
-                frame.detect_seconds = time.perf_counter() - t0
+                frame.detect_seconds = dt = time.perf_counter() - t0
+                if self.detected:
+                    self.detect_dev = 0.8 * self.detect_dev + 0.2 * abs(dt - self.detect_ema)
+                    self.detect_ema = 0.8 * self.detect_ema + 0.2 * dt
+                else:
+                    self.detect_ema, self.detect_dev = dt, 0.25 * dt
                 self.detected += 1
                 self.outbox.put(frame)
         except BaseException as e:  # noqa: BLE001 - handed to the session
@@ -440,6 +468,7 @@ class LiveFeedback:
         self.counts: dict[str, int] = {}
         self.reps: dict[str, list[Any]] = {}
         self.rest: dict[str, str] = {}
+        self.spread: dict[str, float] = {}  #: angle -> 5th to 95th percentile range so far [deg]
         self._last_count_t = -math.inf
         self.method = "none"
         self.note = ""
@@ -507,6 +536,8 @@ class LiveFeedback:
             side = self._rest_side(x, t)
             reps = detect_repetitions(x, fs, replace(self.settings, rest=side), time=t)
             self.rest[n], self.reps[n], self.counts[n] = side, reps, len(reps)
+            good = x[np.isfinite(x)]
+            self.spread[n] = float(np.percentile(good, 95) - np.percentile(good, 5)) if good.size >= 3 else 0.0
 
     def finish(self) -> None:
         """A last recount with every frame."""
@@ -522,11 +553,8 @@ class LiveFeedback:
         if self.exercise.angle is not None:
             return self.exercise.angle if self.exercise.angle in self.names else None
         best, key = None, (-1, -1.0)
-        for n in self.names:
-            x = np.asarray(self.values[n])
-            x = x[np.isfinite(x)]
-            spread = float(np.percentile(x, 95) - np.percentile(x, 5)) if x.size >= 3 else 0.0
-            k = (self.counts.get(n, 0), spread)
+        for n in self.names:  # (counts and spreads are those of the last recount)
+            k = (self.counts.get(n, 0), self.spread.get(n, 0.0))
             if k > key:
                 best, key = n, k
         return best
@@ -552,13 +580,12 @@ class LiveFeedback:
             high = self.rest.get(ex, "low") == "low"  # the excursion goes up from a low rest
             peaks = [r.max if high else r.min for r in reps]
             in_target = sum(1 for p in peaks if target is not None and target[0] <= p <= target[1])
-            x = np.asarray(self.values[ex])
-            x = x[np.isfinite(x)]
+            lo_hi = self.range.get(ex)
             out["exercise"] = {
                 "angle": ex, "label": angle_label(ex), "auto": self.exercise.angle is None,
                 "value": self.current.get(ex), "count": len(reps), "in_target": in_target,
                 "last_peak": _finite(peaks[-1]) if peaks else None,
-                "best": _finite(float(x.max() if high else x.min())) if x.size else None,
+                "best": None if lo_hi is None else _finite(lo_hi[1] if high else lo_hi[0]),
                 "target": target, "target_source": source, "sign": ANGLE_SIGNS.get(_family(ex), ""),
             }
             return out
@@ -579,15 +606,16 @@ class LiveFeedback:
 
 def open_session_viewer(skeleton: Skeleton, camera: Any, feedback: LiveFeedback, *, stop: Callable[[str], None],
                         source: str = "", fps: float = 0.0, host: str = "127.0.0.1", port: int | None = None,
-                        max_rate: float = 12.0) -> Any:
+                        max_rate: float = 12.0, style: Any = None) -> Any:
     """The live page (``/viewer/session.html``): a :class:`~humim.viewer.LiveViewer` of ``skeleton`` seen by
     ``camera`` with the session endpoints (:mod:`humim.viewer.session`) reading and steering ``feedback``;
     ``stop(reason)`` is called by the page's *End session* button. Close it when done."""
-    from .viewer import LiveViewer
+    from .viewer import LiveViewer, SceneStyle
     from .viewer.session import register_session_api
 
+    # no floor grid by default: in software WebGL it costs a sixth of the page's rendering (benchmarks/live.py)
     viewer = LiveViewer(skeleton, camera, host=host, port=port, max_rate=max_rate, home="/viewer/session.html",
-                        print_url=False)
+                        print_url=False, style=style if style is not None else SceneStyle(show_grid=False))
     fixed = {
         "source": source, "fps": fps, "angles": feedback.names,
         "labels": {n: angle_label(n) for n in feedback.names},
@@ -622,6 +650,13 @@ class SwapFilter:
         self._uv: list[np.ndarray] = []
         self._conf: list[np.ndarray] = []
         self.swapped = 0
+
+    def seed(self, det: Any) -> None:
+        """Take the frames of ``det`` (a :class:`~humim.detect.Detections`, as detected) as the recent history."""
+        for t in range(len(det)):
+            self._uv.append(det.uv[t])
+            self._conf.append(det.confidence[t])
+        del self._uv[:-self.window], self._conf[:-self.window]
 
     def __call__(self, det: Any) -> Any:
         """``det``: a one-frame :class:`~humim.detect.Detections` as detected; returned relabelled if need be."""
@@ -684,6 +719,8 @@ class LiveSettings:
         max_rate: updates per second sent to the page at most.
         end_on_page_close: a page was open and all pages are closed for ``close_grace`` s: the session ends.
         close_grace: seconds a closed page may take to come back (a reload) [s].
+        wait_for_page: with a view, wait up to this many seconds for the page to open before tracking
+            starts (the frames meanwhile count as set-up) [s]; 0: start at once.
         seconds: end after this much tracking time [s] (None: until the source ends or a stop).
         max_frames: capture at most this many frames.
         exercise: the patient view's exercise and target range.
@@ -701,6 +738,7 @@ class LiveSettings:
     max_rate: float = 12.0
     end_on_page_close: bool = True
     close_grace: float = 3.0
+    wait_for_page: float = 0.0
     seconds: float | None = None
     max_frames: int | None = None
     exercise: Exercise = field(default_factory=Exercise)
@@ -836,6 +874,8 @@ class LiveSession:
         """The set-up frames as a clip folder (``out/setup/video.avi``), loaded as ``humim track`` loads a video."""
         folder = self.out / SETUP_DIR
         folder.mkdir(parents=True, exist_ok=True)
+        for name in ("scene.json", "background.png"):  # an earlier session's: this one's camera is not known yet
+            (folder / name).unlink(missing_ok=True)
         h, w = frames[0].image.shape[:2]
         with VideoWriter(folder / "video.avi", fps, (w, h)) as vw:
             for f in frames:
@@ -909,18 +949,29 @@ class LiveSession:
                  captured: LatestFrame[Frame], detected: LatestFrame[Frame], threads: list[Any]) -> dict[str, Any]:
         st = self.settings
         t_start = time.perf_counter()
-        # ---- set-up frames: the first setup_seconds of video (at least one frame)
+        # ---- set-up frames: setup_seconds of video (at least one frame) from the first frame with a person in
+        # view when the first pose is to be found from the detections (frames before are skipped)
+        need_person = detector is not None and self.init_arg is None
         warm: list[Frame] = []
+        waited = 0
+        last_say = time.monotonic()
         while True:
             f = self._take(detected, threads)
             if f is None:
                 break
+            if not warm and need_person and int((f.pose.confidence > PERSON_CONFIDENCE).sum()) < PERSON_LANDMARKS:
+                waited += 1
+                if time.monotonic() - last_say > 2.0:
+                    last_say = time.monotonic()
+                    self._say("humim live: waiting for a person in view (the whole upper body, facing the camera)")
+                continue
             warm.append(f)
             if f.t_video - warm[0].t_video >= st.setup_seconds:
                 break
         if not warm:
             why = capture.ended_by or self.stop_reason or "no frame"
-            raise ClipError(f"{source.name}: no frame to set up from ({why})")
+            what = f"no person detected in {waited} frames" if waited else "no frame"
+            raise ClipError(f"{source.name}: {what} to set up from ({why})")
         fps = source.fps
         c = self._setup_clip(warm, fps)
         dets = None
@@ -983,9 +1034,7 @@ class _Tracking:
         self.tracker = make_tracker(session.tracker_kind, skeleton, c.camera, self.obs, q0, settings)
         self.swaps = SwapFilter(window=max(2, round(2.0 * c.fps)))
         if dets is not None:
-            for t in range(len(dets)):  # the recent history of the swap filter: the set-up frames as detected
-                self.swaps._uv.append(dets.uv[t])
-                self.swaps._conf.append(dets.confidence[t])
+            self.swaps.seed(dets)  # its recent history: the set-up frames as detected
 
     def _prepare(self, frame: Frame) -> tuple[Any, int]:
         """The frame prepared for the tracker (detections matched, masks), and how many keypoints were detected."""
@@ -1014,7 +1063,9 @@ class _Tracking:
         latency: list[float] = []
         error: str | None = None
         first_live: int | None = None
+        step_ema = 0.0  # running mean of a frame's time in this thread, from its take to the next take [s]
         t_track0 = time.perf_counter()
+        cpu0 = (time.process_time(), time.thread_time())
         last_print = t_track0
         viewer = None
 
@@ -1037,8 +1088,8 @@ class _Tracking:
             add("feedback", tc - tb)
             if viewer is not None:
                 info = feedback.info()
-                info.update(frame=frame.index, time=frame.t_video, stats=self._stats(captured, tracked, first_live,
-                                                                                       t_track0))
+                info.update(frame=frame.index, time=frame.t_video, t_pose=time.time(),
+                            stats=self._stats(captured, tracked, first_live, t_track0))
                 viewer.update(frame.image, res.q, info=info, t=frame.t_capture)
             add("output", time.perf_counter() - tc)
             latency.append(time.time() - frame.t_capture)
@@ -1049,9 +1100,17 @@ class _Tracking:
                 viewer = s.viewer = self._open_viewer(feedback)
                 if s.on_viewer is not None:
                     s.on_viewer(viewer)
+                if st.wait_for_page:  # tracking starts when the page is open (the wait is part of the set-up)
+                    s._say(f"humim live: waiting up to {st.wait_for_page:g} s for the page")
+                    deadline = time.monotonic() + st.wait_for_page
+                    while not s.stopping and time.monotonic() < deadline and viewer.server.n_humim_clients == 0:
+                        time.sleep(0.05)
             if capture.pace != "every":
                 detected.clear()  # a frame captured before the set-up ended: seconds old
+            stage.clear()  # (the set-up's frame is not a live frame: its timings and age are left out)
+            latency.clear()
             t_track0 = time.perf_counter()
+            cpu0 = (time.process_time(), time.thread_time())
             while not s.stopping:
                 if st.seconds is not None and time.perf_counter() - t_track0 >= st.seconds:
                     s.stop(f"{st.seconds:g} s tracked (--seconds)")
@@ -1063,6 +1122,9 @@ class _Tracking:
                 s._watch_page()
                 if frame is None:
                     break
+                t_taken = time.perf_counter()
+                if self.detector is not None and step_ema:
+                    self.detector.expected_take = time.monotonic() + step_ema
                 if first_live is None:
                     first_live = frame.index
                 add("detect", frame.detect_seconds)
@@ -1071,6 +1133,7 @@ class _Tracking:
                 add("prepare", time.perf_counter() - t0)
                 step(frame, prepared)
                 now = time.perf_counter()
+                step_ema = now - t_taken if not step_ema else 0.8 * step_ema + 0.2 * (now - t_taken)
                 if st.progress and now - last_print >= 1.0:
                     last_print = now
                     d = self._stats(captured, tracked, first_live, t_track0)
@@ -1081,6 +1144,7 @@ class _Tracking:
             raise
         finally:
             t_end = time.perf_counter()
+            cpu = (time.process_time() - cpu0[0], time.thread_time() - cpu0[1])
             writer.close()
             feedback.finish()
             for th in threads:
@@ -1092,7 +1156,7 @@ class _Tracking:
             if st.progress:
                 print(file=sys.stderr, flush=True)
             summary = self._summary(capture, captured, detected, tracked, times, latency, first_live, stage, error,
-                                    t_start, t_track0, t_end, setup_seconds, n_setup)
+                                    t_start, t_track0, t_end, setup_seconds, n_setup, cpu)
             write_json(out / SUMMARY_JSON, summary)
         return summary
 
@@ -1119,7 +1183,7 @@ class _Tracking:
     def _summary(self, capture: CaptureThread, captured: LatestFrame[Frame], detected: LatestFrame[Frame],
                  tracked: list[int], times: list[float], latency: list[float], first_live: int | None,
                  stage: dict[str, float], error: str | None, t_start: float, t_track0: float, t_end: float,
-                 setup_seconds: float, n_setup: int) -> dict[str, Any]:
+                 setup_seconds: float, n_setup: int, cpu: tuple[float, float]) -> dict[str, Any]:
         s, c, person = self.s, self.c, self.person
         received = captured.put_count
         n = len(tracked)
@@ -1168,6 +1232,11 @@ class _Tracking:
                 "swaps_repaired": self.swaps.swapped,
                 "tracker_capacity_fps": live_tracked / busy if busy > 0 else None,
                 "capture_to_pose_ms_median": 1000 * float(np.median(latency)) if latency else None,
+                # CPU time while tracking, per tracked frame: the whole process (every thread: capture, the
+                # detector's, the page's) and the session's own thread (set-up excluded) [ms]
+                "cpu_ms_per_frame": {"process": 1000 * cpu[0] / max(live_tracked, 1),
+                                     "session_thread": 1000 * cpu[1] / max(live_tracked, 1)},
+                "cpu_cores_busy": cpu[0] / el if el > 0 else None,
                 "feedback": fb,
                 "viewer": None if self.s.viewer is None else {
                     "updates": self.s.viewer.stats.updates, "sent": self.s.viewer.stats.sent},

@@ -23,6 +23,7 @@ from hypothesis import strategies as st
 from humim.angles import compute_angles
 from humim.cli import main
 from humim.clinical import RepetitionSettings, detect_repetitions
+from humim.detect import BLAZEPOSE_NAMES, Detections, exchange_sides
 from humim.export import PoseTrack, read_poses, read_summary
 from humim.io import VideoWriter, load_clip
 from humim.live import (
@@ -32,6 +33,7 @@ from humim.live import (
     FrameSource,
     LatestFrame,
     LiveFeedback,
+    SwapFilter,
     frame_runs,
 )
 from humim.skeleton import Skeleton
@@ -177,6 +179,38 @@ def test_source_errors_name_the_source(tmp_path: Path) -> None:
         FrameSource(bad)
 
 
+# ---------------------------------------------------------------------------------------------- swaps
+def person_detection(t: int, swapped: bool = False) -> Detections:
+    """One frame of BlazePose-named detections of a person facing the camera (their left on the image's right),
+    drifting 2 px a frame; ``swapped``: the detector's left/right labels exchanged."""
+    at = {"nose": (320, 100), "left_eye": (330, 90), "right_eye": (310, 90), "left_shoulder": (380, 180),
+          "right_shoulder": (260, 180), "left_elbow": (400, 260), "right_elbow": (240, 260),
+          "left_wrist": (405, 330), "right_wrist": (235, 330), "left_hip": (350, 350), "right_hip": (290, 350)}
+    names = list(BLAZEPOSE_NAMES)
+    uv = np.full((1, len(names), 2), np.nan)
+    conf = np.zeros((1, len(names)))
+    for n, (u, v) in at.items():
+        uv[0, names.index(n)] = (u + 2 * t, v)
+        conf[0, names.index(n)] = 0.9
+    det = Detections(names, uv, conf, image_size=(640, 480))
+    return exchange_sides(det, np.array([True])) if swapped else det
+
+
+def test_swap_filter_undoes_a_swap_of_the_newest_frame() -> None:
+    sf = SwapFilter(window=30)
+    for t in range(10):
+        out = sf(person_detection(t))
+        np.testing.assert_array_equal(out.uv, person_detection(t).uv)  # consistent labels are left alone
+    swapped = person_detection(10, swapped=True)
+    out = sf(swapped)
+    i = list(BLAZEPOSE_NAMES).index("left_shoulder")
+    assert swapped.uv[0, i, 0] < 320 < out.uv[0, i, 0]  # back on the image's right, where the person's left is
+    np.testing.assert_array_equal(out.uv, person_detection(10).uv)
+    assert sf.swapped == 1
+    np.testing.assert_array_equal(sf(person_detection(11)).uv, person_detection(11).uv)  # the next, labelled right
+    assert sf.swapped == 1
+
+
 # ---------------------------------------------------------------------------------------------- feedback
 def abduction_poses(sk: Skeleton, reps: int, fps: float, seconds_per_rep: float = 2.0) -> tuple[np.ndarray,
                                                                                                   np.ndarray]:
@@ -306,7 +340,7 @@ def test_frame_by_frame_session_tracks_every_frame(clip: Path, tmp_path: Path) -
     from humim.report import analyze
 
     out = tmp_path / "res"
-    assert main(live_args(clip, out, "--exercise", "right_shoulder_abduction")) == 0
+    assert main(live_args(clip, out, "--exercise", "right_shoulder_abduction", "--no-detect")) == 0
     s = check_counts(out)
     n = load_clip(clip).n_frames
     assert s["frames_tracked"] == s["frames_received"] == n
@@ -356,3 +390,7 @@ def test_bad_source_is_a_one_line_error(tmp_path: Path, capsys: pytest.CaptureFi
     assert len(err) == 1 and "none.mp4" in err[0] and "camera index" in err[0]
     assert main(["live", "0", "--out", str(tmp_path / "res"), "--target", "a,b", "--no-view"]) == 1
     assert "--target" in capsys.readouterr().err
+    if not Path("/dev/video9").exists():
+        assert main(["live", "9", "--out", str(tmp_path / "res"), "--no-view"]) == 1
+        err = capsys.readouterr().err.strip().splitlines()  # (OpenCV's own log lines are silenced)
+        assert err == ["humim live: error: camera 9: cannot be opened (no such camera, or it is in use)"]

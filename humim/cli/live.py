@@ -41,7 +41,8 @@ def _run(args: argparse.Namespace) -> int:
     settings = LiveSettings(
         realtime=args.realtime, fps=args.fps, setup_seconds=args.setup_seconds,
         detect=False if args.no_detect else None, background=background, view=not args.no_view, host=args.host,
-        port=args.port, max_rate=args.max_rate, end_on_page_close=not args.keep_on_close, seconds=args.seconds,
+        port=args.port, max_rate=args.max_rate, end_on_page_close=not args.keep_on_close,
+        wait_for_page=args.wait_page, seconds=args.seconds,
         max_frames=args.max_frames, exercise=Exercise(args.exercise, _target(args.target)),
     )
     session = LiveSession(args.source, args.out, camera=args.camera, init=args.init, tracker=args.tracker,
@@ -111,6 +112,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--port", type=int, default=None, help="port of the page (default: 7000 or the next free one)")
     p.add_argument("--max-rate", type=float, default=12.0, help="updates per second sent to the page at most")
     p.add_argument("--keep-on-close", action="store_true", help="closing the page does not end the session")
+    p.add_argument("--wait-page", type=float, default=0.0, metavar="S",
+                   help="wait up to S seconds for the page to be opened before tracking starts (default 0)")
     p.add_argument("--seconds", type=float, default=None, help="end after this many seconds of tracking")
     p.add_argument("--max-frames", type=int, default=None, help="capture at most N frames")
     p.add_argument("--tracker", choices=sorted(TRACKERS), default="end-effector",
