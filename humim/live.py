@@ -62,6 +62,7 @@ from .pipeline import (
     _background,
     _remove_stale_outputs,
     _write_estimates,
+    draw_skeleton,
     setup_person,
 )
 from .skeleton import Skeleton
@@ -1090,7 +1091,9 @@ class _Tracking:
                 info = feedback.info()
                 info.update(frame=frame.index, time=frame.t_video, t_pose=time.time(),
                             stats=self._stats(captured, tracked, first_live, t_track0))
-                viewer.update(frame.image, res.q, info=info, t=frame.t_capture)
+                # the frame with the estimate drawn over it (beside the 3-D skeleton): how well it fits, at a glance
+                viewer.update(draw_skeleton(frame.image, self.c.camera, skeleton, res.q), res.q, info=info,
+                              t=frame.t_capture)
             add("output", time.perf_counter() - tc)
             latency.append(time.time() - frame.t_capture)
 

@@ -28,10 +28,11 @@ def upper_body() -> Skeleton:
     return Skeleton.default()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def browser() -> Iterator[Any]:
-    """One Playwright + Chromium for the whole session (Playwright allows one instance per process, so every
-    browser test module shares this one)."""
+    """One Playwright + Chromium per test module. Playwright allows one running instance per process, and
+    while it runs its asyncio loop occupies the main thread (``asyncio.run`` in a later test would fail): each
+    browser module starts its own and stops it at the module's end."""
     from humim.viewer.browser import find_chromium, launch
 
     chromium = find_chromium()

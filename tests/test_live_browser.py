@@ -57,6 +57,8 @@ def test_live_page_shows_angles_and_the_count(browser: Any, upper_body: Skeleton
         rows = page.evaluate("""() => Object.fromEntries([...document.querySelectorAll('#angles tbody tr')].map(
             (tr) => [tr.id.slice(4), [...tr.querySelectorAll('td')].map((td) => td.textContent)]))""")
         count_box = page.eval_on_selector("#p-count", "(e) => e.getBoundingClientRect().height")
+        frame_px = page.evaluate("""() => { const c = document.getElementById('frame-view');
+            return [c.width, c.height, ...c.getContext('2d').getImageData(c.width / 2, c.height / 2, 1, 1).data]; }""")
         # the therapist picks the exercise and its target in the page
         page.select_option("#exercise-angle", "left_elbow_flexion")
         page.fill("#target-lo", "10")
@@ -73,6 +75,8 @@ def test_live_page_shows_angles_and_the_count(browser: Any, upper_body: Skeleton
     assert patient == {"exercise": "right shoulder abduction", "value": f"{round(value)}°", "count": "3"}
     assert shown > 10  # updates drawn as they came, not only the last
     assert count_box > 80  # large: the patient reads it from a distance (viewport 720 px high)
+    # the therapist's 2-D view shows the frame (grey 90, through JPEG) at its own size
+    assert frame_px[:2] == [320, 240] and all(abs(v - 90) <= 3 for v in frame_px[2:5]), frame_px
     assert set(rows) == set(fb.names)
     label, now, lo, hi, reps = rows["right_shoulder_abduction"]
     assert (label, reps) == ("right shoulder abduction", "3")

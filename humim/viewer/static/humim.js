@@ -15,6 +15,8 @@ const humim = {
   connected: false,
   listeners: [],
   onDisplay(fn) { this.listeners.push(fn); },
+  frameListeners: [],  // called with each new video frame (an Image, decoded) swapped into the scene
+  onFrame(fn) { this.frameListeners.push(fn); },
   stats() {
     const n = this.lags.length;
     const sorted = [...this.lags].sort((a, b) => a - b);
@@ -150,6 +152,7 @@ function swapTexture(path, jpeg, done) {
   img.decode().then(() => {
     map.image = img;
     map.needsUpdate = true;
+    for (const fn of humim.frameListeners) fn(img, path);
   }).catch(() => {}).finally(() => { URL.revokeObjectURL(url); done(); });
 }
 
