@@ -7,8 +7,10 @@ Run ``python benchmarks/live.py [--seconds 30] [--out live.json]`` or ``humim be
    frames/s), ``humim live`` frame by frame (a file without ``--realtime``: nothing dropped, the tracker never
    waits for the camera) without a page: frames/s and milliseconds per frame by stage, for (a) the calibrated
    camera with init.json and background.png and no detector, (b) the same with the detector, (c) the plain
-   video alone (automatic set-up from the detector's first second). The reference, in the same run: ``humim
-   track`` (:func:`humim.pipeline.track_clip`) on the same clip with the same inputs as (a) and (c).
+   video alone (automatic set-up from the detector's first second); and the CPU time per frame of the session
+   thread and of the whole process (what the frames/s would be on two idle cores). The reference, in the same
+   run: ``humim track`` (:func:`humim.pipeline.track_clip`) on the same clip with the same inputs (its
+   frames/s leaves out its detection pass, made before it tracks).
 2. **Live.** 640x480 clips of ``--seconds`` at 15 and at 30 frames/s (same motion and seed) played as a camera
    delivers them (``--realtime``), the page open in headless Chromium on this machine (its software WebGL
    competes for the same two cores) and, as a reference, without a page: frames dropped after the set-up (the
@@ -103,8 +105,7 @@ def bench_throughput(c: Path, work: Path, particles: int) -> dict[str, Any]:
     refs: dict[str, Any] = {}
     from humim.io import load_clip
 
-    for label, config, det in (("calibrated, no detector", "calibrated", False), ("plain video, detector", "plain",
-                                                                                   True)):
+    for label, config, det in configs:
         if det and not detector_available():
             continue
         print(f"  humim track (reference): {label}...", file=sys.stderr, flush=True)

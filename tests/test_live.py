@@ -353,6 +353,20 @@ def test_frame_by_frame_session_tracks_every_frame(clip: Path, tmp_path: Path) -
 
 
 @pytest.mark.slow
+def test_frame_by_frame_is_humim_track(clip: Path, tmp_path: Path) -> None:
+    """The live pipeline frame by frame (the detector on, run on the frames as they come) gives humim track's
+    poses on the same frames: the same set-up, the same detections, the same steps."""
+    from humim.pipeline import track_clip
+
+    assert main(live_args(clip, tmp_path / "live", "--max-frames", "30")) == 0
+    track_clip(load_clip(clip), tmp_path / "track", max_frames=30, progress=False)
+    live, track = read_poses(tmp_path / "live"), read_poses(tmp_path / "track")
+    np.testing.assert_array_equal(live.frame, track.frame)
+    np.testing.assert_allclose(live.q, track.q, rtol=0, atol=1e-9)
+    assert read_summary(tmp_path / "live")["detections"]["frames_with_person"] > 0
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
 def test_signal_ends_the_session_with_everything_written(clip: Path, tmp_path: Path, sig: int) -> None:
     """Ctrl-C / SIGTERM mid-session: exit 0, poses.csv and summary.json say what was tracked until then."""
