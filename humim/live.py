@@ -44,17 +44,20 @@ import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Generic, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
 import cv2
 import numpy as np
 
-from .angles import ANGLE_SIGNS, compute_angles
+from .angles import ANGLE_SIGNS, AngleSeries, compute_angles
+from .body import BodyShape
+from .camera import Camera
 from .clinical import SUMMARY_ANGLES, RepetitionSettings, detect_repetitions, normal_range
+from .detect import BLAZEPOSE_NAMES, SEGMENTATION_WIDTH, Detections, FramePose, exchange_sides, repair_swaps
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidFrame, InvalidParameter
 from .export import POSES_CSV, SUMMARY_JSON, PosesWriter, PoseTrack, write_json
-from .io import VideoWriter, load_clip, write_scene
-from .observation import KeypointEvidence, LikelihoodParams, ObservationModel
+from .io import Clip, VideoWriter, load_clip, write_scene
+from .observation import KeypointEvidence, LikelihoodParams, ObservationModel, PreparedFrame
 from .pipeline import (
     FrameMasks,
     Person,
@@ -67,6 +70,9 @@ from .pipeline import (
 )
 from .skeleton import Skeleton
 from .trackers import TrackerSettings, make_tracker, refine_initial_pose
+
+if TYPE_CHECKING:  # (the viewer is imported only when a page is shown)
+    from .viewer import LiveViewer, SceneStyle
 
 T = TypeVar("T")
 
@@ -181,7 +187,7 @@ class Frame:
     image: np.ndarray
     t_capture: float
     t_video: float
-    pose: Any = None
+    pose: FramePose | None = None
     detect_seconds: float = 0.0
 
 
@@ -488,7 +494,7 @@ class LiveFeedback:
         for n in self.names:
             self.values[n] = []
 
-    def _angles(self, q: np.ndarray, t: float, method: str) -> Any:
+    def _angles(self, q: np.ndarray, t: float, method: str) -> AngleSeries:
         kp = self.skeleton.keypoint_positions(q)[None]
         track = PoseTrack(list(self.skeleton.joint_names), self.kp_names, np.array([0]), np.array([t]), q[None], kp)
         return compute_angles(track, self.skeleton, method=method)
@@ -605,9 +611,10 @@ class LiveFeedback:
             }
 
 
-def open_session_viewer(skeleton: Skeleton, camera: Any, feedback: LiveFeedback, *, stop: Callable[[str], None],
+def open_session_viewer(skeleton: Skeleton, camera: Camera | None, feedback: LiveFeedback, *,
+                        stop: Callable[[str], None],
                         source: str = "", fps: float = 0.0, host: str = "127.0.0.1", port: int | None = None,
-                        max_rate: float = 12.0, style: Any = None) -> Any:
+                        max_rate: float = 12.0, style: SceneStyle | None = None) -> LiveViewer:
     """The live page (``/viewer/session.html``): a :class:`~humim.viewer.LiveViewer` of ``skeleton`` seen by
     ``camera`` with the session endpoints (:mod:`humim.viewer.session`) reading and steering ``feedback``;
     ``stop(reason)`` is called by the page's *End session* button. Close it when done."""
@@ -652,17 +659,15 @@ class SwapFilter:
         self._conf: list[np.ndarray] = []
         self.swapped = 0
 
-    def seed(self, det: Any) -> None:
+    def seed(self, det: Detections) -> None:
         """Take the frames of ``det`` (a :class:`~humim.detect.Detections`, as detected) as the recent history."""
         for t in range(len(det)):
             self._uv.append(det.uv[t])
             self._conf.append(det.confidence[t])
         del self._uv[:-self.window], self._conf[:-self.window]
 
-    def __call__(self, det: Any) -> Any:
+    def __call__(self, det: Detections) -> Detections:
         """``det``: a one-frame :class:`~humim.detect.Detections` as detected; returned relabelled if need be."""
-        from .detect import Detections, exchange_sides, repair_swaps
-
         self._uv.append(det.uv[0])
         self._conf.append(det.confidence[0])
         del self._uv[:-self.window], self._conf[:-self.window]
@@ -675,10 +680,8 @@ class SwapFilter:
         return exchange_sides(det, np.array([True]))
 
 
-def frame_detections(pose: Any, size: tuple[int, int], description: str) -> Any:
+def frame_detections(pose: FramePose, size: tuple[int, int], description: str) -> Detections:
     """A one-frame :class:`~humim.detect.Detections` of a :class:`~humim.detect.FramePose`."""
-    from .detect import BLAZEPOSE_NAMES, SEGMENTATION_WIDTH, Detections
-
     seg = seg_size = None
     if pose.mask is not None:
         seg = np.packbits(pose.mask, axis=1)[None]
@@ -688,10 +691,8 @@ def frame_detections(pose: Any, size: tuple[int, int], description: str) -> Any:
                       size, description)
 
 
-def stack_detections(dets: Sequence[Any]) -> Any:
+def stack_detections(dets: Sequence[Detections]) -> Detections:
     """One :class:`~humim.detect.Detections` of several one-frame ones (same names and options)."""
-    from .detect import Detections
-
     d0 = dets[0]
 
     def cat(key: str) -> np.ndarray | None:
@@ -728,7 +729,7 @@ class LiveSettings:
         progress: print progress (frames, drops, frames/s) on stderr about once a second.
     """
 
-    realtime: bool = True
+    realtime: bool = False
     fps: float | None = None
     setup_seconds: float = 1.0
     detect: bool | None = None
@@ -790,10 +791,11 @@ class LiveSession:
     def __init__(self, source: str | int | Path, out: str | Path, *, camera: str | None = None,
                  init: str | Path | None = None, tracker: str = "end-effector",
                  tracker_settings: TrackerSettings | None = None, settings: LiveSettings | None = None,
-                 root: str | None = None, body: Any = None, height: float | None = None, hfov: float | None = None,
+                 root: str | None = None, body: BodyShape | str | None = None, height: float | None = None,
+                 hfov: float | None = None,
                  floor: float | None = None, package_path: Sequence[str] = (),
                  observation_params: LikelihoodParams | None = None,
-                 on_viewer: Callable[[Any], None] | None = None) -> None:
+                 on_viewer: Callable[[LiveViewer], None] | None = None) -> None:
         self.source_arg = source
         self.out = Path(out)
         self.camera_arg, self.init_arg = camera, init
@@ -804,7 +806,7 @@ class LiveSession:
         self.floor, self.package_path = floor, list(package_path)
         self.params = observation_params or LikelihoodParams()
         self.on_viewer = on_viewer
-        self.viewer: Any = None
+        self.viewer: LiveViewer | None = None
         self.feedback: LiveFeedback | None = None
         self._halt = threading.Event()
         self.stop_reason = ""
@@ -829,7 +831,7 @@ class LiveSession:
             print(text, end=end, file=sys.stderr, flush=True)
 
     def _detector_wanted(self) -> bool:
-        from .detect import detector_available
+        from .detect import INSTALL_HINT, detector_available
 
         want = self.settings.detect
         if want is False:
@@ -837,8 +839,6 @@ class LiveSession:
         if detector_available():
             return True
         if want:
-            from .detect import INSTALL_HINT
-
             raise HumimError(f"the 2-D detector is not installed: {INSTALL_HINT}")
         return False
 
@@ -871,7 +871,7 @@ class LiveSession:
             elif now - self._page_gone >= self.settings.close_grace:
                 self.stop("the page was closed")
 
-    def _setup_clip(self, frames: list[Frame], fps: float) -> Any:
+    def _setup_clip(self, frames: list[Frame], fps: float) -> Clip:
         """The set-up frames as a clip folder (``out/setup/video.avi``), loaded as ``humim track`` loads a video."""
         folder = self.out / SETUP_DIR
         folder.mkdir(parents=True, exist_ok=True)
@@ -895,7 +895,7 @@ class LiveSession:
             c.package_path = [*self.package_path, *c.package_path]
         return c
 
-    def _complete_setup_clip(self, c: Any) -> None:
+    def _complete_setup_clip(self, c: Clip) -> None:
         """``out/setup`` as a whole clip folder: scene.json (the camera as placed, the URDF) and background.png,
         so that ``humim report DIR`` finds the skeleton and ``humim track DIR/setup`` could run on it."""
         from .skeleton import DEFAULT_URDF
@@ -995,7 +995,7 @@ class LiveSession:
 class _Tracking:
     """The tracking part of a :class:`LiveSession` (after the set-up)."""
 
-    def __init__(self, session: LiveSession, c: Any, person: Person, first: Frame, dets: Any,
+    def __init__(self, session: LiveSession, c: Clip, person: Person, first: Frame, dets: Detections | None,
                  detector: DetectorThread | None) -> None:
         self.s = session
         self.c = c
@@ -1037,7 +1037,7 @@ class _Tracking:
         if dets is not None:
             self.swaps.seed(dets)  # its recent history: the set-up frames as detected
 
-    def _prepare(self, frame: Frame) -> tuple[Any, int]:
+    def _prepare(self, frame: Frame) -> tuple[PreparedFrame, int]:
         """The frame prepared for the tracker (detections matched, masks), and how many keypoints were detected."""
         if frame.pose is None or self.evidence is None:
             return self.obs.prepare(frame.image), 0
@@ -1073,7 +1073,7 @@ class _Tracking:
         def add(key: str, v: float) -> None:
             stage[key] = stage.get(key, 0.0) + v
 
-        def step(frame: Frame, prepared: Any) -> None:
+        def step(frame: Frame, prepared: PreparedFrame) -> None:
             ta = time.perf_counter()
             res = self.tracker.step(prepared)
             for k, v in res.seconds.items():
@@ -1163,7 +1163,7 @@ class _Tracking:
             write_json(out / SUMMARY_JSON, summary)
         return summary
 
-    def _open_viewer(self, feedback: LiveFeedback) -> Any:
+    def _open_viewer(self, feedback: LiveFeedback) -> LiveViewer:
         st = self.s.settings
         viewer = open_session_viewer(self.skeleton, self.c.camera, feedback, stop=self.s.stop,
                                      source=str(self.s.source_arg), fps=float(self.c.fps), host=st.host,
