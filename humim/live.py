@@ -1067,6 +1067,7 @@ class _Tracking:
         step_ema = 0.0  # running mean of a frame's time in this thread, from its take to the next take [s]
         t_track0 = time.perf_counter()
         cpu0 = (time.process_time(), time.thread_time())
+        drops0 = (0, 0)
         last_print = t_track0
         viewer = None
 
@@ -1110,6 +1111,7 @@ class _Tracking:
                         time.sleep(0.05)
             if capture.pace != "every":
                 detected.clear()  # a frame captured before the set-up ended: seconds old
+            drops0 = (captured.dropped, detected.dropped)
             stage.clear()  # (the set-up's frame is not a live frame: its timings and age are left out)
             latency.clear()
             t_track0 = time.perf_counter()
@@ -1158,8 +1160,12 @@ class _Tracking:
                 viewer.close()
             if st.progress:
                 print(file=sys.stderr, flush=True)
-            summary = self._summary(capture, captured, detected, tracked, times, latency, first_live, stage, error,
-                                    t_start, t_track0, t_end, setup_seconds, n_setup, cpu)
+            two = detected is not captured  # (a detector between capture and tracking)
+            by_stage = {"before_detection": captured.dropped - drops0[0] if two else None,
+                        "before_tracking": detected.dropped - drops0[1],
+                        "waiting_at_the_end": int(captured.pending) + int(two and detected.pending)}
+            summary = self._summary(capture, tracked, times, latency, first_live, stage, error, t_start, t_track0,
+                                    t_end, setup_seconds, n_setup, cpu, captured.put_count, by_stage)
             write_json(out / SUMMARY_JSON, summary)
         return summary
 
@@ -1183,12 +1189,11 @@ class _Tracking:
                 "dropped_percent": 100.0 * dropped / live_received if live_received else 0.0,
                 "fps": live_tracked / el if el > 0 else 0.0}
 
-    def _summary(self, capture: CaptureThread, captured: LatestFrame[Frame], detected: LatestFrame[Frame],
-                 tracked: list[int], times: list[float], latency: list[float], first_live: int | None,
-                 stage: dict[str, float], error: str | None, t_start: float, t_track0: float, t_end: float,
-                 setup_seconds: float, n_setup: int, cpu: tuple[float, float]) -> dict[str, Any]:
+    def _summary(self, capture: CaptureThread, tracked: list[int], times: list[float], latency: list[float],
+                 first_live: int | None, stage: dict[str, float], error: str | None, t_start: float, t_track0: float,
+                 t_end: float, setup_seconds: float, n_setup: int, cpu: tuple[float, float], received: int,
+                 by_stage: dict[str, int | None]) -> dict[str, Any]:
         s, c, person = self.s, self.c, self.person
-        received = captured.put_count
         n = len(tracked)
         first_live = first_live if first_live is not None else received
         skipped = max(0, first_live - 1) if n else received
@@ -1198,7 +1203,7 @@ class _Tracking:
         busy = sum(v for k, v in stage.items() if k not in ("wait", "detect"))
         per = {k: v / max(live_tracked, 1) for k, v in stage.items()}
         dt = np.diff(np.asarray(times[1:])) if len(times) > 2 else np.array([])
-        rows_fps = 1.0 / float(np.median(dt)) if dt.size and np.median(dt) > 0 else float(c.fps)
+        rows_fps = 1.0 / float(np.median(dt)) if dt.size and np.median(dt) > 0 else None
         settings = s.tracker_settings
         ended = s.stop_reason or capture.ended_by or ("error" if error else "")
         ts = TrackSummary(
@@ -1216,7 +1221,6 @@ class _Tracking:
         fb = s.feedback.summary() if s.feedback is not None else {}
         return {
             **asdict(ts),
-            "fps": rows_fps,
             "frames_received": received,
             "frames_tracked": n,
             "frames_skipped_setup": skipped,
@@ -1230,8 +1234,11 @@ class _Tracking:
                 "setup_seconds": setup_seconds,
                 "first_live_frame": first_live,
                 "dropped_percent": 100.0 * dropped / max(1, received - first_live),
-                "dropped_by_stage": {"before_detection": captured.dropped if detected is not captured else None,
-                                     "before_tracking": detected.dropped},
+                # rows of poses.csv per second of video while tracking (1 / their median spacing): the video's
+                # rate when nothing is dropped (summary.json "fps_video" is the source's rate, which the report
+                # filters at)
+                "rows_per_second": rows_fps,
+                "dropped_by_stage": by_stage,
                 "swaps_repaired": self.swaps.swapped,
                 "tracker_capacity_fps": live_tracked / busy if busy > 0 else None,
                 "capture_to_pose_ms_median": 1000 * float(np.median(latency)) if latency else None,

@@ -24,7 +24,7 @@ from humim.angles import compute_angles
 from humim.cli import main
 from humim.clinical import RepetitionSettings, detect_repetitions
 from humim.detect import BLAZEPOSE_NAMES, Detections, exchange_sides
-from humim.export import PoseTrack, read_poses, read_summary
+from humim.export import PoseTrack, read_poses, read_summary, write_poses
 from humim.io import VideoWriter, load_clip
 from humim.live import (
     CaptureThread,
@@ -324,7 +324,15 @@ def test_realtime_session_writes_a_consistent_result(clip: Path, tmp_path: Path,
     assert load_clip(out / "setup", scene=clip / "scene.json").n_frames == s["live"]["setup_frames"]
     m = evaluate(out, clip)
     assert m.n_frames == s["frames_tracked"]
-    assert m.mean_2d_error_px < 12.0, m.mean_2d_error_px  # EE-25 on such clips: ~3-6 px with every frame
+    # it follows the person: better than standing still at the first pose on the same frames. How many frames
+    # drop, and so how well it tracks, depends on the machine's load (3-6 px with every frame, 16 px against
+    # 23 px standing still seen with most frames dropped); test_frame_by_frame_is_humim_track checks the poses
+    track = read_poses(out)
+    still = PoseTrack(track.joint_names, track.keypoint_names, track.frame, track.time,
+                      np.repeat(track.q[:1], len(track), 0), np.repeat(track.keypoints[:1], len(track), 0))
+    write_poses(tmp_path / "still" / "poses.csv", still)
+    baseline = evaluate(tmp_path / "still", clip)
+    assert m.mean_2d_error_px < 0.8 * baseline.mean_2d_error_px, (m.mean_2d_error_px, baseline.mean_2d_error_px)
     fb = s["live"]["feedback"]
     assert fb["method"] == "frames" and set(fb["repetitions"]) >= {"right_shoulder_abduction"}
     printed = capsys.readouterr().out
