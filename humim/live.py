@@ -78,8 +78,6 @@ T = TypeVar("T")
 
 #: Folder of the result holding the set-up frames as a clip (``video.avi``).
 SETUP_DIR = "setup"
-#: A frame of the source that does not arrive within this time ends a camera session [s].
-CAMERA_TIMEOUT = 5.0
 #: Without init.json the set-up starts at the first frame with at least PERSON_LANDMARKS of the detector's
 #: landmarks above PERSON_CONFIDENCE (a person in view; setup_person needs 4 of the model's keypoints).
 PERSON_LANDMARKS = 8
