@@ -41,6 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from benchmarks._common import run_record  # noqa: E402
 from humim.detect import detector_available  # noqa: E402
 from humim.io import read_image  # noqa: E402
 from humim.live import LiveSession, LiveSettings  # noqa: E402
@@ -233,7 +234,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="live runs on the plain video (automatic set-up; default) or with camera/init/background")
     ap.add_argument("--clips", type=Path, default=None, help="folder to keep the rendered clips in (default: temp)")
     ap.add_argument("--skip-throughput", action="store_true", help="only the live runs")
-    ap.add_argument("--out", type=Path, default=None, help="write the numbers as JSON here")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="write the numbers as JSON here (benchmarks/results/live.json is shown in docs/benchmarks.md)")
     args = ap.parse_args(argv)
     if find_chromium() is None:
         print("live benchmark: no Chromium found (apt-get install chromium, or set HUMIM_CHROMIUM)", file=sys.stderr)
@@ -264,6 +266,7 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"live: {key}...", file=sys.stderr, flush=True)
                     results["live"][key] = bench_live(pw, c, work, args.config, args.particles, page)
     results["load_after"] = os.getloadavg()
+    results["measured"] = run_record("live", argv)
     report(results)
     if args.out:
         args.out.write_text(json.dumps(results, indent=2) + "\n")

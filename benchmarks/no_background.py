@@ -1,6 +1,6 @@
 """Tracking clips that have no background.png: the video's median, plain or completed.
 
-Run ``python benchmarks/no_background.py`` (or ``humim bench no_background``). DESIGN.md makes
+Run ``python benchmarks/no_background.py`` (or ``humim bench no_background``). The clip contract makes
 background.png optional; without it the background is the per-pixel median of the video, which
 still shows whatever part of the person never moved (a seated patient's trunk and head), so the
 background terms of the likelihood miss them. This tracks four clips of
@@ -27,7 +27,7 @@ if str(ROOT) not in sys.path:
 
 import cv2  # noqa: E402
 
-from benchmarks._common import linked_copy, run_jobs  # noqa: E402
+from benchmarks._common import linked_copy, run_jobs, run_record  # noqa: E402
 from benchmarks.tracking_suite import CLIPS as SUITE_CLIPS  # noqa: E402
 from humim.io import load_clip  # noqa: E402
 from humim.metrics import evaluate  # noqa: E402
@@ -97,7 +97,8 @@ def main(argv: list[str] | None = None) -> int:
             cells.append(f"{mm:.1f} / {px:.1f}")
         print(f"| {cname} | " + " | ".join(cells) + " |")
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps({"frames": a.frames, "table": table, "runs": rows}, indent=2))
+    a.out.write_text(json.dumps({"frames": a.frames, "table": table, "runs": rows,
+                                 "measured": run_record("no_background", argv)}, indent=2))
     print(f"wrote {a.out}", file=sys.stderr)
     return 0
 

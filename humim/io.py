@@ -1,4 +1,4 @@
-"""Video in and out, and the clip folder contract (DESIGN.md, "Files a clip is made of").
+"""Video in and out, and the clip folder contract (docs/clip-format.md).
 
 * :func:`open_video` reads a video file (``.mp4``/``.avi``/... through ``cv2.VideoCapture``) or a
   folder of PNG/JPEG frames (in natural name order: frame_2 before frame_10) as BGR ``uint8`` images;
@@ -29,7 +29,7 @@ import numpy as np
 from .calib import calibration_scene, is_calibration, select_camera, split_camera_arg
 from .camera import CAMERA_FIELDS, Camera
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidFrame, InvalidParameter
-from .skeleton import DEFAULT_END_EFFECTORS, DEFAULT_REST, DEFAULT_URDF, ROOT_JOINTS, Skeleton
+from .skeleton import DEFAULT_END_EFFECTORS, DEFAULT_REST, DEFAULT_URDF, FULL_BODY_URDF, ROOT_JOINTS, Skeleton
 
 #: File suffixes read from a folder of frames.
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
@@ -37,7 +37,7 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 VIDEO_NAMES = ("video.mp4", "video.avi", "video.mov", "video.mkv", "frames")
 #: Codec per video suffix for :class:`VideoWriter`.
 FOURCC = {".mp4": "mp4v", ".avi": "MJPG", ".mov": "mp4v", ".mkv": "MJPG"}
-#: Top-level fields of scene.json (DESIGN.md, "Files a clip is made of"); others are warned about.
+#: Top-level fields of scene.json (docs/clip-format.md); others are warned about.
 SCENE_FIELDS = ("camera", "fps", "urdf", "end_effectors", "locked_joints", "keypoints", "root", "package_path",
                 "floor")
 #: Field of view [deg] along the image's longer side that a plain video's camera is given when nothing says
@@ -485,7 +485,7 @@ def find_video(folder: Path) -> Path:
 
 @dataclass
 class Clip:
-    """A clip folder, validated (see DESIGN.md for the file contract).
+    """A clip folder, validated (the file contract: docs/clip-format.md).
 
     Attributes:
         folder: the clip folder.
@@ -580,7 +580,7 @@ def _build_skeleton(clip: Clip, root: str = "fixed") -> Skeleton:
     init_path = clip.init_path or clip.folder / "init.json"
     joints = clip.init.get("joints", {})
     locked = {n: (float(joints[n]) if n in joints else None) for n in clip.locked_joints}
-    default = clip.urdf.resolve() == DEFAULT_URDF.resolve()
+    default = clip.urdf.resolve() in (DEFAULT_URDF.resolve(), FULL_BODY_URDF.resolve())  # the bundled bodies
     try:
         sk = Skeleton.from_urdf(
             clip.urdf,
@@ -596,8 +596,8 @@ def _build_skeleton(clip: Clip, root: str = "fixed") -> Skeleton:
     except HumimError as e:
         raise ClipError(f"{scene}: 'urdf' {clip.urdf}: {e}") from e
     for name in joints:
-        if name in sk.locked_joints:
-            continue
+        if name in sk.locked_joints or (name in ROOT_JOINTS and root == "fixed"):
+            continue  # a free root's joints in init.json are for a free root (a fixed one ignores them)
         try:
             sk.joint_index(name)
         except InvalidFrame as e:
@@ -627,8 +627,10 @@ def _parse_init(path: Path) -> dict[str, Any]:
             raise ClipError(f"{path}: 'end_effectors' must be an object role -> [x, y, z]")
         ee = {}
         for k, v in e.items():
-            a = np.asarray(v, dtype=float) if isinstance(v, list) else None
-            if a is None or a.shape != (3,) or not np.all(np.isfinite(a)):
+            ok = isinstance(v, list) and len(v) == 3 and all(
+                isinstance(x, int | float) and not isinstance(x, bool) for x in v)
+            a = np.asarray(v, dtype=float) if ok else None
+            if a is None or not np.all(np.isfinite(a)):
                 raise ClipError(f"{path}: 'end_effectors'.{k} must be [x, y, z] in metres, got {v!r}")
             ee[str(k)] = a
         out["end_effectors"] = ee
@@ -690,8 +692,11 @@ def load_clip(
         warn_unknown_fields(scene["camera"], CAMERA_FIELDS, f"{scene_path}: 'camera'")
     try:
         camera = Camera.from_json(scene["camera"])
+        doubts = camera.plausibility()  # a focal length, principal point or lens no camera has
     except (ClipError, InvalidParameter) as e:
         raise ClipError(f"{scene_path}: 'camera': {e}") from e
+    for doubt in doubts:
+        _warn_once(f"{scene_path}: 'camera' {doubt}", stacklevel=2)
     reader = open_video(video)
     try:
         if reader.size != (camera.width, camera.height):
@@ -784,7 +789,7 @@ def load_clip(
         package_path=package_path,
     )
     if validate:
-        sk = clip.skeleton()
+        sk = clip.skeleton(root or "fixed")
         for role in init.get("end_effectors", {}):
             if role not in sk.end_effectors and role not in sk.frame_names:
                 raise ClipError(

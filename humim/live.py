@@ -55,7 +55,7 @@ from .camera import Camera
 from .clinical import SUMMARY_ANGLES, RepetitionSettings, detect_repetitions, normal_range
 from .detect import BLAZEPOSE_NAMES, SEGMENTATION_WIDTH, Detections, FramePose, exchange_sides, repair_swaps
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidFrame, InvalidParameter
-from .export import POSES_CSV, SUMMARY_JSON, PosesWriter, PoseTrack, write_json
+from .export import POSES_CSV, PosesWriter, PoseTrack
 from .io import Clip, VideoWriter, load_clip, write_scene
 from .observation import KeypointEvidence, LikelihoodParams, ObservationModel, PreparedFrame
 from .pipeline import (
@@ -63,11 +63,11 @@ from .pipeline import (
     Person,
     TrackSummary,
     _background,
-    _remove_stale_outputs,
     _write_estimates,
     draw_skeleton,
     setup_person,
 )
+from .results import ResultFolder, closes_result_folders
 from .skeleton import Skeleton
 from .trackers import TrackerSettings, make_tracker, refine_initial_pose
 
@@ -199,9 +199,14 @@ class FrameSource:
     Raises ClipError naming the source when it cannot be opened or delivers no frame.
     """
 
+    @staticmethod
+    def is_camera_arg(source: str | int | Path) -> bool:
+        """Whether ``source`` names a camera (an int, or a string of digits) rather than a file."""
+        return isinstance(source, int) or (isinstance(source, str) and source.strip().isdigit())
+
     def __init__(self, source: str | int | Path, *, fps: float | None = None) -> None:
         self.name = str(source)
-        self.is_camera = isinstance(source, int) or (isinstance(source, str) and source.strip().isdigit())
+        self.is_camera = self.is_camera_arg(source)
         if fps is not None and not (math.isfinite(fps) and fps > 0):
             raise InvalidParameter(f"--fps must be a positive number of frames per second, got {fps!r}")
         if self.is_camera:
@@ -810,6 +815,8 @@ class LiveSession:
         self.stop_reason = ""
         self._page_seen = False
         self._page_gone: float | None = None
+        self.result: ResultFolder | None = None
+        self.path = self.out  #: where this session writes (out, or its staging folder while out holds a result)
 
     # ------------------------------------------------------------------ control
     def stop(self, reason: str = "stopped") -> None:
@@ -871,7 +878,7 @@ class LiveSession:
 
     def _setup_clip(self, frames: list[Frame], fps: float) -> Clip:
         """The set-up frames as a clip folder (``out/setup/video.avi``), loaded as ``humim track`` loads a video."""
-        folder = self.out / SETUP_DIR
+        folder = self.path / SETUP_DIR
         folder.mkdir(parents=True, exist_ok=True)
         for name in ("scene.json", "background.png"):  # an earlier session's: this one's camera is not known yet
             (folder / name).unlink(missing_ok=True)
@@ -898,7 +905,7 @@ class LiveSession:
         so that ``humim report DIR`` finds the skeleton and ``humim track DIR/setup`` could run on it."""
         from .skeleton import DEFAULT_URDF
 
-        folder = self.out / SETUP_DIR
+        folder = self.path / SETUP_DIR
         default = Path(c.urdf).resolve() == DEFAULT_URDF.resolve()
         write_scene(folder, c.camera, c.fps, urdf=None if default else Path(c.urdf).resolve(),
                     end_effectors=c.end_effectors, locked_joints=c.locked_joints, keypoints=c.keypoints)
@@ -906,6 +913,7 @@ class LiveSession:
             cv2.imwrite(str(folder / "background.png"), c.background)
 
     # ------------------------------------------------------------------ the session
+    @closes_result_folders  # the result folder is settled and unlocked however the session ends
     def run(self) -> dict[str, Any]:
         """Run the session to its end; returns the summary written to summary.json.
 
@@ -913,9 +921,15 @@ class LiveSession:
         error still leaves poses.csv and a summary.json (``complete`` false, ``error``) before it is raised.
         """
         st = self.settings
-        self.out.mkdir(parents=True, exist_ok=True)
-        _remove_stale_outputs(self.out)
         source = FrameSource(self.source_arg, fps=st.fps)
+        # locked; an earlier result in out stays until this session is done (humim.results); self.path is where
+        # this session writes (out itself, or its staging folder)
+        try:
+            self.result = ResultFolder(self.out)
+        except BaseException:
+            source.close()
+            raise
+        self.path = self.result.path
         pace = "camera" if source.is_camera else ("realtime" if st.realtime else "every")
         captured: LatestFrame[Frame] = LatestFrame()
         use_detector = self._detector_wanted()
@@ -979,10 +993,10 @@ class LiveSession:
             dets = stack_detections([frame_detections(f.pose, size, detector.description) for f in warm])
         t_setup0 = time.perf_counter()
         person = setup_person(c, warm[0].image, self.params, detections=dets if dets is not None else False,
-                              out=self.out, root=self.root, body=self.body, height=self.height,
+                              out=self.path, root=self.root, body=self.body, height=self.height,
                               progress=st.progress)
-        c = replace(c, camera=person.camera)
-        _write_estimates(self.out, c, person)
+        c = replace(person.clip, camera=person.camera)  # placed, for a plain video
+        _write_estimates(self.path, c, person)
         self._complete_setup_clip(c)
         session = _Tracking(self, c, person, warm[0], dets, detector)
         setup_seconds = time.perf_counter() - t_setup0
@@ -1005,7 +1019,11 @@ class _Tracking:
         skeleton, q0 = person.skeleton, person.q0
         self.skeleton = skeleton
         image = first.image
-        self.background, self.background_note = _background(c, skeleton, image, q0, params)
+        if c.background is None and person.detections is not None and person.detections.segmentation is not None:
+            # the detector's person masks are the foreground of every frame (FrameMasks): no background (track_clip)
+            self.background, self.background_note = None, "none: the detector's person masks are the foreground"
+        else:
+            self.background, self.background_note = _background(c, skeleton, image, q0, params)
         factor = min(1.0, params.work_width / c.camera.width)
         self.work = c.camera.scaled(factor) if factor < 1 else c.camera
         self.segmentation = c.background is None
@@ -1030,6 +1048,9 @@ class _Tracking:
                               f"{mismatch:.2f}; about 0.1 on a clean synthetic clip): tracking may fail")
             warnings.warn(f"{session.source_arg}: {self.mask_note}", HumimWarning, stacklevel=2)
         self.prepared0 = prepared0
+        if settings.keypoint_fraction is None:  # jumps to detections without a background plate (as track_clip)
+            settings = replace(settings, keypoint_fraction=settings.detection_fraction if c.background is None else 0.0)
+        self.settings = settings
         self.tracker = make_tracker(session.tracker_kind, skeleton, c.camera, self.obs, q0, settings)
         self.swaps = SwapFilter(window=max(2, round(2.0 * c.fps)))
         if dets is not None:
@@ -1050,7 +1071,7 @@ class _Tracking:
         s, st, skeleton = self.s, self.s.settings, self.skeleton
         n_setup = len(warm)
         backlog = list(warm[1:]) if capture.pace == "every" else []
-        out = s.out
+        out = s.path
         kp_names = list(skeleton.keypoints)
         writer = PosesWriter(out / POSES_CSV, skeleton.joint_names, kp_names)
         feedback = s.feedback = LiveFeedback(skeleton, st.exercise)
@@ -1164,7 +1185,7 @@ class _Tracking:
                         "waiting_at_the_end": int(captured.pending) + int(two and detected.pending)}
             summary = self._summary(capture, tracked, times, latency, first_live, stage, error, t_start, t_track0,
                                     t_end, setup_seconds, n_setup, cpu, captured.put_count, by_stage)
-            write_json(out / SUMMARY_JSON, summary)
+            s.result.close(summary)  # (in place of an earlier result only when complete: humim.results)
         return summary
 
     def _open_viewer(self, feedback: LiveFeedback) -> LiveViewer:
@@ -1202,10 +1223,10 @@ class _Tracking:
         per = {k: v / max(live_tracked, 1) for k, v in stage.items()}
         dt = np.diff(np.asarray(times[1:])) if len(times) > 2 else np.array([])
         rows_fps = 1.0 / float(np.median(dt)) if dt.size and np.median(dt) > 0 else None
-        settings = s.tracker_settings
+        settings = self.settings
         ended = s.stop_reason or capture.ended_by or ("error" if error else "")
         ts = TrackSummary(
-            tracker=s.tracker_kind, clip=str((s.out / SETUP_DIR).resolve()), out=str(s.out), frames_done=n,
+            tracker=s.tracker_kind, clip=str(s.out.resolve() / SETUP_DIR), out=str(s.out), frames_done=n,
             frames_total=received, fps_video=float(c.fps),
             frames_per_second=live_tracked / el if el > 0 else 0.0,
             seconds_per_frame=busy / live_tracked if live_tracked else float("nan"), seconds_total=t_end - t_start,
@@ -1215,6 +1236,8 @@ class _Tracking:
             background=self.background_note, mask_note=self.mask_note,
             joint_names=list(self.skeleton.joint_names), keypoint_names=list(self.skeleton.keypoints),
             root=person.root, body=person.body, detections=person.detection_note, estimated=person.estimated,
+            video=str(s.out.resolve() / SETUP_DIR / "video.avi") if not FrameSource.is_camera_arg(s.source_arg)
+            else f"camera {s.source_arg}", urdf=str(Path(c.urdf).resolve()),
         )
         fb = s.feedback.summary() if s.feedback is not None else {}
         return {

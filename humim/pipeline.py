@@ -1,6 +1,6 @@
 """Track a clip end to end: decode, track, write ``poses.csv`` / ``summary.json`` / ``overlay.mp4``.
 
-The result folder follows DESIGN.md. Rows are written and flushed frame by frame, so a run that
+The result folder follows docs/clip-format.md. Rows are written and flushed frame by frame, so a run that
 fails midway (an unreadable frame, an interrupt) keeps every frame already done, and
 ``summary.json`` says where and why it stopped.
 """
@@ -21,7 +21,7 @@ import numpy as np
 from .body import BodyShape, apply_body
 from .camera import Camera
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidParameter
-from .export import POSES_CSV, SUMMARY_JSON, PosesWriter, write_json
+from .export import KEYPOINTS2D_NPZ, POSES_CSV, PosesWriter, write_json
 from .fitting import (
     FitSettings,
     body_frames,
@@ -29,10 +29,12 @@ from .fitting import (
     detector_body_prior,
     first_pose,
     fit_body,
+    fit_pose,
     place_camera,
 )
-from .ik import PositionGoal, PostureGoal, solve_ik
-from .io import Clip, VideoWriter, load_clip, read_json, write_scene
+from .initpose import initial_pose as initial_pose  # humim.pipeline.initial_pose, as before
+from .initpose import read_keyframes as read_keyframes
+from .io import Clip, VideoWriter, load_clip, write_scene
 from .observation import (
     FrameKeypoints,
     KeypointEvidence,
@@ -41,6 +43,7 @@ from .observation import (
     align_background,
     complete_background,
 )
+from .results import ResultFolder, closes_result_folders
 from .skeleton import Skeleton
 from .trackers import TrackerSettings, make_tracker, refine_initial_pose
 
@@ -74,65 +77,8 @@ class TrackSummary:
     body: dict[str, Any] = field(default_factory=dict)
     detections: dict[str, Any] = field(default_factory=dict)
     estimated: list[str] = field(default_factory=list)
-
-
-#: an init.json end-effector this far from where the IK could put it is reported [m]
-_UNREACHED_WARN = 0.02
-
-
-def initial_pose(skeleton: Skeleton, init: dict[str, Any], source: str = "init.json") -> np.ndarray:
-    """q at the first frame from init.json: ``joints`` (name -> rad) and/or ``end_effectors`` (role -> xyz).
-
-    Joints not named take the rest pose. With end-effector positions, IK finds the pose nearest the
-    joints (given ones, else rest) that reaches them. Values outside the joint limits are clamped and
-    an end-effector the IK cannot reach within 2 cm is kept as near as it gets; both are reported
-    as :class:`~humim.exceptions.HumimWarning` naming the joint or role (degrees given for radians
-    show up this way).
-    """
-    if not isinstance(init, dict) or not (init.get("joints") or init.get("end_effectors")):
-        raise ClipError(f"{source}: needs 'joints' {{name: angle}} and/or 'end_effectors' {{name: [x, y, z]}}")
-    joints = init.get("joints") or {}
-    if not isinstance(joints, dict):
-        raise ClipError(f"{source}: 'joints' must be an object name -> angle")
-    try:
-        q = skeleton.q_from_dict(joints)
-    except HumimError as e:
-        raise ClipError(f"{source}: {e}") from e
-    outside = [(n, q[i], skeleton.lower[i], skeleton.upper[i]) for i, n in enumerate(skeleton.joint_names)
-               if not skeleton.lower[i] - 1e-9 <= q[i] <= skeleton.upper[i] + 1e-9]
-    if outside:
-        listed = ", ".join(f"{n} = {v:g} not in [{lo:.3g}, {hi:.3g}]" for n, v, lo, hi in outside[:6])
-        more = f" and {len(outside) - 6} more" if len(outside) > 6 else ""
-        hint = " (the values look like degrees; angles are radians)" if any(
-            abs(v) > 2 * np.pi for _, v, _, _ in outside) else ""
-        warnings.warn(f"{source}: joint value(s) outside the URDF limits, clamped: {listed}{more}{hint}",
-                      HumimWarning, stacklevel=2)
-    q = skeleton.clamp(q)
-    ee = init.get("end_effectors") or {}
-    if ee:
-        if not isinstance(ee, dict):
-            raise ClipError(f"{source}: 'end_effectors' must be an object role -> [x, y, z]")
-        goals, roles = [], []
-        for role, xyz in ee.items():
-            frame = skeleton.end_effectors.get(role, role)
-            try:
-                skeleton.frame_id(frame)
-                target = np.asarray(xyz, dtype=float).reshape(3)
-            except (HumimError, ValueError, TypeError) as e:
-                raise ClipError(f"{source}: end_effectors[{role!r}]: {e}") from e
-            if not np.all(np.isfinite(target)):
-                raise ClipError(f"{source}: end_effectors[{role!r}] is not finite: {xyz!r}")
-            goals.append(PositionGoal(frame, target, 1.0))
-            roles.append(role)
-        goals.append(PostureGoal(q, 1e-4))  # the nearest such pose to the given joints (or rest)
-        res = solve_ik(skeleton, goals, q)
-        q = res.q
-        far = [(r, e) for r, e in zip(roles, res.errors, strict=False) if e > _UNREACHED_WARN]
-        if far:
-            warnings.warn(f"{source}: end-effector(s) out of the skeleton's reach, started as near as it gets: "
-                          + ", ".join(f"{r} {100 * e:.0f} cm off" for r, e in far)
-                          + " (positions are world metres; check the camera and units)", HumimWarning, stacklevel=2)
-    return skeleton.clamp(q)
+    video: str = ""
+    urdf: str = ""
 
 
 #: silhouette mismatch 1 - Dice of frame 0 above which the foreground mask is reported as poor
@@ -183,29 +129,16 @@ def _background(c: Clip, skeleton: Skeleton, first: np.ndarray, q0: np.ndarray,
                         f"filled in from the scene around it")
 
 
-def read_keyframes(path: str | Path, skeleton: Skeleton) -> dict[int, np.ndarray]:
-    """Known poses from a keyframes file: ``{"frames": {"<frame index>": <as init.json>}}``.
-
-    Each entry, like init.json, gives ``joints`` (name -> rad; joints not named take the rest pose)
-    and/or ``end_effectors`` (role -> world xyz [m], solved by IK). Returns frame index -> q (nq,)
-    for :func:`track_clip`'s ``keyframes``. Errors name the file and the entry.
-    """
-    path = Path(path)
-    frames = read_json(path).get("frames")
-    if not isinstance(frames, dict) or not frames:
-        raise ClipError(f"{path}: needs 'frames': {{\"<frame index>\": {{\"joints\": {{...}}}}}}")
-    out: dict[int, np.ndarray] = {}
-    for key, entry in frames.items():
-        if not (isinstance(key, str) and key.isdigit()):
-            raise ClipError(f"{path}: frames key {key!r} is not a frame index (0, 1, 2, ...)")
-        out[int(key)] = initial_pose(skeleton, entry, f"{path}: frames[{key!r}]")
-    return out
-
-
 def draw_skeleton(image: np.ndarray, camera: Camera, skeleton: Skeleton, q: np.ndarray,
-                  color: tuple[int, int, int] = (40, 255, 40)) -> np.ndarray:
-    """Overlay of the skeleton at q (limb axes and keypoints, projected through ``camera``) on a copy."""
+                  color: tuple[int, int, int] = (40, 255, 40), note: str = "") -> np.ndarray:
+    """Overlay of the skeleton at q (limb axes and keypoints, projected through ``camera``) on a copy;
+    ``note``: a line written at the top (e.g. what was estimated rather than given)."""
     out = image.copy()
+    if note:
+        scale = max(0.35, out.shape[1] / 1600)
+        cv2.putText(out, note, (8, int(22 * scale / 0.5)), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(out, note, (8, int(22 * scale / 0.5)), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1,
+                    cv2.LINE_AA)
     A, B, _ = skeleton.limb_segments(q)
     kp = skeleton.keypoint_positions(q)
     ok = camera.depth(np.concatenate([A, B, kp])) > 0.05
@@ -228,25 +161,8 @@ def _progress(done: int, total: int, t0: float, final: bool = False) -> None:
     print(f"  frame {done}/{total}  {fps:5.1f} frames/s", end=end, file=sys.stderr, flush=True)
 
 
-#: files that other commands derive from a result folder's poses.csv (eval, report, export, --overlay)
-_DERIVED = ("metrics.json", "report.html", "clinical.json", "angles.csv", "markers.trc", "motion.bvh", "overlay.mp4")
-
-
-def _remove_stale_outputs(out: Path) -> None:
-    """Tracking again into a result folder: remove what described the earlier poses.csv (warned)."""
-    if not ((out / POSES_CSV).is_file() or (out / SUMMARY_JSON).is_file()):
-        return  # not a result folder: touch nothing
-    stale = [n for n in _DERIVED if (out / n).is_file()]
-    for n in stale:
-        (out / n).unlink()
-    if stale:
-        warnings.warn(f"{out}: removed {', '.join(stale)} of an earlier run (they described its poses.csv)",
-                      HumimWarning, stacklevel=3)
-
-
-#: The body is fitted on this many frames (:func:`humim.fitting.fit_body`), chosen among the first
-#: :data:`_BODY_SECONDS` seconds.
-_BODY_FRAMES = 8
+#: The body is fitted on ``FitSettings.frames`` frames (:func:`humim.fitting.fit_body`), chosen among the
+#: first :data:`_BODY_SECONDS` seconds.
 _BODY_SECONDS = 10.0
 #: The default model's height [m] (``scripts/make_upper_body_urdf.py``): a plain video's scale prior.
 MODEL_HEIGHT = 1.75
@@ -256,7 +172,7 @@ MODEL_HEIGHT = 1.75
 class Person:
     """What :func:`setup_person` found: the skeleton to track (root mode and body applied), the camera
     (placed when it was estimated), the first pose (nq,) [rad], the detections (or None) and their
-    per-frame matches, and what summary.json says about each."""
+    per-frame matches, what summary.json says about each, and the clip as tracked."""
 
     skeleton: Skeleton
     camera: Camera
@@ -269,6 +185,7 @@ class Person:
     detection_note: dict[str, Any]
     estimated: list[str]
     init_source: str
+    clip: Clip  # the clip as tracked
 
 
 def load_detections(c: Clip, detections: Any, out: Path | None, *, progress: bool = True,
@@ -390,9 +307,12 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
         q0 = initial_pose(skeleton, c.init, str(init_path))
         init_source = str(init_path)
         if c.camera_estimated:
-            raise ClipError(f"{init_path}: an init.json needs the camera it was made for: pass it with --camera "
-                            "(a scene.json or calibration), or leave init.json out to have the first pose found")
-        if evidence is not None and targets[0] is not None and targets[0].n_detected:
+            camera, q0 = _place_at_given_pose(c, det, targets, q0, params, fit, str(init_path))
+            estimated += ["camera placement (the world at the pelvis at frame 0, for init.json's pose)",
+                          f"camera intrinsics (horizontal field of view {_hfov(camera):.0f} deg)"]
+            evidence = KeypointEvidence(skeleton, camera, det.names, params.keypoints, up=skeleton.up)
+            targets = [_targets(evidence, det, t) if t < n else None for t in range(max(n, 1))]
+        elif evidence is not None and targets[0] is not None and targets[0].n_detected:
             # init.json's pose is known: how far the detector is off on this video is measured there
             bias = evidence.calibrate(targets[0], skeleton.frame_positions(q0, evidence.frame_ids))
             targets = [_targets(evidence, det, t) if t < n else None for t in range(max(n, 1))]
@@ -402,12 +322,15 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
         if evidence is None or targets[0] is None or targets[0].n_detected < 4:
             why = "no 2-D detections" if evidence is None else "no person detected in frame 0"
             raise ClipError(f"{init_path} does not exist and the first pose cannot be found: {why} "
-                            f"({det_note['source']}). Give init.json ({{\"joints\": {{name: angle}}}}), or install "
-                            "the detector: pip install 'humim[detect]'")
+                            f"({det_note['source']}). Give init.json ({{\"joints\": {{name: angle}}}}, "
+                            "docs/clip-format.md), or install the detector: pip install 'humim[detect]'")
         # the first pose is found with a free root (where the person is, and how far), then the root kept
         # or dropped; arm configurations are scored by frame 0's silhouette against the video's median
         free = skeleton if mode == "free" else c.skeleton("free")
-        median = c.estimate_background(60)
+        # frame 0's silhouette: the detector's person mask when it has one (no background needed), else the
+        # median of the video against it
+        person_mask = {"foreground": det.mask(0)} if det.segmentation is not None and c.background is None else {}
+        median = c.background if c.background is not None else (None if person_mask else c.estimate_background(60))
         silhouette = replace(params, alpha_colour=0.0, alpha_texture=0.0)
         q_start = free.rest()
         for _ in range(2 if c.camera_estimated else 1):
@@ -415,7 +338,7 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
             sil = ObservationModel(free, camera, first, free.rest(), background=median, params=silhouette,
                                    keypoints=ev_free)
             t0_free = _targets(ev_free, det, 0)
-            prepared = sil.prepare(first, t0_free)
+            prepared = sil.prepare(first, t0_free, **person_mask)
             found = first_pose(free, camera, ev_free, t0_free, q_start,
                                score=lambda Q, sil=sil, prepared=prepared: sil.log_likelihood(prepared, Q),
                                settings=fit)
@@ -451,7 +374,7 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
         limit = min(len(targets), int(_BODY_SECONDS * c.fps) if c.fps else len(targets))
         if max_frames is not None:
             limit = min(limit, max_frames)
-        frames = body_frames(evidence, targets[:limit], _BODY_FRAMES)
+        frames = body_frames(evidence, targets[:limit], fit.frames)
         if 0 not in frames or len(frames) < 2:
             body_note = {"fitted": False, "source": "the model's own (URDF): too few frames with detections"}
         else:
@@ -475,7 +398,7 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
     else:
         raise InvalidParameter(f"body must be a BodyShape, 'fit', 'model' or None (decided), got {body!r}")
     return Person(skeleton, camera, skeleton.clamp(q0), evidence, targets, det, root_note, body_note, det_note,
-                  estimated, init_source)
+                  estimated, init_source, c)
 
 
 #: Landmark chains of the legs, drawn as the foreground a legless (upper-body) model cannot explain.
@@ -554,6 +477,28 @@ def _write_estimates(out: Path, c: Clip, person: Person) -> None:
         write_json(out / "init_estimated.json", {"joints": joints})
 
 
+def _place_at_given_pose(c: Clip, det: Any, targets: list[FrameKeypoints | None], q0: np.ndarray,
+                         params: LikelihoodParams, fit: FitSettings, source: str) -> tuple[Camera, np.ndarray]:
+    """A plain video with an init.json (joints, e.g. from ``humim init``): the person placed in front of
+    the uncalibrated camera where frame 0's detections say, in init.json's pose (the free root alone
+    fitted, the joints held), then the world put at their pelvis (:func:`humim.fitting.place_camera`).
+    Returns the camera and the pose (nq,) of the clip's skeleton."""
+    if det is None or targets[0] is None or targets[0].n_detected < 4:
+        raise ClipError(f"{source}: a plain video's camera is placed from frame 0's 2-D detections, and there are "
+                        "none: pass the camera with --camera (a scene.json or calibration), or install the detector "
+                        "(pip install 'humim[detect]')")
+    free = c.skeleton("free")
+    joints = np.setdiff1d(np.arange(free.nq), free.root_joints)
+    q = np.zeros(free.nq)
+    q[joints] = q0[:len(joints)] if len(q0) == len(joints) else np.delete(q0, free.root_joints)
+    sigma = np.full(free.nq, 1e-3)  # the joints as init.json gives them
+    sigma[free.root_joints] = fit.root_sigma
+    ev = KeypointEvidence(free, c.camera, det.names, params.keypoints, up=free.up)
+    placed = fit_pose(free, c.camera, ev, _targets(ev, det, 0), q, fit, sigma=sigma)
+    camera, q_world = place_camera(free, c.camera, placed.q)
+    return camera, (q_world if q0.shape == (free.nq,) else np.delete(q_world, free.root_joints))
+
+
 def _targets(evidence: KeypointEvidence, det: Any, t: int) -> FrameKeypoints:
     """Frame t's detections matched to the model (with the detector's metric landmarks when it has them)."""
     return evidence.frame(det.uv[t], det.confidence[t], None if det.world is None else det.world[t])
@@ -563,6 +508,7 @@ def _hfov(camera: Camera) -> float:
     return float(np.degrees(2 * np.arctan(0.5 * camera.width / camera.K[0, 0])))
 
 
+@closes_result_folders  # the result folder opened below is settled and unlocked however track_clip ends
 def track_clip(
     clip: str | Path | Clip,
     out: str | Path,
@@ -600,6 +546,9 @@ def track_clip(
 
     Raises ClipError for bad input; a failure after the first frame still leaves poses.csv with
     the frames done and a summary.json with ``complete = false`` and the error, then re-raises.
+    ``out`` is written through :class:`humim.results.ResultFolder`: a second run into it is refused
+    (ResultBusy), and a result already in it stays until this run has finished (when this run stops
+    early, a complete earlier result stays and this run's frames go to ``<out>.incomplete``).
     """
     settings = settings if settings is not None else TrackerSettings()
     if max_frames is not None and (isinstance(max_frames, bool) or not isinstance(max_frames, int | np.integer)
@@ -607,21 +556,21 @@ def track_clip(
         raise InvalidParameter(f"max_frames must be a number of frames >= 1, got {max_frames!r}")
     c = clip if isinstance(clip, Clip) else load_clip(clip)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    _remove_stale_outputs(out)
     reader = c.frames()
     total = len(reader)
     if max_frames is not None:
         total = min(total, int(max_frames))
+    # locked; an earlier result stays until this one is done; its detections are reused (humim.results)
+    result = ResultFolder(out, frames_total=total, reuse=(KEYPOINTS2D_NPZ,))
     it = iter(reader)
     try:
         _, first = next(it)
     except StopIteration:
         raise ClipError(f"{c.video}: the video has no frames") from None
     params = observation_params if observation_params is not None else LikelihoodParams()
-    person = setup_person(c, first, params, detections=detections, out=out, root=root, body=body, height=height,
+    person = setup_person(c, first, params, detections=detections, out=result.path, root=root, body=body, height=height,
                           progress=progress, max_frames=max_frames)
-    c = replace(c, camera=person.camera)  # placed, for a plain video
+    c = replace(person.clip, camera=person.camera)  # placed, for a plain video
     skeleton, q0, evidence, targets = person.skeleton, person.q0, person.evidence, person.targets
     keys: dict[int, np.ndarray] = {}
     for t, q in (keyframes or {}).items():
@@ -631,12 +580,16 @@ def track_clip(
     late = sorted(t for t in keys if t >= len(reader))
     if late:
         raise InvalidParameter(f"keyframe {late[0]} is beyond the video's {len(reader)} frames ({c.video})")
-    _write_estimates(out, c, person)
+    _write_estimates(result.path, c, person)
 
     def frame_keypoints(t: int) -> FrameKeypoints | None:
         return targets[t] if t < len(targets) else None
 
-    background, background_note = _background(c, skeleton, first, q0, params)
+    if c.background is None and person.detections is not None and person.detections.segmentation is not None:
+        # the detector's person masks are the foreground of every frame (FrameMasks): no background to estimate
+        background, background_note = None, "none: the detector's person masks are the foreground"
+    else:
+        background, background_note = _background(c, skeleton, first, q0, params)
     factor = min(1.0, params.work_width / c.camera.width)
     masks = FrameMasks(skeleton, c.camera.scaled(factor) if factor < 1 else c.camera, c.camera, person.detections,
                        segmentation=c.background is None)
@@ -665,14 +618,18 @@ def track_clip(
                      "a background.png of another exposure or camera position, a shadow or an object not in it, "
                      "clothes of the background's colour, a dim scene, or an init.json far off")
         warnings.warn(f"{c.video}: {mask_note}", HumimWarning, stacklevel=2)
+    if settings.keypoint_fraction is None:  # jumps to detections without a background plate (TrackerSettings)
+        settings = replace(settings, keypoint_fraction=settings.detection_fraction if c.background is None else 0.0)
     trk = make_tracker(tracker, skeleton, c.camera, obs, q0, settings)
     kp_names = list(skeleton.keypoints)
     stage: dict[str, float] = {}
     refined_keys: list[int] = []
     done = 0
     error: str | None = None
-    writer = PosesWriter(out / POSES_CSV, skeleton.joint_names, kp_names)
-    ov = VideoWriter(out / "overlay.mp4", c.fps, (c.camera.width, c.camera.height)) if overlay else None
+    writer = PosesWriter(result.path / POSES_CSV, skeleton.joint_names, kp_names)
+    ov = VideoWriter(result.path / "overlay.mp4", c.fps, (c.camera.width, c.camera.height)) if overlay else None
+    overlay_note = ("estimated, not given: " + "; ".join(e.split(" (")[0] for e in person.estimated)) \
+        if person.estimated else ""
     live = None
     if view:
         from .viewer import LiveViewer
@@ -699,19 +656,23 @@ def track_clip(
                     if rk.applied:
                         refined_keys.append(index)
                 trk.reset(qk, keys.get(index - 1))
-            st = trk.step(obs.prepare(image, frame_keypoints(index), **masks(index)))
+            t_prep = time.perf_counter()
+            prepared = obs.prepare(image, frame_keypoints(index), **masks(index))
+            t_prep = time.perf_counter() - t_prep
+            st = trk.step(prepared)
             for k, v in st.seconds.items():
                 stage[k] = stage.get(k, 0.0) + v
+            stage["prepare"] = stage.get("prepare", 0.0) + t_prep
             writer.write(index, index / c.fps, st.q, skeleton.keypoint_positions(st.q))
             if ov is not None:
-                ov.write(draw_skeleton(image, c.camera, skeleton, st.q))
+                ov.write(draw_skeleton(image, c.camera, skeleton, st.q, note=overlay_note))
             if live is not None:
                 truth_q = None
                 if c.truth is not None and index < len(c.truth.q) and c.truth.joint_names == skeleton.joint_names:
                     truth_q = c.truth.q[index]
                 live.update(image, st.q, truth_q=truth_q)
             done += 1
-            stage["output"] = stage.get("output", 0.0) + (time.perf_counter() - t_dec - st.seconds["total"])
+            stage["output"] = stage.get("output", 0.0) + (time.perf_counter() - t_dec - st.seconds["total"] - t_prep)
             if progress and done % 10 == 0 and done < total:
                 _progress(done, total, t0)
     except (HumimError, KeyboardInterrupt) as e:
@@ -745,6 +706,8 @@ def track_clip(
             body=person.body,
             detections=person.detection_note,
             estimated=person.estimated,
+            video=str(Path(c.video).resolve()),
+            urdf=str(Path(c.urdf).resolve()),
         )
-        write_json(out / SUMMARY_JSON, asdict(summary))
+        result.close(asdict(summary))
     return summary

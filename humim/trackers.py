@@ -42,8 +42,9 @@ ROOT_ROLE = "pelvis"
 _JUMP_GATE = 3.0
 
 
-class Observation(Protocol):
-    """What a tracker needs of an observation model.
+class ImageObservation(Protocol):
+    """What a tracker needs of an observation model (an image likelihood over joint vectors; not the
+    filter's generic :class:`humim.filter.Observation`).
 
     The end-effector tracker also uses ``colour_blobs(prepared, limbs, max_blobs=...)`` (see
     :meth:`humim.observation.ObservationModel.colour_blobs`) when the model has it.
@@ -158,7 +159,7 @@ def body_chains(skeleton: Skeleton, head_frame: int, hand_frames: Sequence[int])
     return idx(head_support), arms
 
 
-def refine_initial_pose(skeleton: Skeleton, silhouette: Observation, image: object, q_init: np.ndarray,
+def refine_initial_pose(skeleton: Skeleton, silhouette: ImageObservation, image: object, q_init: np.ndarray,
                         settings: InitRefinement, rng: np.random.Generator) -> InitRefinementResult:
     """Search the pose near ``q_init`` (nq,) [rad] that best explains ``image``'s silhouette (a frame, or
     one the observation prepared, e.g. with its 2-D detections and masks).
@@ -259,7 +260,14 @@ class TrackerSettings:
             0.2 gives 120 vs 123 mm and 6.9 vs 7.1 px (8 seeds; 0.5: 122 mm, 6.7 px on 4 seeds).
         keypoint_fraction: end-effector tracker: fraction of the particles whose end-effector jumps to the
             camera ray of its 2-D detection (when the frame has one; the colour blobs are used where it has
-            none; :meth:`EndEffectorTracker._keypoint_jumps`).
+            none; :meth:`EndEffectorTracker._keypoint_jumps`). A hand that jumps so, with its elbow detected
+            too, goes onto both rays from the particle's own arm (the IK keeps its configuration), or with
+            probability ``keypoint_from_rest`` from the rest pose's arm. None (default): decided by
+            :func:`humim.pipeline.track_clip`, ``detection_fraction`` when the clip has no background
+            image, else 0. Measured (docs/experiments.md): on a synthetic clip with its background.png and
+            exact 2-D keypoints they cost 30 mm; without a background plate they let a plain video's arms
+            raised overhead be followed (shoulder elevation 97 deg without them, 159-163 with, truth 150),
+            and on the real footage their effect is within the seed-to-seed spread.
         jump_from_rest: end-effector tracker: fraction of those hand jumps that re-lift the arm from
             the image instead of keeping the particle's depth and arm: the hand goes onto the blob's
             camera ray at whatever depth the IK reaches with that arm's joints started from, and
@@ -304,7 +312,8 @@ class TrackerSettings:
     layer_decay: float = 0.5
     depth_weight: float = 1.0
     detection_fraction: float = 0.3
-    keypoint_fraction: float = 0.3
+    keypoint_fraction: float | None = None
+    keypoint_from_rest: float = 0.5
     jump_from_rest: float = 0.5
     estimate: str = "mean"
     resampling: str = "systematic"
@@ -325,8 +334,10 @@ class TrackerSettings:
             raise InvalidParameter(f"layers must be an int >= 1, got {self.layers!r}")
         if not 0.0 <= self.detection_fraction <= 1.0:
             raise InvalidParameter(f"detection_fraction must be in [0, 1], got {self.detection_fraction!r}")
-        if not 0.0 <= self.keypoint_fraction <= 1.0:
-            raise InvalidParameter(f"keypoint_fraction must be in [0, 1], got {self.keypoint_fraction!r}")
+        if not 0.0 <= self.keypoint_from_rest <= 1.0:
+            raise InvalidParameter(f"keypoint_from_rest must be in [0, 1], got {self.keypoint_from_rest!r}")
+        if self.keypoint_fraction is not None and not 0.0 <= self.keypoint_fraction <= 1.0:
+            raise InvalidParameter(f"keypoint_fraction must be in [0, 1] or None, got {self.keypoint_fraction!r}")
         if not 0.0 <= self.jump_from_rest <= 1.0:
             raise InvalidParameter(f"jump_from_rest must be in [0, 1], got {self.jump_from_rest!r}")
         if not 0 < self.layer_decay <= 1:
@@ -352,10 +363,14 @@ class TrackStep:
     keypoints_detected: int = 0
 
 
-class _Tracker:
+class Tracker:
+    """A particle-filter tracker: :meth:`step` one frame at a time (prepared by its observation model),
+    :meth:`reset` at a known pose. :class:`FullPoseTracker` and :class:`EndEffectorTracker` are the two
+    kinds; :func:`make_tracker` builds one by name."""
+
     kind = "base"
 
-    def __init__(self, skeleton: Skeleton, camera: Camera, observation: Observation,
+    def __init__(self, skeleton: Skeleton, camera: Camera, observation: ImageObservation,
                  q0: np.ndarray, settings: TrackerSettings) -> None:
         self.skeleton = skeleton
         self.camera = camera
@@ -464,13 +479,13 @@ class _Tracker:
         raise NotImplementedError
 
 
-class FullPoseTracker(_Tracker):
+class FullPoseTracker(Tracker):
     """Particle filter over all joint angles (the paper's baseline)."""
 
     kind = "full-pose"
 
-    def __init__(self, skeleton: Skeleton, camera: Camera, observation: Observation, q0: np.ndarray,
-                 settings: TrackerSettings = TrackerSettings(n_particles=1000)) -> None:
+    def __init__(self, skeleton: Skeleton, camera: Camera, observation: ImageObservation, q0: np.ndarray,
+                 settings: TrackerSettings = TrackerSettings()) -> None:
         super().__init__(skeleton, camera, observation, q0, settings)
         sigma = np.full(skeleton.nq, settings.joint_sigma)
         if skeleton.root_joints.size:  # a free root: translations move like the end-effectors [m]
@@ -500,12 +515,12 @@ class FullPoseTracker(_Tracker):
         return self.pf.state
 
 
-class EndEffectorTracker(_Tracker):
+class EndEffectorTracker(Tracker):
     """Particle filter over end-effector positions; IK recovers the joint angles of each particle."""
 
     kind = "end-effector"
 
-    def __init__(self, skeleton: Skeleton, camera: Camera, observation: Observation, q0: np.ndarray,
+    def __init__(self, skeleton: Skeleton, camera: Camera, observation: ImageObservation, q0: np.ndarray,
                  settings: TrackerSettings = TrackerSettings()) -> None:
         super().__init__(skeleton, camera, observation, q0, settings)
         self.frames = skeleton.require_end_effectors(EE_ROLES)
@@ -580,18 +595,19 @@ class EndEffectorTracker(_Tracker):
         return (state.reshape(-1, 3) - self.camera.t) @ self.camera.R
 
     def _goals(self, state: np.ndarray, q_prev: np.ndarray, lift: dict[int, np.ndarray] | None = None,
-               elbows: dict[int, np.ndarray] | None = None) -> tuple[list, np.ndarray]:
+               elbows: dict[int, np.ndarray] | None = None, *, from_rest: bool = True) -> tuple[list, np.ndarray]:
         """IK goals of one particle: end-effectors to ``state`` (camera frame), posture toward ``q_prev``.
 
         ``lift`` (hand index -> world ray direction from the camera centre): those hands go onto
         their ray at whatever depth the IK reaches, their arm's joints starting from, and pulled
-        toward, the rest pose instead of ``q_prev`` (a re-lift of the arm from the image); ``elbows``
-        (hand index -> world ray direction): that arm's elbow goes onto its detected ray as well.
-        Returns the goals and the warm start (nq,) [rad].
+        toward, the rest pose instead of ``q_prev`` (a re-lift of the arm from the image; with
+        ``from_rest`` False the arm starts from, and is pulled toward, ``q_prev``: it keeps its own
+        configuration); ``elbows`` (hand index -> world ray direction): that arm's elbow goes onto its
+        detected ray as well. Returns the goals and the warm start (nq,) [rad].
         """
         targets = self._to_world(state)
         q_ref = q_prev
-        if lift:
+        if lift and from_rest:
             q_ref = q_prev.copy()
             for k in lift:
                 q_ref[self._arm_idx[k]] = self._rest[self._arm_idx[k]]
@@ -679,6 +695,7 @@ class EndEffectorTracker(_Tracker):
         jumps: dict[int, dict[int, np.ndarray]] = {}
         elbows: dict[int, dict[int, np.ndarray]] = {}
         proposal, detected = self._keypoint_jumps(rng, proposal, moved, jumps, elbows)
+        from_kp = set(jumps)  # particles that jumped to a detection (the blob jumps are added below)
         hands = [k for k in moved if k in self._hand_k and k not in detected] \
             if self._detect and self._prepared is not None else []
         if hands:
@@ -694,11 +711,17 @@ class EndEffectorTracker(_Tracker):
         f_rest = self.settings.jump_from_rest
         problems = []
         for i in range(N):
-            if i in jumps and f_rest > 0 and rng.random() < f_rest:
+            if i in from_kp and elbows.get(i):  # hand and elbow onto their detected rays, from the particle's arm
                 lift = {k: d for k, d in jumps[i].items() if k in self._arm_idx}
                 rays = {k: d for k, d in jumps[i].items() if k not in lift}
                 target = self._onto_rays(proposal[i], rays) if rays else proposal[i]
-                problems.append(self._goals(target, Qp[i], lift=lift, elbows=elbows.get(i)))
+                rest = self.settings.keypoint_from_rest > 0 and rng.random() < self.settings.keypoint_from_rest
+                problems.append(self._goals(target, Qp[i], lift=lift, elbows=elbows[i], from_rest=rest))
+            elif i in jumps and i not in from_kp and f_rest > 0 and rng.random() < f_rest:
+                lift = {k: d for k, d in jumps[i].items() if k in self._arm_idx}
+                rays = {k: d for k, d in jumps[i].items() if k not in lift}
+                target = self._onto_rays(proposal[i], rays) if rays else proposal[i]
+                problems.append(self._goals(target, Qp[i], lift=lift))
             else:
                 target = self._onto_rays(proposal[i], jumps[i]) if i in jumps else proposal[i]
                 problems.append(self._goals(target, Qp[i]))
@@ -741,7 +764,7 @@ class EndEffectorTracker(_Tracker):
         detection the likelihood's keypoint term is the better judge of a detector's few pixels of error).
         """
         det = getattr(self._prepared, "keypoints", None)
-        m = int(round(self.settings.keypoint_fraction * len(proposal)))
+        m = int(round((self.settings.keypoint_fraction or 0.0) * len(proposal)))
         if det is None or m <= 0 or not self._det_index:
             return proposal, set()
         cam = self.camera
@@ -833,14 +856,14 @@ class EndEffectorTracker(_Tracker):
         return self.pf.aux["q"]
 
 
-TRACKERS: dict[str, Callable[..., _Tracker]] = {
+TRACKERS: dict[str, Callable[..., Tracker]] = {
     "end-effector": EndEffectorTracker,
     "full-pose": FullPoseTracker,
 }
 
 
-def make_tracker(kind: str, skeleton: Skeleton, camera: Camera, observation: Observation, q0: np.ndarray,
-                 settings: TrackerSettings) -> _Tracker:
+def make_tracker(kind: str, skeleton: Skeleton, camera: Camera, observation: ImageObservation, q0: np.ndarray,
+                 settings: TrackerSettings) -> Tracker:
     """A tracker by name ("end-effector" or "full-pose")."""
     try:
         cls = TRACKERS[kind]

@@ -5,11 +5,11 @@ second calibrated view), the prefetching iterator, the CLI, and MediaPipe itself
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
 import threading
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -96,8 +96,8 @@ def test_lookup_by_name_and_humim_keypoints():
     np.testing.assert_allclose(head[0], [20, 30])
     np.testing.assert_allclose(c, [0.6, 0.0])
     assert np.isnan(head[1]).all()
-    hand, c = d.keypoint("left_hand")
-    np.testing.assert_allclose(hand[:, 0], [4, 4])
+    hand, c = d.keypoint("left_hand")  # index and pinky knuckles
+    np.testing.assert_allclose(hand[:, 0], [5.5, 5.5])
     np.testing.assert_allclose(c, [0.7, 1.0])
     with pytest.raises(InvalidFrame, match=r"unknown keypoint 'pelvis'; valid keypoints: LEar, REar, head, left_hand"):
         d.keypoint("pelvis")
@@ -367,26 +367,16 @@ def test_repair_without_pairs_or_person():
         repair_swaps(_walking_body(5, np.random.default_rng(0)), swap_cost=-1)
 
 
-def _epipolar_px(cam_a: Camera, cam_b: Camera, uv_a: np.ndarray, uv_b: np.ndarray) -> np.ndarray:
-    """Distance [px] of each uv_b to the epipolar line of uv_a (undistorted pixels of camera b)."""
-    xa = np.c_[cam_a.undistort_pixels(uv_a), np.ones(len(uv_a))]
-    xb = np.c_[cam_b.undistort_pixels(uv_b), np.ones(len(uv_b))]
-    R = cam_b.R @ cam_a.R.T
-    t = cam_b.t - R @ cam_a.t
-    E = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) @ R
-    lines = xa @ E.T  # lines in b's normalised image plane
-    d = np.abs((lines * xb).sum(axis=1)) / np.linalg.norm(lines[:, :2], axis=1)
-    return d * cam_b.K[0, 0]
-
-
-def test_repair_of_real_blazepose_swaps_agrees_with_the_second_view():
+def test_repair_of_real_blazepose_swaps_agrees_with_the_second_view(demo_cameras):
     """BlazePose on cam02 of Pose2Sim's demo (frames 30-89 in tests/data, beside cam01's of the same frames)
     exchanges the person's left and right over frames 41-73. Reference: the epipolar geometry of the
     calibrated pair: a keypoint in cam02 lies on the epipolar line of the same keypoint in cam01 (no swap
     there). Measured over frames 45-74: shoulders, elbows, wrists 89-388 px (median) off their lines as
     detected, 1.4-14.4 px once repaired (frames 60-73 stay noisier: BlazePose is unsure there)."""
-    scene = json.loads((DATA / "pose2sim_demo_cameras.json").read_text())
-    cams = {k: Camera.from_json(v) for k, v in scene["cameras"].items()}
+    from helpers import load_benchmark
+
+    epipolar_px = load_benchmark("real").epipolar_distance  # checked against geometry below
+    cams = demo_cameras
     path = DATA / "pose2sim_demo_frames30-89.npz"
     d1, d2 = read_keypoints2d(path, "cam01"), read_keypoints2d(path, "cam02")
     assert not repair_swaps(d1).swapped.any()
@@ -395,9 +385,84 @@ def test_repair_of_real_blazepose_swaps_agrees_with_the_second_view():
     frames = np.arange(45, 75) - 30
     for name in ("left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist"):
         i = d1.index(name)
-        raw = np.median(_epipolar_px(cams["cam01"], cams["cam02"], d1.uv[frames, i], d2.uv[frames, i]))
-        rep = np.median(_epipolar_px(cams["cam01"], cams["cam02"], d1.uv[frames, i], fixed.uv[frames, i]))
+        raw = np.median(epipolar_px(cams["cam01"], cams["cam02"], d1.uv[frames, i], d2.uv[frames, i]))
+        rep = np.median(epipolar_px(cams["cam01"], cams["cam02"], d1.uv[frames, i], fixed.uv[frames, i]))
         assert raw > 80 and rep < 16 and rep < raw / 5, (name, raw, rep)
+
+
+# ---------------------------------------------------------------------------------------------- bench real
+@pytest.fixture(scope="module")
+def demo_cameras() -> dict[str, Camera]:
+    """cam01, cam02 of Pose2Sim's demo (tests/calib/pose2sim_demo.qca.txt) for its 1080x1920 videos."""
+    from humim.calib import read_calibration, to_camera
+
+    path = Path(__file__).resolve().parent / "calib" / "pose2sim_demo.qca.txt"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", HumimWarning)  # calibrated at 1088x1920: the videos' 1080 px are a crop
+        return {n: to_camera(c, path, size=(1080, 1920)) for n, c in read_calibration(path).cameras.items()}
+
+
+def _points_near_the_person(n: int, rng: np.random.Generator) -> np.ndarray:
+    return np.array([0.0, -0.1, 1.0]) + rng.uniform(-0.4, 0.4, (n, 3))  # both views look at about (0, 0, 1) m
+
+
+def test_bench_real_triangulates_and_measures_epipolar_distance_exactly(demo_cameras, rng):
+    from helpers import load_benchmark
+
+    real = load_benchmark("real")
+    A, B = demo_cameras["cam01"], demo_cameras["cam02"]
+    X = _points_near_the_person(50, rng)
+    ua, ub = A.project(X), B.project(X)
+    got = real.triangulate(A, B, ua.reshape(5, 10, 2), ub.reshape(5, 10, 2))
+    np.testing.assert_allclose(got.reshape(-1, 3), X, atol=1e-6)  # [m], through the lens distortion both ways
+    ua[3] = np.nan
+    assert np.isnan(real.triangulate(A, B, ua, ub)[3]).all()
+    assert real.epipolar_distance(A, B, A.project(X), B.project(X)).max() < 1e-6
+    # an ideal lens: moving a point 10 px across its epipolar line is 10 px off it
+    A0, B0 = (Camera(c.K, c.R, c.t, c.width, c.height) for c in (A, B))
+    ua, ub = A0.project(X), B0.project(X)
+    shifted = B0.project(X + 0.05 * (B0.center - A0.center))  # along the baseline: stays on the line
+    np.testing.assert_allclose(real.epipolar_distance(A0, B0, ua, shifted), 0, atol=1e-6)
+    other = B0.project(X + [0.0, 0.0, 0.01])
+    line_dir = shifted - ub
+    line_dir /= np.linalg.norm(line_dir, axis=1, keepdims=True)
+    normal = np.stack([-line_dir[:, 1], line_dir[:, 0]], axis=1)
+    expected = np.abs(((other - ub) * normal).sum(axis=1))
+    np.testing.assert_allclose(real.epipolar_distance(A0, B0, ua, other), expected, rtol=2e-3, atol=1e-3)
+
+
+def test_bench_real_places_world_landmarks_and_scores_a_result(demo_cameras, rng, tmp_path):
+    from helpers import load_benchmark
+
+    from humim.export import PoseTrack, write_poses
+
+    real = load_benchmark("real")
+    A, B = demo_cameras["cam01"], demo_cameras["cam02"]
+    T, names = 30, list(BLAZEPOSE_NAMES)
+    P = _points_near_the_person(33, rng)[None] + np.linspace(0, 0.2, T)[:, None, None] * [1.0, 0.0, 0.0]
+    # MediaPipe-like world landmarks of view A: camera A's axes, origin between the hips
+    p_cam = A.to_camera(P)
+    hips = p_cam[:, [names.index("left_hip"), names.index("right_hip")]].mean(axis=1, keepdims=True)
+    placed = real.place_world_landmarks(A, p_cam - hips, A.project(P), np.ones((T, 33)))
+    np.testing.assert_allclose(placed, P, atol=1e-6)
+    # a humim result whose keypoints are the truth moved 10 mm up: 10 mm from the triangulation
+    tri = real.keypoints_from_landmarks(names, P)
+    kp_names = list(tri)
+    track = PoseTrack([], kp_names, np.arange(T), np.arange(T) / 60.0, np.zeros((T, 0)),
+                      np.stack([tri[k] for k in kp_names], axis=1) + [0.0, 0.0, 0.010])
+    write_poses(tmp_path / "poses.csv", track)
+    other = Detections(names, B.project(P), np.ones((T, 33)))
+    dets = {"cam01": Detections(names, A.project(P), np.ones((T, 33))), "cam02": other}
+    res = real.score_result(tmp_path, "cam01", {"cam01": A, "cam02": B}, dets, tri)
+    assert set(res) == {*kp_names, "overall"}
+    for k in ("head", "left_wrist", "overall"):
+        assert abs(res[k]["mm_3d"]["median"] - 10.0) < 0.1  # written with 6 decimals [m]
+        assert res[k]["mm_3d"]["n"] == T * (len(kp_names) if k == "overall" else 1)
+        assert abs(res[k]["mm_3d"]["first20"] - 10.0) < 0.1 and abs(res[k]["mm_3d"]["last20"] - 10.0) < 0.1
+    # in the other view: against the detector's own 2-D head there, the mean of its two ears' pixels
+    ears = [names.index("left_ear"), names.index("right_ear")]
+    px = np.linalg.norm(B.project(tri["head"] + [0, 0, 0.01]) - B.project(P[:, ears]).mean(axis=1), axis=1)
+    assert abs(res["head"]["px_other_view"]["median"] - np.median(px)) < 0.1
 
 
 # ---------------------------------------------------------------------------------------------- iterator
@@ -407,14 +472,28 @@ class _FakeDetector:
     world = segmentation = False
     description = "fake"
 
-    def __init__(self, fail_at: int | None = None) -> None:
+    def __init__(self, fail_at: int | None = None, interrupt_at: int | None = None, **_) -> None:
         self.seen: list[int] = []
         self.fail_at = fail_at
+        self.interrupt_at = interrupt_at
+        self.calls = 0
+
+    def __enter__(self) -> _FakeDetector:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
 
     def __call__(self, img: np.ndarray) -> FramePose:
         v = int(img[0, 0, 0])
+        self.calls += 1
         if v == self.fail_at:
             raise ClipError(f"cannot detect in frame {v}")
+        if self.calls - 1 == self.interrupt_at:
+            raise KeyboardInterrupt
         self.seen.append(v)
         uv = np.full((33, 2), float(v))
         return FramePose(uv, np.ones(33))
@@ -447,6 +526,22 @@ def test_iter_detections_ahead_stops_and_raises():
     with pytest.raises(InvalidParameter, match="must increase"):
         list(iter_detections([(0, np.zeros((2, 2, 3), np.uint8)), (0, np.zeros((2, 2, 3), np.uint8))],
                              _FakeDetector()))
+
+
+def test_an_interrupted_detection_keeps_the_frames_done(tmp_path, monkeypatch, capsys):
+    import humim.detect as hd
+
+    with pytest.raises(hd.DetectionInterrupted) as e:
+        hd.detect_video(_frames(20), detector=_FakeDetector(interrupt_at=7))
+    assert len(e.value.detections) == 7 and e.value.detections.uv[6, 0, 0] == 6
+    # the command writes them, says so, and exits as interrupted
+    monkeypatch.setattr(hd, "PoseDetector", lambda **kw: _FakeDetector(interrupt_at=3))
+    video = tmp_path / "v.mp4"
+    _write_video(video, 6)
+    assert main(["detect", str(video), "--quiet"]) == 130
+    err = capsys.readouterr().err
+    assert "written with the frames done before the interrupt: 3 of 6" in err and "interrupted" in err
+    assert len(read_keypoints2d(tmp_path / "v.keypoints2d.npz")) == 3
 
 
 # ---------------------------------------------------------------------------------------------- CLI

@@ -14,7 +14,7 @@ from humim.exceptions import ClipError
 from humim.fitting import decide_root
 from humim.io import load_clip
 from humim.metrics import evaluate
-from humim.observation import KeypointEvidence
+from humim.observation import KeypointEvidence, KeypointParams
 from humim.pipeline import FrameMasks, track_clip
 from humim.synth import SynthSettings, make_clip
 
@@ -83,15 +83,22 @@ def test_root_decision_from_detections() -> None:
 
 
 def test_detections_track_a_clip_and_summary_says_what_was_estimated(clip: Path, tmp_path: Path) -> None:
-    """With exact detections the tracker follows the clip (errors well under those of a static pose), and
-    summary.json records the root decision, the detections and what was estimated."""
+    """With near-exact detections (1 px noise) the tracker follows the clip in the image to within the
+    detections' own error plus the model's 1-2 px, and in 3-D better than holding the first pose (one view
+    still leaves depth open: perfect keypoints leave ~100 mm); summary.json records the root decision,
+    the detections and what was estimated."""
     det = truth_detections(clip, noise_px=1.0)
     out = tmp_path / "kp"
     s = track_clip(clip, out, detections=det, body="model", progress=False)
     m = evaluate(out, clip)
+    c = load_clip(clip)
+    sk = c.skeleton()
+    still = sk.keypoint_positions(sk.q_from_dict(c.init["joints"]))
+    idx = [c.truth.keypoint_names.index(n) for n in sk.keypoints]
+    static_mm = 1000 * float(np.mean(np.linalg.norm(c.truth.keypoints[:, idx] - still[None], axis=2)))
     assert s.root["mode"] == "fixed" and s.root["decided_by"].startswith("detections")
     assert s.detections["frames_with_person"] == len(det) and s.detections["source"] == "given"
-    assert s.estimated == [] and m.mean_2d_error_px < 6.0 and m.mean_3d_error_mm < 80.0
+    assert s.estimated == [] and m.mean_2d_error_px < 3.0 and m.mean_3d_error_mm < 0.8 * static_mm
     saved = json.loads((out / "summary.json").read_text())
     assert saved["body"]["source"].startswith("the model's own")
 
@@ -154,7 +161,7 @@ def test_keypoint_evidence_floor_point_and_directions(clip: Path) -> None:
     for n, p in P.items():
         uv[names.index(n)] = cam.project(np.array(p, float)[None])[0]
         conf[names.index(n)] = 0.95
-    ev = KeypointEvidence(sk, cam, names, floor=-0.92, up=sk.up)
+    ev = KeypointEvidence(sk, cam, names, KeypointParams(alpha_direction=2.0), floor=-0.92, up=sk.up)
     t = ev.frame(uv, conf)
     assert t.floor_point is not None
     np.testing.assert_allclose(t.floor_point, feet, atol=1e-6)
@@ -174,3 +181,32 @@ def test_keypoint_evidence_floor_point_and_directions(clip: Path) -> None:
     flipped[sk.joint_index("left_elbow_flexion")] += 1.0
     costs = ev.cost(t, np.stack([pts[0], sk.frame_positions(flipped, ev.frame_ids)]))
     assert costs[1] > costs[0] + 1.0
+
+
+@pytest.mark.skipif(not __import__("humim.detect", fromlist=["x"]).detector_available(),
+                    reason="MediaPipe is not installed (optional extra: pip install 'humim[detect]')")
+def test_a_plain_video_alone_gives_joint_angles(tmp_path: Path) -> None:
+    """`humim track VIDEO --out DIR` with nothing but the video of a person raising both arms forward and up
+    to 150 deg: the camera is placed, the first pose and the body found, and angles.csv reaches a
+    shoulder elevation of at least 140 deg on both sides (the issue's target for a real video of arms
+    raised overhead); summary.json lists what was estimated."""
+    from humim.cli import main
+
+    clip = make_clip(tmp_path / "flex", SynthSettings(seconds=4.0, fps=15, width=480, height=360,
+                                                      motion="shoulder_flexion", seed=31), progress=False)
+    video = tmp_path / "alone" / "patient.mp4"
+    video.parent.mkdir()
+    video.write_bytes((clip / "video.mp4").read_bytes())
+    out = tmp_path / "res"
+    assert main(["track", str(video), "--out", str(out)]) == 0
+    assert main(["export", str(out), "--format", "angles"]) == 0
+    import csv
+
+    rows = list(csv.DictReader((out / "angles.csv").open()))
+    for side in ("left", "right"):
+        values = [float(r[f"{side}_shoulder_elevation"]) for r in rows if r[f"{side}_shoulder_elevation"]]
+        assert max(values) >= 140.0, (side, max(values))
+    s = json.loads((out / "summary.json").read_text())
+    assert {"first pose", "body (segment lengths)"} <= set(s["estimated"])
+    assert any(e.startswith("camera placement") for e in s["estimated"])
+    assert (out / "scene_estimated.json").is_file() and (out / "init_estimated.json").is_file()

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
-from ..pipeline import read_keyframes, track_clip
+from ..initpose import read_keyframes
+from ..pipeline import track_clip
 from ..trackers import TRACKERS, InitRefinement, TrackerSettings
 
 
@@ -108,9 +109,15 @@ def add_person_options(p: argparse.ArgumentParser) -> None:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``track`` subcommand."""
-    p = sub.add_parser("track", help="track a clip folder or a plain video file")
+    p = sub.add_parser("track", help="track a clip folder or a plain video file",
+                       epilog="The files a clip is made of (scene.json, init.json, keypoints2d.npz, ...) and what "
+                              "a result folder holds: docs/clip-format.md in the repository.")
     p.add_argument("clip", help="clip folder (docs/clip-format.md) or a video file (nothing else needed)")
-    p.add_argument("--out", required=True, help="result folder (poses.csv, summary.json, overlay.mp4)")
+    p.add_argument("--out", required=True,
+                   help="result folder (poses.csv, summary.json, overlay.mp4). A result already in it stays until this "
+                        "run has finished, then is replaced; if this run stops early, a complete earlier result "
+                        "stays and this run's frames go to OUT.incomplete. A second run into OUT while one runs "
+                        "is refused (docs/results.md)")
     p.add_argument("--camera", default=None, metavar="FILE[:NAME]",
                    help="for a plain video file: scene.json, or a calibration (OpenCV .yml/.xml, Pose2Sim/anipose "
                         ".toml, Qualisys .qca.txt; docs/calibration.md); :NAME picks one of several cameras "

@@ -43,43 +43,30 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..camera import Camera
+from ..detect import KEYPOINT_LANDMARKS
+from ..detect import mirror_name as _mirror
 from ..exceptions import InvalidParameter
 from ..skeleton import Skeleton
 
-#: Model keypoint name -> detector landmark names whose mean it is (BlazePose names; the COCO
-#: names nose, left_eye, left_ear, left_shoulder, left_elbow, left_wrist, left_hip, left_knee,
-#: left_ankle are a subset). A model keypoint is used when the skeleton reports it and every
-#: landmark is detected. ``pelvis`` <- the hips is used only when the skeleton has no hip frames.
-DETECTION_MAP: dict[str, tuple[str, ...]] = {
-    "head": ("left_ear", "right_ear"),
-    "left_shoulder": ("left_shoulder",), "right_shoulder": ("right_shoulder",),
-    "left_elbow": ("left_elbow",), "right_elbow": ("right_elbow",),
-    "left_wrist": ("left_wrist",), "right_wrist": ("right_wrist",),
-    "left_hand": ("left_index", "left_pinky"), "right_hand": ("right_index", "right_pinky"),
-    "pelvis": ("left_hip", "right_hip"),
-    "left_hip": ("left_hip",), "right_hip": ("right_hip",),
-    "left_knee": ("left_knee",), "right_knee": ("right_knee",),
-    "left_ankle": ("left_ankle",), "right_ankle": ("right_ankle",),
-    "left_foot": ("left_foot_index",), "right_foot": ("right_foot_index",),
-}
+#: Model keypoint name -> the detector landmarks whose mean it is (:data:`humim.detect.KEYPOINT_LANDMARKS`).
+#: A model keypoint is used when the skeleton reports it and every landmark is detected; ``pelvis`` (the
+#: hips' midpoint) only when the skeleton has no hip frames.
+DETECTION_MAP = KEYPOINT_LANDMARKS
 
 
 def mirror_name(name: str) -> str:
-    """``left_x`` <-> ``right_x`` (other names unchanged)."""
-    if name.startswith("left_"):
-        return "right_" + name[5:]
-    if name.startswith("right_"):
-        return "left_" + name[6:]
-    return name
+    """``left_x`` <-> ``right_x`` (a name with no side unchanged)."""
+    return _mirror(name) or name
 
 
 #: A person stands when the ankles are detected this many torso lengths or more below the hips and the
 #: knees :data:`STANDING_KNEES` (a standing adult seen level: ankles about 1.8, knees 0.9; from a camera
-#: above, foreshortened to about 1.5 and 0.75; seated with the feet on the floor: ankles about 0.9, knees
-#: 0.1-0.3), with the legs' confidence at least :data:`LEG_CONFIDENCE` (a detector guessing legs it cannot
-#: see, e.g. below the image's edge, gives less).
-STANDING_ANKLES = 1.2
-STANDING_KNEES = 0.55
+#: 1.9 m high looking down (pose2sim_demo), foreshortened to 1.15 and 0.68 (medians); seated with the
+#: feet on the floor: knees 0.1-0.45, the thighs pointing at the camera), with the legs' confidence at
+#: least :data:`LEG_CONFIDENCE` (a detector guessing legs it cannot see, e.g. below the image's edge,
+#: gives less: ~0.6 for a seated synthetic person without legs).
+STANDING_ANKLES = 1.0
+STANDING_KNEES = 0.5
 LEG_CONFIDENCE = 0.8
 
 
@@ -123,7 +110,9 @@ class KeypointParams:
         swap_penalty: cost of reading the detections with left and right exchanged [nats].
         alpha_floor: α_F of the floor term [nats]; 0 disables it.
         floor_sigma: σ_F, how far a standing person's pelvis is from above their feet [m].
-        alpha_direction: α_D of the 3-D direction term [nats]; 0 disables it.
+        alpha_direction: α_D of the 3-D direction term [nats]; 0 (default) disables it: on the real footage
+            2 changed nothing and 10 made the other view's error worse (docs/experiments.md), although the
+            detector's arm directions agree with the two-view triangulation (median cosine 0.85-0.98).
     """
 
     alpha: float = 3.0
@@ -134,7 +123,7 @@ class KeypointParams:
     swap_penalty: float = 2.0
     alpha_floor: float = 1.0
     floor_sigma: float = 0.12
-    alpha_direction: float = 2.0
+    alpha_direction: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("alpha", "sigma_torso", "sigma_min_px", "sigma_default_px", "swap_penalty", "alpha_floor",
