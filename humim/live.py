@@ -36,6 +36,7 @@ for a camera.
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 import threading
@@ -55,10 +56,12 @@ from .camera import Camera
 from .clinical import SUMMARY_ANGLES, RepetitionSettings, detect_repetitions, normal_range
 from .detect import BLAZEPOSE_NAMES, SEGMENTATION_WIDTH, Detections, FramePose, exchange_sides, repair_swaps
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidFrame, InvalidParameter
-from .export import POSES_CSV, PosesWriter, PoseTrack
+from .export import POSES_CSV, POSES_RAW_CSV, PosesWriter, PoseTrack
+from .fitting import FitSettings, first_pose
 from .io import Clip, VideoWriter, load_clip, write_scene
 from .observation import KeypointEvidence, LikelihoodParams, ObservationModel, PreparedFrame
 from .pipeline import (
+    _REACQUIRE_KEYPOINTS,
     FrameMasks,
     Person,
     TrackSummary,
@@ -67,8 +70,10 @@ from .pipeline import (
     draw_skeleton,
     setup_person,
 )
+from .reliability import FrameReliability
 from .results import ResultFolder, closes_result_folders
 from .skeleton import Skeleton
+from .smoothing import SmoothingSettings, smooth_track
 from .trackers import TrackerSettings, make_tracker, refine_initial_pose
 
 if TYPE_CHECKING:  # (the viewer is imported only when a page is shown)
@@ -760,6 +765,15 @@ class LiveSettings:
             raise InvalidParameter(f"close_grace must be >= 0 s, got {self.close_grace!r}")
 
 
+def _smooth_rows(track: PoseTrack, fps: float, **kwargs: Any) -> PoseTrack:
+    """:func:`humim.smoothing.smooth_track` at the rate of the rows: its model steps one row at a time, and
+    with frames dropped the rows are sparser than the video (1 / their median spacing; the video's rate when
+    nothing was dropped, as for ``humim track``)."""
+    dt = np.diff(np.asarray(track.time, dtype=float))
+    rate = 1.0 / float(np.median(dt)) if dt.size and float(np.median(dt)) > 0 else fps
+    return smooth_track(track, min(fps, rate), **kwargs)
+
+
 def frame_runs(indices: Sequence[int]) -> list[list[int]]:
     """Increasing frame indices as inclusive runs: [0, 1, 2, 5, 7, 8] -> [[0, 2], [5, 5], [7, 8]]."""
     runs: list[list[int]] = []
@@ -1048,6 +1062,7 @@ class _Tracking:
                               f"{mismatch:.2f}; about 0.1 on a clean synthetic clip): tracking may fail")
             warnings.warn(f"{session.source_arg}: {self.mask_note}", HumimWarning, stacklevel=2)
         self.prepared0 = prepared0
+        self.reacquired: list[int] = []
         if settings.keypoint_fraction is None:  # jumps to detections without a background plate (as track_clip)
             settings = replace(settings, keypoint_fraction=settings.detection_fraction if c.background is None else 0.0)
         self.settings = settings
@@ -1073,7 +1088,14 @@ class _Tracking:
         backlog = list(warm[1:]) if capture.pace == "every" else []
         out = s.path
         kp_names = list(skeleton.keypoints)
-        writer = PosesWriter(out / POSES_CSV, skeleton.joint_names, kp_names)
+        c = self.c
+        # as track_clip: uncertainty and flags per frame, poses.csv smoothed at the end (poses_raw.csv as tracked)
+        trust = self.trust = FrameReliability(skeleton, c.camera, self.obs, self.settings.n_particles, c.fps,
+                                              detections=self.evidence is not None)
+        writer = self.writer = PosesWriter(out / POSES_CSV, skeleton.joint_names, kp_names, raw=out / POSES_RAW_CSV,
+                                           finish=functools.partial(_smooth_rows, fps=c.fps,
+                                                                    keypoints_of=skeleton.keypoint_positions,
+                                                                    lower=skeleton.lower, upper=skeleton.upper))
         feedback = s.feedback = LiveFeedback(skeleton, st.exercise)
         if feedback.note:
             warnings.warn(f"live feedback: {feedback.note}", HumimWarning, stacklevel=2)
@@ -1093,15 +1115,33 @@ class _Tracking:
         def add(key: str, v: float) -> None:
             stage[key] = stage.get(key, 0.0) + v
 
+        absent = [False]  # frames without a person since the last one with them (as track_clip)
+        last_good = [self.q0]
+
         def step(frame: Frame, prepared: PreparedFrame) -> None:
             ta = time.perf_counter()
+            kp_det = prepared.keypoints
+            if absent[0] and kp_det is not None and kp_det.n_detected >= _REACQUIRE_KEYPOINTS:
+                # the person is back after frames without them: start again from where the detections say
+                found = first_pose(skeleton, c.camera, self.evidence, kp_det, last_good[0], settings=FitSettings())
+                self.tracker.reset(found.q)
+                self.reacquired.append(frame.index)
+                absent[0] = False
             res = self.tracker.step(prepared)
             for k, v in res.seconds.items():
                 if k not in ("total", "prepare"):  # (the frame comes prepared: its own prepare is a pass-through)
                     add(k, v)
             tb = time.perf_counter()
             add("tracker_other", (tb - ta) - sum(v for k, v in res.seconds.items() if k not in ("total", "prepare")))
-            writer.write(frame.index, frame.t_video, res.q, skeleton.keypoint_positions(res.q))
+            kp_est = skeleton.keypoint_positions(res.q)
+            assessed = trust(frame.index, res, prepared, kp_est)
+            writer.write(frame.index, frame.t_video, res.q, kp_est, assessed.sd, assessed.flags)
+            if "no_person" in assessed.flags:
+                absent[0] = True
+            elif not absent[0]:
+                last_good[0] = res.q
+            add("reliability", time.perf_counter() - tb)
+            tb = time.perf_counter()
             tracked.append(frame.index)
             times.append(frame.t_video)
             feedback.add(frame.t_video, res.q)
@@ -1231,13 +1271,16 @@ class _Tracking:
             frames_per_second=live_tracked / el if el > 0 else 0.0,
             seconds_per_frame=busy / live_tracked if live_tracked else float("nan"), seconds_total=t_end - t_start,
             stage_seconds_per_frame=per, settings={**asdict(settings), "ik": asdict(settings.ik)},
-            complete=error is None, error=error, outputs={"poses": POSES_CSV, "setup": f"{SETUP_DIR}/video.avi"},
+            complete=error is None, error=error, outputs={"poses": POSES_CSV, "setup": SETUP_DIR},
             init_refinement=None if self.refinement is None else self.refinement.to_dict(),
             background=self.background_note, mask_note=self.mask_note,
             joint_names=list(self.skeleton.joint_names), keypoint_names=list(self.skeleton.keypoints),
             root=person.root, body=person.body, detections=person.detection_note, estimated=person.estimated,
             video=str(s.out.resolve() / SETUP_DIR / "video.avi") if not FrameSource.is_camera_arg(s.source_arg)
             else f"camera {s.source_arg}", urdf=str(Path(c.urdf).resolve()),
+            reliability={**self.trust.summary(), "reacquired_at": self.reacquired,
+                         "raw": POSES_RAW_CSV if self.writer.finished is not None else None,
+                         "smoothing": asdict(SmoothingSettings()) if self.writer.finished is not None else None},
         )
         fb = s.feedback.summary() if s.feedback is not None else {}
         return {

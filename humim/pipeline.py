@@ -7,6 +7,7 @@ fails midway (an unreadable frame, an interrupt) keeps every frame already done,
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 import warnings
@@ -21,7 +22,7 @@ import numpy as np
 from .body import BodyShape, apply_body
 from .camera import Camera
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidParameter
-from .export import KEYPOINTS2D_NPZ, POSES_CSV, PosesWriter, write_json
+from .export import KEYPOINTS2D_NPZ, POSES_CSV, POSES_RAW_CSV, PosesWriter, write_json
 from .fitting import (
     FitSettings,
     body_frames,
@@ -32,6 +33,7 @@ from .fitting import (
     fit_pose,
     place_camera,
 )
+from .initpose import init_from_degrees as init_from_degrees
 from .initpose import initial_pose as initial_pose  # humim.pipeline.initial_pose, as before
 from .initpose import read_keyframes as read_keyframes
 from .io import Clip, VideoWriter, load_clip, write_scene
@@ -43,8 +45,10 @@ from .observation import (
     align_background,
     complete_background,
 )
+from .reliability import FrameReliability
 from .results import ResultFolder, closes_result_folders
 from .skeleton import Skeleton
+from .smoothing import SmoothingSettings, smooth_track
 from .trackers import TrackerSettings, make_tracker, refine_initial_pose
 
 
@@ -79,6 +83,7 @@ class TrackSummary:
     estimated: list[str] = field(default_factory=list)
     video: str = ""
     urdf: str = ""
+    reliability: dict[str, Any] = field(default_factory=dict)
 
 
 #: silhouette mismatch 1 - Dice of frame 0 above which the foreground mask is reported as poor
@@ -164,6 +169,9 @@ def _progress(done: int, total: int, t0: float, final: bool = False) -> None:
 #: The body is fitted on ``FitSettings.frames`` frames (:func:`humim.fitting.fit_body`), chosen among the
 #: first :data:`_BODY_SECONDS` seconds.
 _BODY_SECONDS = 10.0
+#: After frames without a person, the tracker starts again from the detections of the first frame with this
+#: many model keypoints detected (:func:`humim.fitting.first_pose`).
+_REACQUIRE_KEYPOINTS = 6
 #: The default model's height [m] (``scripts/make_upper_body_urdf.py``): a plain video's scale prior.
 MODEL_HEIGHT = 1.75
 
@@ -275,8 +283,8 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
     * body: a :class:`~humim.body.BodyShape` as given, ``"model"`` for the URDF's own, ``"fit"``: fitted to
       the detections of up to 8 frames of the first 10 s (:func:`humim.fitting.fit_body`; the size prior
       from ``height`` [m] when given, else from the detector's metric landmarks, else the model's), or
-      None: "fit" when the set-up says nothing of the person (no init.json, a free root, a plain video),
-      else "model".
+      None: "fit" when the set-up says nothing of the person (no init.json, or a plain video), else
+      "model".
     """
     fit = fit or FitSettings()
     det, det_note = load_detections(c, detections, out, progress=progress, max_frames=max_frames)
@@ -357,12 +365,12 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
         init_source = "found from frame 0's detections"
     body_note: dict[str, Any]
     if body is None:
-        # fitted for a person the set-up knows nothing about (no init.json, a moving root, a plain video); a
-        # seated patient with init.json in a calibrated scene keeps the model's body unless asked ("fit"):
+        # fitted for a person the set-up knows nothing about (no init.json, a plain video); a person with an
+        # init.json in a calibrated scene keeps the model's body unless asked ("fit"):
         # the detector's landmarks sit a few cm from where the model puts its joints (MediaPipe's elbows
         # measured ~10 % of the upper arm toward the shoulder), which would bias such a fit more than
         # proportions differ
-        auto_fit = not init_path.is_file() or mode == "free" or c.camera_estimated
+        auto_fit = not init_path.is_file() or c.camera_estimated
         body = "fit" if auto_fit else "model"
     if isinstance(body, BodyShape):
         skeleton = apply_body(skeleton, body)
@@ -385,9 +393,11 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
                 got = detector_body_prior(skeleton, det.names, det.world, det.confidence)
                 if got is not None:
                     prior = got[0]
+            given_root = init_path.is_file() and not c.camera_estimated and skeleton.root_joints.size
             fitted = fit_body(skeleton, camera, evidence, frames, [targets[i] for i in frames], q0, scale=scale,
-                              fit_scale=False if (height is not None or c.camera_estimated) else None, settings=fit,
-                              prior=prior)
+                              fit_scale=False if (height is not None or c.camera_estimated) else
+                              (True if given_root else None), settings=fit, prior=prior,
+                              hold_root=bool(given_root) and frames[0] == 0)
             skeleton = apply_body(skeleton, fitted.body)
             q0 = fitted.q[frames.index(0)]
             body_note = {**fitted.to_dict(), "source": "fitted to the detections" + (
@@ -626,7 +636,12 @@ def track_clip(
     refined_keys: list[int] = []
     done = 0
     error: str | None = None
-    writer = PosesWriter(result.path / POSES_CSV, skeleton.joint_names, kp_names)
+    # per frame: uncertainty and flags (humim.reliability); poses.csv smoothed when the run ends, the frames
+    # as tracked kept in poses_raw.csv (humim.smoothing)
+    trust = FrameReliability(skeleton, c.camera, obs, settings.n_particles, c.fps, detections=evidence is not None)
+    writer = PosesWriter(result.path / POSES_CSV, skeleton.joint_names, kp_names, raw=result.path / POSES_RAW_CSV,
+                         finish=functools.partial(smooth_track, fps=c.fps, keypoints_of=skeleton.keypoint_positions,
+                                                  lower=skeleton.lower, upper=skeleton.upper, known=sorted(keys)))
     ov = VideoWriter(result.path / "overlay.mp4", c.fps, (c.camera.width, c.camera.height)) if overlay else None
     overlay_note = ("estimated, not given: " + "; ".join(e.split(" (")[0] for e in person.estimated)) \
         if person.estimated else ""
@@ -636,6 +651,9 @@ def track_clip(
 
         live = LiveViewer(skeleton, c.camera)  # prints its URL
     t0 = time.perf_counter()
+    absent = False  # frames without a person since the last one with them
+    last_good = q0
+    reacquired: list[int] = []
 
     def frames():
         yield 0, first
@@ -656,6 +674,13 @@ def track_clip(
                     if rk.applied:
                         refined_keys.append(index)
                 trk.reset(qk, keys.get(index - 1))
+            elif absent and evidence is not None and (kp := frame_keypoints(index)) is not None \
+                    and kp.n_detected >= _REACQUIRE_KEYPOINTS:
+                # the person is back after frames without them: start again from where the detections say
+                found = first_pose(skeleton, c.camera, evidence, kp, last_good, settings=FitSettings())
+                trk.reset(found.q)
+                reacquired.append(index)
+                absent = False
             t_prep = time.perf_counter()
             prepared = obs.prepare(image, frame_keypoints(index), **masks(index))
             t_prep = time.perf_counter() - t_prep
@@ -663,7 +688,16 @@ def track_clip(
             for k, v in st.seconds.items():
                 stage[k] = stage.get(k, 0.0) + v
             stage["prepare"] = stage.get("prepare", 0.0) + t_prep
-            writer.write(index, index / c.fps, st.q, skeleton.keypoint_positions(st.q))
+            t_rel = time.perf_counter()
+            kp_est = skeleton.keypoint_positions(st.q)
+            assessed = trust(index, st, prepared, kp_est)
+            rel = time.perf_counter() - t_rel
+            stage["reliability"] = stage.get("reliability", 0.0) + rel
+            writer.write(index, index / c.fps, st.q, kp_est, assessed.sd, assessed.flags)
+            if "no_person" in assessed.flags:
+                absent = True
+            elif not absent:
+                last_good = st.q
             if ov is not None:
                 ov.write(draw_skeleton(image, c.camera, skeleton, st.q, note=overlay_note))
             if live is not None:
@@ -672,7 +706,8 @@ def track_clip(
                     truth_q = c.truth.q[index]
                 live.update(image, st.q, truth_q=truth_q)
             done += 1
-            stage["output"] = stage.get("output", 0.0) + (time.perf_counter() - t_dec - st.seconds["total"] - t_prep)
+            stage["output"] = stage.get("output", 0.0) + (time.perf_counter() - t_dec - st.seconds["total"] - t_prep
+                                                          - rel)
             if progress and done % 10 == 0 and done < total:
                 _progress(done, total, t0)
     except (HumimError, KeyboardInterrupt) as e:
@@ -708,6 +743,9 @@ def track_clip(
             estimated=person.estimated,
             video=str(Path(c.video).resolve()),
             urdf=str(Path(c.urdf).resolve()),
+            reliability={**trust.summary(), "reacquired_at": reacquired,
+                         "raw": POSES_RAW_CSV if writer.finished is not None else None,
+                         "smoothing": asdict(SmoothingSettings()) if writer.finished is not None else None},
         )
         result.close(asdict(summary))
     return summary

@@ -126,19 +126,23 @@ def test_repetitions_robust(rng):
 def test_session_summary_asymmetry_and_norms():
     t, right = exercise(4, amp=90)
     _, left = exercise(4, amp=72)
-    names = ["left_shoulder_flexion", "right_shoulder_flexion"]
+    names = ["left_shoulder_abduction", "right_shoulder_abduction"]
     s = session_summary(AngleSeries(t, names, np.c_[left, right]))
     assert s.fps == pytest.approx(FS)
-    assert s.angles["right_shoulder_flexion"].count == 4 == s.angles["left_shoulder_flexion"].count
+    assert s.angles["right_shoulder_abduction"].count == 4 == s.angles["left_shoulder_abduction"].count
     (a,) = s.asymmetry
-    assert a.angle == "shoulder_flexion"
+    assert a.angle == "shoulder_abduction"
     assert a.difference == pytest.approx(18.0, abs=0.3)
     assert a.symmetry_index == pytest.approx(100 * 18 / 81, abs=0.5)  # 100 (R - L) / mean(R, L)
-    r = s.angles["right_shoulder_flexion"]
-    assert r.normal_high == 180 and r.normal_low == -60
+    r = s.angles["right_shoulder_abduction"]
+    assert r.normal_high == 180 and r.normal_low is None
     assert r.percent_of_normal_high == pytest.approx(50.0, abs=0.1)
     js = s.to_json()
-    assert js["angles"]["right_shoulder_flexion"]["count"] == 4
+    assert js["angles"]["right_shoulder_abduction"]["count"] == 4
+    # shoulder flexion, which one camera measures poorly, is counted but left out of the asymmetry
+    fl = session_summary(AngleSeries(t, ["left_shoulder_flexion", "right_shoulder_flexion"], np.c_[left, right]))
+    assert fl.angles["right_shoulder_flexion"].count == 4 and not fl.angles["right_shoulder_flexion"].reliable
+    assert fl.asymmetry == []
 
 
 def test_normal_ranges_cover_named_angles():
@@ -151,3 +155,51 @@ def test_normal_ranges_cover_named_angles():
         warnings.simplefilter("error")
         s = session_summary(AngleSeries(np.arange(3) / 30, ["trunk_flexion"], np.full((3, 1), np.nan)))
     assert math.isnan(s.angles["trunk_flexion"].range)
+
+
+# ------------------------------------------------------------------------------------------ trust
+def test_hysteresis_does_not_split_a_repetition(rng):
+    # one excursion to 90 deg with a dip of 30 deg at the top (a pause, noise): one repetition, not two
+    t = np.arange(0, 6, 1 / FS)
+    x = 90 * np.exp(-(((t - 3) / 1.0) ** 2)) - 30 * np.exp(-(((t - 3) / 0.15) ** 2))
+    assert len(detect_repetitions(x, FS, RepetitionSettings(hysteresis=0.5))) == 1
+    # two real repetitions with a return to rest between them stay two
+    y = 90 * (np.exp(-(((t - 2) / 0.5) ** 2)) + np.exp(-(((t - 4) / 0.5) ** 2)))
+    assert len(detect_repetitions(y, FS)) == 2
+    # an excursion that never comes back is not a repetition
+    assert detect_repetitions(np.clip((t - 3) * 60, 0, 90), FS) == []
+
+
+def test_judge_angle_and_counting_only_where_it_holds():
+    from humim.clinical import TrustSettings, judge_angle, summarize_angle
+
+    t, x = exercise(3, amp=90)
+    T = len(x)
+    ok = judge_angle("right_shoulder_abduction", x, np.full(T, 3.0), np.zeros(T, bool))
+    assert ok.reliable and ok.countable and ok.sd_deg == 3.0
+    assert ok.expected_error_deg == max(3.0, ok.benchmark_error_deg)
+    # one camera does not see forearm rotation: not reliable, not counted, whatever this recording says
+    v = judge_angle("left_forearm_pronation", x, np.full(T, 3.0))
+    assert not v.reliable and not v.countable and "one camera" in v.reasons[0]
+    # a range within what its uncertainty alone produces: no movement shown
+    v = judge_angle("trunk_flexion", 0.2 * x, np.full(T, 6.0))  # 18 deg range, sd 6
+    assert not v.reliable and not v.countable and "within what its uncertainty" in v.reasons[0]
+    # uncertain, but a movement far beyond it: counted, range not reliable
+    v = judge_angle("right_elbow_flexion", x, np.full(T, 14.0))
+    assert not v.reliable and v.countable
+    # flagged frames
+    v = judge_angle("right_shoulder_abduction", x, np.full(T, 3.0), np.ones(T, bool))
+    assert not v.reliable and not v.countable and "flagged" in v.reasons[0]
+    # without any uncertainty: only the benchmarks decide
+    assert judge_angle("right_shoulder_abduction", x).reliable
+    s = summarize_angle("left_forearm_pronation", x, FS, sd=np.full(T, 3.0))
+    assert s.count == 0 and not s.reliable and s.reasons
+    s = summarize_angle("right_elbow_flexion", x, FS, sd=np.full(T, 14.0))
+    assert s.count == 3 and not s.reliable and s.countable
+    # a repetition must clear min_rep_excursion_sd x its sd
+    s = summarize_angle("right_elbow_flexion", x, FS, sd=np.full(T, 14.0), trust=TrustSettings(min_rep_excursion_sd=7))
+    assert s.count == 0
+    js = session_summary(AngleSeries(t, ["right_elbow_flexion"], x[:, None]),
+                         sd=AngleSeries(t, ["right_elbow_flexion"], np.full((T, 1), 14.0))).to_json()
+    elbow = js["angles"]["right_elbow_flexion"]
+    assert elbow["reliable"] is False and elbow["countable"] is True and elbow["count"] == 3
