@@ -596,6 +596,50 @@ def render_detect(name: str, d: dict) -> Rendered:
                     f"{value(d.get('load_average_1min'))} (1 min) when it was written.")
 
 
+def render_live(name: str, d: dict) -> Rendered:
+    """benchmarks/live.py: throughput frame by frame (and humim track's), drops and latency played as a camera."""
+    out: list[str] = []
+    thr = d.get("throughput") if isinstance(d.get("throughput"), dict) else {}
+    live_thr = thr.get("live") if isinstance(thr.get("live"), dict) else {}
+    track = thr.get("track") if isinstance(thr.get("track"), dict) else {}
+    if live_thr:
+        rows = []
+        for label, r in live_thr.items():
+            cpu = r.get("cpu_ms_per_frame") if isinstance(r.get("cpu_ms_per_frame"), dict) else {}
+            st = r.get("stages_ms") if isinstance(r.get("stages_ms"), dict) else {}
+            other = cpu["process"] - cpu["session_thread"] if is_num(cpu.get("process")) and \
+                is_num(cpu.get("session_thread")) else None
+            ref = track.get(label) if isinstance(track.get(label), dict) else {}
+            rows.append([label, num(r.get("fps"), 2), num(ref.get("fps"), 2), num(cpu.get("session_thread")),
+                         num(other), num(st.get("predict")), num(st.get("likelihood")), num(st.get("prepare")),
+                         num(st.get("detect")), num(r.get("err_2d_px")), num(r.get("err_3d_mm"), 0)])
+        out += ["Frame by frame (a file without `--realtime`: nothing dropped), no page, the 10 s clip:", "",
+                *table(["inputs", "live frames/s", "humim track frames/s", "CPU, session thread (ms/frame)",
+                        "CPU, other threads (ms/frame)", "predict (ms)", "likelihood (ms)", "prepare (ms)",
+                        "detect (ms, own thread)", "2-D error (px)", "3-D error (mm)"], rows, "lrrrrrrrrrr"),
+                "humim track's frames/s leaves out its detection pass (made before it tracks). The CPU times are "
+                "nearly independent of the machine's load; the wall-clock ones are not.", ""]
+    live = d.get("live") if isinstance(d.get("live"), dict) else {}
+    if live:
+        rows = []
+        for label, r in live.items():
+            rows.append([label, pct(r["dropped_percent"] / 100) if is_num(r.get("dropped_percent")) else DASH,
+                         num(r.get("tracked_fps")), pair(r.get("latency_ms_median"), r.get("latency_ms_p90"), 0),
+                         num(r.get("capture_to_pose_shown_ms_median", r.get("capture_to_pose_ms_median")), 0),
+                         num(r.get("pose_to_screen_ms_median"), 0), num(r.get("shown_per_s")),
+                         num(r.get("browser_cores"), 2), num(r.get("cores_busy"), 2)])
+        out += ["Played as a camera delivers it (`--realtime`), 30 s clips at 15 and 30 frames/s:", "",
+                *table(["clip, page", "dropped", "frames/s tracked", "capture → screen, median / p90 (ms)",
+                        "capture → pose (ms)", "pose → screen (ms)", "updates shown/s", "browser (cores)",
+                        "humim (cores)"], rows, "lrrrrrrrr"),
+                "Targets (issue #19): at most 5 % dropped at 15 frames/s input, capture → screen median at most "
+                "150 ms.", ""]
+    load = (d.get("load_before") or [None])[0], (d.get("load_after") or [None])[0]
+    return Rendered("Live mode (`humim live`)", out,
+                    f"EE tracker with {value(d.get('particles'))} particles, 640×480, set-up "
+                    f"{value(d.get('config'))}; load average {num(load[0])} before, {num(load[1])} after (1 min).")
+
+
 REAL_CONFIGS = {
     "default": "humim, default set-up",
     "model_body": "humim, the URDF's own body (not fitted)",
@@ -732,6 +776,11 @@ SPECS: tuple[Spec, ...] = (
          "People who are not the model: bodies of other sizes, proportions and clothes, seated (fixed root) and "
          "standing (stepping, free root), each tracked with EE-25 knowing the true body (`exact`) and fitting it "
          "from the URDF's own (`fitted`, the default).", render_model_mismatch),
+    Spec("live*.json", "live",
+         "Live mode: the tracker's frames/s in `humim live` frame by frame with and without the detector (humim "
+         "track on the same clip as the reference), frames dropped at 15 and 30 frames/s input played as a camera, "
+         "with the page open in headless Chromium on the same machine and without, and the latency from a frame's "
+         "capture to its skeleton on screen.", render_live),
     Spec("detect.json", "detect",
          "The 2-D detector (MediaPipe BlazePose): time per frame at 640×480 and 1080×1920 against a same-run "
          "reference, with and without the person mask, whether it releases the GIL, and what running it on its "
