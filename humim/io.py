@@ -26,7 +26,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from .calib import calibration_scene, is_calibration, select_camera, split_camera_arg
+from .calib import calibration_scene, is_calibration, pick_camera, select_camera, split_camera_arg
 from .camera import CAMERA_FIELDS, Camera
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidFrame, InvalidParameter
 from .skeleton import DEFAULT_END_EFFECTORS, DEFAULT_REST, DEFAULT_URDF, ROOT_JOINTS, Skeleton
@@ -483,6 +483,108 @@ def find_video(folder: Path) -> Path:
     raise ClipError(f"{folder}: no video (looked for {', '.join(VIDEO_NAMES)})")
 
 
+def scene_cameras(path: Path) -> list[str]:
+    """The camera names of a scene.json with ``"cameras"`` (a multi-camera clip), in file order; [] for a
+    scene.json with one ``"camera"``, a calibration file, or a file that is not there (its reader reports it)."""
+    if not path.is_file() or is_calibration(path):
+        return []
+    cams = read_json(path).get("cameras")
+    if cams is None:
+        return []
+    if not isinstance(cams, dict) or not cams:
+        raise ClipError(f"{path}: 'cameras' must be an object name -> camera, got {cams!r}")
+    return [str(n) for n in cams]
+
+
+def find_view_video(folder: Path, name: str) -> Path:
+    """Camera ``name``'s video of a multi-camera clip: ``videos/<name>.mp4`` (or another suffix) or
+    ``frames/<name>/``."""
+    for p in [*(folder / "videos" / f"{name}{ext}" for ext in (".mp4", ".avi", ".mov", ".mkv")),
+              folder / "frames" / name]:
+        if p.exists():
+            return p
+    others = sorted(p for p in (folder / "videos").glob(f"{name}.*") if p.is_file()) \
+        if (folder / "videos").is_dir() else []
+    if others:
+        return others[0]
+    raise ClipError(f"{folder}: no video of camera {name!r} (looked for videos/{name}.mp4 and frames/{name}/)")
+
+
+def find_depth(folder: Path, camera: str | None = None) -> Path | None:
+    """The depth images of a clip's camera: ``depth/<camera>/`` of a multi-camera clip, ``depth/`` of a
+    single-camera one; None when there are none."""
+    d = folder / "depth" if camera is None else folder / "depth" / camera
+    if d.is_dir() and any(p.suffix.lower() == ".png" for p in d.iterdir()):
+        return d
+    return None
+
+
+def load_views(folder: str | Path, views: list[str] | None = None, *, init: str | Path | None = None,
+               validate: bool = True) -> list[Clip]:
+    """The cameras of a multi-camera clip folder (scene.json ``"cameras"``, docs/clip-format.md), each a
+    :class:`Clip` of its own video, background and depth (the same model, init.json, truth and fps).
+
+    ``views``: camera names to load, in that order (default: all, in scene.json's order); a single-camera
+    clip gives one. Frame counts that differ are warned about (the shortest video bounds the tracking).
+
+    Raises:
+        ClipError: naming the file and field at fault, or the camera that is not in scene.json.
+    """
+    folder = Path(folder)
+    scene = folder / "scene.json"
+    names = scene_cameras(scene) if folder.is_dir() else []
+    if not names:
+        if views and len(views) > 1:
+            raise ClipError(f"{scene}: holds one camera ('camera'), not the {len(views)} asked for "
+                            f"({', '.join(views)})")
+        return [load_clip(folder, init=init, validate=validate)]
+    chosen = [pick_camera(names, v, scene) for v in views] if views else names
+    if len(set(chosen)) != len(chosen):
+        raise ClipError(f"{scene}: a camera is named twice in {', '.join(chosen)}")
+    clips = [load_clip(folder, scene=f"{scene}:{n}", init=init, validate=validate and i == 0)
+             for i, n in enumerate(chosen)]
+    counts = {c.camera_name: c.n_frames for c in clips}
+    if len(set(counts.values())) > 1:
+        _warn_once(f"{folder}: the cameras' videos hold different frame counts "
+                   f"({', '.join(f'{n} {k}' for n, k in counts.items())}): tracked up to the shortest", stacklevel=2)
+    return clips
+
+
+class DepthReader:
+    """Registered depth images of one camera: a folder of 16-bit PNGs (millimetres along the camera's z,
+    0 = no reading), one per video frame in natural name order. ``reader[i]`` is frame i's depth as
+    float32 metres (H, W), 0 where there is no reading. ClipError naming the file when one is not a 16-bit
+    single-channel image of the camera's size."""
+
+    def __init__(self, folder: str | Path, size: tuple[int, int]) -> None:
+        self.folder = Path(folder)
+        self.size = (int(size[0]), int(size[1]))
+        if not self.folder.is_dir():
+            raise ClipError(f"depth images not found: {self.folder}")
+        self.files = sorted((p for p in self.folder.iterdir() if p.suffix.lower() == ".png"),
+                            key=lambda p: natural_key(p.name))
+        if not self.files:
+            raise ClipError(f"{self.folder}: holds no depth images (16-bit PNG, millimetres)")
+
+    def __len__(self) -> int:
+        return len(self.files)
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        if not 0 <= i < len(self.files):
+            raise ClipError(f"{self.folder}: no depth image for frame {i} ({len(self.files)} images)")
+        p = self.files[i]
+        img = cv2.imread(str(p), cv2.IMREAD_ANYDEPTH | cv2.IMREAD_ANYCOLOR)
+        if img is None:
+            raise ClipError(f"{p}: depth image of frame {i} cannot be decoded")
+        if img.dtype != np.uint16 or img.ndim != 2:
+            raise ClipError(f"{p}: a depth image must be a single-channel 16-bit PNG of millimetres, got "
+                            f"{img.dtype} with {1 if img.ndim == 2 else img.shape[2]} channel(s)")
+        if (img.shape[1], img.shape[0]) != self.size:
+            raise ClipError(f"{p}: depth image is {img.shape[1]}x{img.shape[0]}, its camera is "
+                            f"{self.size[0]}x{self.size[1]} (depth must be registered to the colour camera)")
+        return img.astype(np.float32) * np.float32(0.001)
+
+
 @dataclass
 class Clip:
     """A clip folder, validated (the file contract: docs/clip-format.md).
@@ -508,6 +610,10 @@ class Clip:
         package_path: scene.json ``package_path``: folders searched for the URDF's ``package://`` meshes.
         floor: scene.json ``floor``: the height of the ground along the world's up axis [m] (e.g. 0 in a
             motion-capture lab whose origin is on the floor), or None when unknown.
+        camera_name: the camera of a multi-camera clip (scene.json ``"cameras"``) this clip is, or None.
+        views: every camera of a multi-camera clip, in scene.json's order ([] for one camera);
+            :func:`load_views` loads them all.
+        depth: the folder of this camera's registered depth images (``depth/`` or ``depth/<name>/``), or None.
     """
 
     folder: Path
@@ -528,6 +634,9 @@ class Clip:
     floor: float | None = None
     camera_estimated: bool = False
     package_path: list[str] = field(default_factory=list)
+    camera_name: str | None = None
+    views: list[str] = field(default_factory=list)
+    depth: Path | None = None
     _skeletons: dict[str, Skeleton] = field(default_factory=dict, repr=False, compare=False)
 
     def skeleton(self, root: str = "fixed") -> Skeleton:
@@ -546,6 +655,12 @@ class Clip:
     def frames(self) -> VideoReader:
         """A reader over the clip's video frames."""
         return open_video(self.video, fps=self.fps)
+
+    def depth_frames(self) -> DepthReader:
+        """A reader of the clip's registered depth images (ClipError when it has none)."""
+        if self.depth is None:
+            raise ClipError(f"{self.folder}: no depth images (depth/ or depth/<camera>/ of 16-bit PNG millimetres)")
+        return DepthReader(self.depth, (self.camera.width, self.camera.height))
 
     def require_init(self) -> dict[str, Any]:
         """:attr:`init`, or ClipError when init.json does not exist (tracking needs the first-frame pose)."""
@@ -683,8 +798,14 @@ def load_clip(
     init_path = Path(init) if init is not None else folder / "init.json"
     if init is not None and not init_path.is_file():
         raise ClipError(f"init file not found: {init_path}")
-    video = plain_video if plain_video is not None else find_video(folder)
-    scene = read_scene(scene_path, scene_camera, video)
+    views = scene_cameras(scene_path) if plain_video is None else []
+    camera_name = None
+    if views:  # a multi-camera clip: one of its cameras (the first unless named), videos/<name>.mp4
+        camera_name = pick_camera(views, scene_camera, scene_path) if scene_camera is not None else views[0]
+        video = find_view_video(folder, camera_name)
+    else:
+        video = plain_video if plain_video is not None else find_video(folder)
+    scene = read_scene(scene_path, camera_name or scene_camera, video)
     warn_unknown_fields(scene, SCENE_FIELDS, str(scene_path))
     if "camera" not in scene:
         raise ClipError(f"{scene_path}: missing field 'camera'")
@@ -751,7 +872,7 @@ def load_clip(
                         f"got {floor!r}")
     init = _parse_init(init_path)
     background = None
-    bg_path = folder / "background.png"
+    bg_path = folder / "backgrounds" / f"{camera_name}.png" if camera_name is not None else folder / "background.png"
     if plain_video is None and bg_path.exists():
         got = read_image(bg_path)
         if got is None:
@@ -787,6 +908,9 @@ def load_clip(
         root=root,
         floor=None if floor is None else float(floor),
         package_path=package_path,
+        camera_name=camera_name,
+        views=views,
+        depth=None if plain_video is not None else find_depth(folder, camera_name),
     )
     if validate:
         sk = clip.skeleton()

@@ -11,7 +11,8 @@ keypoints and joints matched by name):
 * 3-D error of a keypoint in a frame: Euclidean distance estimate-truth [mm]; per keypoint mean,
   median and max over frames.
 * 2-D reprojection error: distance [px] between the projections of estimate and truth with the
-  clip camera (distortion included); per keypoint mean and median, and overall mean.
+  clip camera (distortion included; a multi-camera clip's first camera); per keypoint mean and median, and
+  overall mean.
 * ``mean_3d_error_mm``: mean over every (frame, keypoint) pair; ``..._head_hands_elbows``: the same
   over head, both hands and both elbows (those present).
 * ``fraction_tracked``: fraction of frames whose head, left-hand and right-hand errors are all
@@ -79,6 +80,15 @@ def _load_camera(clip_dir: Path) -> Camera:
     scene = clip_dir / SCENE_JSON if clip_dir.is_dir() else clip_dir.parent / SCENE_JSON
     if not scene.is_file():
         raise ClipError(f"no camera: {scene} does not exist (needed for the 2-D reprojection error)")
+    from .io import read_json
+
+    cams = read_json(scene).get("cameras")
+    if isinstance(cams, dict) and cams:  # a multi-camera clip: the 2-D error is the first camera's
+        name, cam = next(iter(cams.items()))
+        try:
+            return Camera.from_json(cam)
+        except ClipError as e:
+            raise ClipError(f"{scene}: 'cameras'[{name!r}]: {e}") from e
     return Camera.from_json(scene)
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 import time
 import warnings
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -75,6 +75,7 @@ class TrackSummary:
     body: dict[str, Any] = field(default_factory=dict)
     detections: dict[str, Any] = field(default_factory=dict)
     estimated: list[str] = field(default_factory=list)
+    views: dict[str, Any] = field(default_factory=dict)
 
 
 #: an init.json end-effector this far from where the IK could put it is reported [m]
@@ -308,7 +309,7 @@ def load_detections(c: Clip, detections: Any, out: Path | None, *, progress: boo
             return None, {"source": f"none (no keypoints2d.npz, and no detector: {detect.INSTALL_HINT})"}
     if isinstance(detections, str | Path):
         note["source"] = str(detections)
-        detections = detect.read_keypoints2d(detections)
+        detections = detect.read_keypoints2d(detections, _npz_camera(detections, c))
     note.setdefault("source", "given")
     if len(detections) < c.n_frames and (max_frames is None or len(detections) < max_frames):
         warnings.warn(f"{note['source']}: detections for {len(detections)} frames, the video has {c.n_frames}: "
@@ -322,12 +323,25 @@ def load_detections(c: Clip, detections: Any, out: Path | None, *, progress: boo
     return detections, note
 
 
+def _npz_camera(path: str | Path, c: Clip) -> str | None:
+    """The camera of a keypoints2d.npz that is this clip's: its ``uv_<camera>`` for a camera of a multi-camera
+    clip when the file has it, else None (the unnamed ``uv``)."""
+    from . import detect
+
+    if c.camera_name is None:
+        return None
+    try:
+        return c.camera_name if c.camera_name in detect.keypoints2d_cameras(path) else None
+    except HumimError:
+        return None  # read_keypoints2d says what is wrong with the file
+
+
 def _same_video(path: Path, c: Clip) -> bool:
     """Whether a cached keypoints2d.npz was made from this clip's video (frame count and size)."""
     from . import detect
 
     try:
-        d = detect.read_keypoints2d(path)
+        d = detect.read_keypoints2d(path, _npz_camera(path, c))
     except HumimError:
         return False
     return len(d) == c.n_frames and d.image_size in (None, (c.camera.width, c.camera.height))
@@ -744,6 +758,327 @@ def track_clip(
             body=person.body,
             detections=person.detection_note,
             estimated=person.estimated,
+        )
+        result.close(asdict(summary))
+    return summary
+
+
+# ---------------------------------------------------------------------------------------------- several views
+#: With several views (or depth) the motion noise along the reference camera's axis is the same as across it:
+#: that axis is observed now (TrackerSettings.ee_depth_sigma keeps one camera's particles from drifting in depth).
+_OBSERVED_DEPTH = True
+
+
+def tile_views(images: Sequence[np.ndarray], height: int | None = None) -> np.ndarray:
+    """The views' images side by side (BGR), each scaled to ``height`` (default the first's) [px]."""
+    h = int(height or images[0].shape[0])
+    out = []
+    for img in images:
+        if img.shape[0] != h:
+            w = max(1, round(img.shape[1] * h / img.shape[0]))
+            img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+        out.append(img)
+    return np.concatenate(out, axis=1)
+
+
+def _view_detections(clips: Sequence[Clip], detections: Any, out: Path, progress: bool, max_frames: int | None
+                     ) -> tuple[list[Any], list[dict[str, Any]]]:
+    """Each view's detections and note (:func:`load_detections` per view): ``detections`` False (none), a
+    keypoints2d.npz holding ``uv_<camera>`` per view, a mapping camera name -> Detections or path, or None (the
+    clip's keypoints2d.npz, an earlier run's in ``out``, else humim's detector per view). Detections found now
+    are written to ``out``/keypoints2d.npz, one ``uv_<camera>`` per view."""
+    from . import detect
+
+    dets, notes, found = [], [], {}
+    cached = out / KEYPOINTS2D_NPZ
+    several = len(clips) > 1
+    for c in clips:
+        name = c.camera_name or "camera"
+        given = detections.get(name) if isinstance(detections, Mapping) else detections
+        if given is None:
+            if cached.is_file() and _same_video(cached, c) and (_npz_camera(cached, c) or not several):
+                given = cached  # an earlier run's, reused
+            elif c.keypoints2d is not None and (_npz_camera(c.keypoints2d, c) or c.camera_name is None):
+                given = c.keypoints2d
+            elif detect.detector_available():
+                given = found[name] = _run_detector(c, progress, max_frames)
+            else:
+                given = False
+        elif isinstance(given, str | Path) and several and not _npz_camera(given, c):
+            raise ClipError(f"{given}: no detections of camera {name!r} (uv_{name}, confidence_{name}); "
+                            f"{len(clips)} views need one per camera")
+        det, note = load_detections(c, given, None, progress=progress, max_frames=max_frames)
+        if name in found:
+            note["source"] = f"humim detect ({found[name].detector})"
+        elif given is False and detections is None:
+            note["source"] = f"none (no keypoints2d.npz for this camera, and no detector: {detect.INSTALL_HINT})"
+        dets.append(det)
+        notes.append(note)
+    if found:
+        detect.write_keypoints2d(cached, {n: d for n, d in zip([c.camera_name or "camera" for c in clips], dets,
+                                                                strict=True) if d is not None})
+    return dets, notes
+
+
+def _run_detector(c: Clip, progress: bool, max_frames: int | None) -> Any:
+    """humim's detector over one view's video (the person mask too without a background image)."""
+    from . import detect
+
+    if progress:
+        print(f"  detecting 2-D keypoints in {c.camera_name or c.video.name}", file=sys.stderr, flush=True)
+    with detect.PoseDetector(world=True, segmentation=c.background is None) as det:
+        return detect.detect_video(c.frames(), detector=det, max_frames=max_frames, progress=progress,
+                                   label=f"  detect {c.camera_name or ''}".rstrip())
+
+
+def _view_evidence(c: Clip, skeleton: Skeleton, det: Any, params: LikelihoodParams, q0: np.ndarray,
+                   calibrate: bool) -> tuple[KeypointEvidence | None, list[FrameKeypoints | None], list[float]]:
+    """A view's keypoint evidence for the tracked skeleton and its per-frame matches; with ``calibrate`` (a
+    known first pose) the detector's bias at frame 0 is measured as :func:`setup_person` does."""
+    if det is None:
+        return None, [None], []
+    ev = KeypointEvidence(skeleton, c.camera, det.names, params.keypoints, floor=c.floor, up=skeleton.up)
+    n = len(det)
+    targets: list[FrameKeypoints | None] = [_targets(ev, det, t) for t in range(n)] or [None]
+    bias: list[float] = []
+    if calibrate and targets[0] is not None and targets[0].n_detected:
+        bias = ev.calibrate(targets[0], skeleton.frame_positions(q0, ev.frame_ids)).round(3).tolist()
+        targets = [_targets(ev, det, t) for t in range(n)]
+    return ev, targets, bias
+
+
+@closes_result_folders
+def track_views(
+    clip: str | Path | Sequence[Clip],
+    out: str | Path,
+    *,
+    views: Sequence[str] | None = None,
+    depth: bool | None = None,
+    tracker: str = "end-effector",
+    settings: TrackerSettings | None = None,
+    overlay: bool = False,
+    view: bool = False,
+    max_frames: int | None = None,
+    progress: bool = True,
+    observation_params: LikelihoodParams | None = None,
+    depth_params: Any = None,
+    detections: Any = None,
+    body: BodyShape | str | None = None,
+    root: str | None = None,
+    height: float | None = None,
+) -> TrackSummary:
+    """Track a clip seen by several synchronised cameras (and/or a depth camera); write the result folder ``out``.
+
+    ``clip``: a multi-camera clip folder (scene.json ``"cameras"``, ``videos/<name>.mp4``,
+    ``backgrounds/<name>.png``, ``depth/<name>/``: docs/clip-format.md) or a single-camera one, or its views
+    (:func:`humim.io.load_views`). ``views``: the cameras to use, in order (default all); the first is the
+    reference view (the tracker's state is in its camera frame, the person is set up in it:
+    :func:`setup_person`). ``depth``: use the views' depth images (None: when the clip has them; True:
+    required). ``detections``: as :func:`track_clip`'s, per view (a keypoints2d.npz with ``uv_<camera>``, a
+    mapping camera -> Detections or path, False, or None: the clip's, else humim's detector on every view).
+
+    Every view's observation model scores the same particles and their log-likelihoods add
+    (:class:`humim.multiview.MultiViewObservation`); with detections in two or more views the model keypoints
+    are triangulated (with depth: read off the depth image) and the end-effector tracker's jumps go to those
+    3-D points. The result folder is :func:`track_clip`'s (poses.csv in world metres, summary.json with
+    ``views``: the cameras, their backgrounds and detections); ``overlay.mp4`` shows the views side by side.
+    """
+    from .io import load_views
+    from .multiview import MultiViewObservation
+    from .observation.depth import DepthParams, DepthTerm
+
+    settings = settings if settings is not None else TrackerSettings()
+    if max_frames is not None and (isinstance(max_frames, bool) or not isinstance(max_frames, int | np.integer)
+                                   or max_frames < 1):
+        raise InvalidParameter(f"max_frames must be a number of frames >= 1, got {max_frames!r}")
+    clips = list(clip) if not isinstance(clip, str | Path) else load_views(clip, list(views) if views else None)
+    if not clips:
+        raise InvalidParameter("track_views needs at least one view")
+    if not isinstance(clip, str | Path) and views:
+        by_name = {c.camera_name: c for c in clips}
+        missing = [v for v in views if v not in by_name]
+        if missing:
+            raise InvalidParameter(f"views {missing} not among the clips given ({', '.join(map(str, by_name))})")
+        clips = [by_name[v] for v in views]
+    names = [c.camera_name or "camera" for c in clips]
+    if any(c.camera_estimated for c in clips):
+        raise ClipError(f"{clips[0].folder}: several views need calibrated cameras (scene.json 'cameras')")
+    use_depth = [c.depth is not None for c in clips] if depth is None else [bool(depth)] * len(clips)
+    if depth:
+        lacking = [n for n, c in zip(names, clips, strict=True) if c.depth is None]
+        if len(lacking) == len(clips):
+            raise ClipError(f"{clips[0].folder}: no depth images for {', '.join(lacking)} (depth/ or depth/<camera>/)")
+        use_depth = [c.depth is not None for c in clips]
+    out = Path(out)
+    readers = [c.frames() for c in clips]
+    total = min(len(r) for r in readers)
+    if max_frames is not None:
+        total = min(total, int(max_frames))
+    result = ResultFolder(out, frames_total=total, reuse=(KEYPOINTS2D_NPZ,))
+    its = [iter(r) for r in readers]
+    firsts = []
+    for c, it in zip(clips, its, strict=True):
+        try:
+            firsts.append(next(it)[1])
+        except StopIteration:
+            raise ClipError(f"{c.video}: the video has no frames") from None
+    params = observation_params if observation_params is not None else LikelihoodParams()
+    dparams = depth_params if depth_params is not None else DepthParams()
+    dets, det_notes = _view_detections(clips, detections, result.path, progress, max_frames)
+    person = setup_person(clips[0], firsts[0], params, detections=dets[0] if dets[0] is not None else False,
+                          out=None, root=root, body=body, height=height, progress=progress, max_frames=max_frames)
+    person.detection_note.update({k: v for k, v in det_notes[0].items() if k not in person.detection_note})
+    skeleton, q0 = person.skeleton, person.q0
+    known_first = not person.init_source.startswith("found")
+    evidence: list[KeypointEvidence | None] = [person.evidence]
+    targets: list[list[FrameKeypoints | None]] = [person.targets]
+    view_notes: dict[str, Any] = {names[0]: {"detections": person.detection_note}}
+    for c, det, note, name in zip(clips[1:], dets[1:], det_notes[1:], names[1:], strict=True):
+        ev, tg, bias = _view_evidence(c, skeleton, det, params, q0, known_first)
+        if bias and ev is not None:
+            note["bias_at_frame0_torso_lengths"] = dict(zip(ev.model_names, bias, strict=True))
+        evidence.append(ev)
+        targets.append(tg)
+        view_notes[name] = {"detections": note}
+    _write_estimates(result.path, clips[0], person)
+
+    def frame_keypoints(v: int, t: int) -> FrameKeypoints | None:
+        return targets[v][t] if t < len(targets[v]) else None
+
+    backgrounds, masks = [], []
+    for c, first, det, name in zip(clips, firsts, dets, names, strict=True):
+        bg, note = _background(c, skeleton, first, q0, params)
+        backgrounds.append(bg)
+        view_notes[name]["background"] = note
+        factor = min(1.0, params.work_width / c.camera.width)
+        masks.append(FrameMasks(skeleton, c.camera.scaled(factor) if factor < 1 else c.camera, c.camera, det,
+                                segmentation=c.background is None))
+    depth_readers = [c.depth_frames() if u else None for c, u in zip(clips, use_depth, strict=True)]
+
+    def depth_at(t: int) -> list[np.ndarray | None]:
+        return [r[t] if r is not None and t < len(r) else None for r in depth_readers]
+
+    def prepare(model: MultiViewObservation, images: Sequence[np.ndarray], t: int) -> Any:
+        return model.prepare(images, [frame_keypoints(v, t) for v in range(len(clips))],
+                             masks=[m(t) for m in masks], depth=depth_at(t))
+
+    refinement = None
+    mask_note = ""
+    if settings.init_refinement.iterations > 0:
+        sil_params = replace(params, alpha_colour=0.0, alpha_texture=0.0)
+        silhouette = MultiViewObservation(
+            [ObservationModel(skeleton, c.camera, f, q0, background=bg, params=sil_params)
+             for c, f, bg in zip(clips, firsts, backgrounds, strict=True)], names=names)
+        refinement = refine_initial_pose(skeleton, silhouette, prepare(silhouette, firsts, 0), q0,
+                                         settings.init_refinement, np.random.default_rng([settings.seed, 0x1A17]))
+        q0 = refinement.q
+        if progress and refinement.applied:
+            print(f"  initial pose refined on frame 0 of {len(clips)} views: {refinement.gain:.1f} nats better, "
+                  f"joints moved {refinement.joint_change_deg:.1f} deg rms", file=sys.stderr, flush=True)
+    models = [ObservationModel(skeleton, c.camera, f, q0, background=bg, params=params, keypoints=ev)
+              for c, f, bg, ev in zip(clips, firsts, backgrounds, evidence, strict=True)]
+    depth_terms = [DepthTerm(skeleton, c.camera, dparams) if u else None for c, u in zip(clips, use_depth, strict=True)]
+    obs = MultiViewObservation(models, depth_terms, names)
+    frame0 = prepare(obs, firsts, 0)
+    mismatch = obs.distances(frame0, q0[None])
+    per_view = [float(m.distances(f, q0[None])["silhouette"][0]) for m, f in zip(models, frame0.views, strict=True)]
+    for name, d in zip(names, per_view, strict=True):
+        view_notes[name]["silhouette_mismatch_frame0"] = round(d, 3)
+    if float(mismatch["silhouette"][0]) > _POOR_MASK:
+        worst = names[int(np.argmax(per_view))]
+        mask_note = (f"frame 0's foreground masks match the initial pose's body poorly (1 - Dice = "
+                     f"{', '.join(f'{n} {d:.2f}' for n, d in zip(names, per_view, strict=True))}; about 0.1 on a "
+                     f"clean synthetic clip; worst: {worst}): tracking may fail (see track_clip's causes)")
+        warnings.warn(f"{clips[0].folder}: {mask_note}", HumimWarning, stacklevel=2)
+    located = frame0.points3d is not None or (sum(d is not None for d in dets) >= 2) or (
+        dets[0] is not None and use_depth[0])
+    if settings.keypoint_fraction is None:  # jumps to the keypoints located in 3-D; to rays as track_clip decides
+        settings = replace(settings, keypoint_fraction=settings.detection_fraction if located or
+                           clips[0].background is None else 0.0)
+    if _OBSERVED_DEPTH and (len(clips) > 1 or any(use_depth)):
+        settings = replace(settings, ee_depth_sigma=settings.ee_sigma)
+    trk = make_tracker(tracker, skeleton, clips[0].camera, obs, q0, settings)
+    kp_names = list(skeleton.keypoints)
+    stage: dict[str, float] = {}
+    done = 0
+    error: str | None = None
+    n_located = 0
+    writer = PosesWriter(result.path / POSES_CSV, skeleton.joint_names, kp_names)
+    h0 = clips[0].camera.height
+    ov = None
+    if overlay:
+        size = tile_views(firsts, h0).shape[1::-1]
+        ov = VideoWriter(result.path / "overlay.mp4", clips[0].fps, (int(size[0]), int(size[1])))
+    live = None
+    if view:
+        from .viewer import LiveViewer
+
+        live = LiveViewer(skeleton, clips[0].camera, cameras=[c.camera for c in clips[1:]])
+    t0 = time.perf_counter()
+
+    def frames() -> Iterator[tuple[int, list[np.ndarray]]]:
+        yield 0, firsts
+        for got in zip(*its, strict=False):
+            yield got[0][0], [img for _, img in got]
+
+    try:
+        for index, images in frames():
+            if done >= total:
+                break
+            t_dec = time.perf_counter()
+            frame = frame0 if index == 0 else prepare(obs, images, index)
+            n_located += frame.points3d.n_located if frame.points3d is not None else 0
+            st = trk.step(frame)
+            for k, v in st.seconds.items():
+                stage[k] = stage.get(k, 0.0) + v
+            stage["prepare"] = stage.get("prepare", 0.0) + (time.perf_counter() - t_dec - st.seconds["total"])
+            t_out = time.perf_counter()
+            writer.write(index, index / clips[0].fps, st.q, skeleton.keypoint_positions(st.q))
+            if ov is not None:
+                ov.write(tile_views([draw_skeleton(img, c.camera, skeleton, st.q, note=name)
+                                     for img, c, name in zip(images, clips, names, strict=True)], h0))
+            if live is not None:
+                truth = clips[0].truth
+                truth_q = truth.q[index] if truth is not None and index < len(truth.q) and \
+                    truth.joint_names == skeleton.joint_names else None
+                live.update(images[0], st.q, truth_q=truth_q, images=images[1:])
+            done += 1
+            stage["output"] = stage.get("output", 0.0) + time.perf_counter() - t_out
+            if progress and done % 10 == 0 and done < total:
+                _progress(done, total, t0)
+    except (HumimError, KeyboardInterrupt) as e:
+        error = f"{type(e).__name__}: {e}"
+        raise
+    finally:
+        elapsed = time.perf_counter() - t0
+        writer.close()
+        for r in readers:
+            r.close()
+        if ov is not None:
+            ov.close()
+        if live is not None:
+            live.close()
+        if progress:
+            _progress(done, total, t0, final=True)
+        c0 = clips[0]
+        for name, c, u in zip(names, clips, use_depth, strict=True):
+            view_notes[name].update({"video": str(c.video), "depth": str(c.depth) if u and c.depth else None})
+        summary = TrackSummary(
+            tracker=tracker, clip=str(Path(c0.folder).resolve()), out=str(out), frames_done=done, frames_total=total,
+            fps_video=float(c0.fps), frames_per_second=done / elapsed if elapsed > 0 else 0.0,
+            seconds_per_frame=elapsed / done if done else float("nan"), seconds_total=elapsed,
+            stage_seconds_per_frame={k: v / max(done, 1) for k, v in stage.items()},
+            settings={**asdict(settings), "ik": asdict(settings.ik), "depth": asdict(dparams) if any(use_depth)
+                      else None},
+            complete=error is None and done == total, error=error,
+            outputs={"poses": POSES_CSV, **({"overlay": "overlay.mp4"} if overlay else {})},
+            init_refinement=None if refinement is None else refinement.to_dict(),
+            background=view_notes[names[0]]["background"], mask_note=mask_note,
+            joint_names=list(skeleton.joint_names), keypoint_names=kp_names, root=person.root, body=person.body,
+            detections=person.detection_note, estimated=person.estimated,
+            views={"names": names, "reference": names[0], "depth": [n for n, u in zip(names, use_depth, strict=True)
+                                                                    if u],
+                   "keypoints_located_per_frame": n_located / max(done, 1), "per_view": view_notes},
         )
         result.close(asdict(summary))
     return summary

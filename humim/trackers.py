@@ -40,6 +40,11 @@ EE_ROLES = ("head", "left_hand", "right_hand")
 ROOT_ROLE = "pelvis"
 #: A particle whose end-effector projects within this many σ of its detection does not jump to it.
 _JUMP_GATE = 3.0
+#: A particle whose end-effector is within this distance [m] of its keypoint located in 3-D does not jump to it.
+_POINT_GATE = 0.03
+#: IK weight of an elbow's goal at its located 3-D point, relative to the end-effectors' 1 (detectors place
+#: the elbow a few cm from the model's joint: a weaker pull than the hand's).
+_ELBOW_POINT_WEIGHT = 0.3
 
 
 class Observation(Protocol):
@@ -590,7 +595,8 @@ class EndEffectorTracker(_Tracker):
         return (state.reshape(-1, 3) - self.camera.t) @ self.camera.R
 
     def _goals(self, state: np.ndarray, q_prev: np.ndarray, lift: dict[int, np.ndarray] | None = None,
-               elbows: dict[int, np.ndarray] | None = None, *, from_rest: bool = True) -> tuple[list, np.ndarray]:
+               elbows: dict[int, np.ndarray] | None = None, *, from_rest: bool = True,
+               elbow_points: dict[int, np.ndarray] | None = None) -> tuple[list, np.ndarray]:
         """IK goals of one particle: end-effectors to ``state`` (camera frame), posture toward ``q_prev``.
 
         ``lift`` (hand index -> world ray direction from the camera centre): those hands go onto
@@ -598,7 +604,8 @@ class EndEffectorTracker(_Tracker):
         toward, the rest pose instead of ``q_prev`` (a re-lift of the arm from the image; with
         ``from_rest`` False the arm starts from, and is pulled toward, ``q_prev``: it keeps its own
         configuration); ``elbows`` (hand index -> world ray direction): that arm's elbow goes onto its
-        detected ray as well. Returns the goals and the warm start (nq,) [rad].
+        detected ray as well; ``elbow_points`` (hand index -> world point [m]): that arm's elbow goes to
+        its point located in 3-D (:meth:`_point_jumps`). Returns the goals and the warm start (nq,) [rad].
         """
         targets = self._to_world(state)
         q_ref = q_prev
@@ -611,6 +618,8 @@ class EndEffectorTracker(_Tracker):
             for k, f in enumerate(self.frames)]
         for k, d in (elbows or {}).items():
             goals.append(LineGoal(self._elbow_frame[k], self.camera.center, d))
+        for k, x in (elbow_points or {}).items():
+            goals.append(PositionGoal(self._elbow_frame[k], x, _ELBOW_POINT_WEIGHT))
         goals.append(PostureGoal(q_ref, self.settings.posture_weight))
         if self._rest_goal is not None:
             goals.append(self._rest_goal)
@@ -689,7 +698,10 @@ class EndEffectorTracker(_Tracker):
         N = len(proposal)
         jumps: dict[int, dict[int, np.ndarray]] = {}
         elbows: dict[int, dict[int, np.ndarray]] = {}
-        proposal, detected = self._keypoint_jumps(rng, proposal, moved, jumps, elbows)
+        proposal, located, placed = self._point_jumps(rng, proposal, moved)  # to keypoints located in 3-D
+        proposal, detected = self._keypoint_jumps(rng, proposal, [k for k in moved if k not in located], jumps,
+                                                  elbows)
+        detected |= located
         from_kp = set(jumps)  # particles that jumped to a detection (the blob jumps are added below)
         hands = [k for k in moved if k in self._hand_k and k not in detected] \
             if self._detect and self._prepared is not None else []
@@ -711,15 +723,16 @@ class EndEffectorTracker(_Tracker):
                 rays = {k: d for k, d in jumps[i].items() if k not in lift}
                 target = self._onto_rays(proposal[i], rays) if rays else proposal[i]
                 rest = self.settings.keypoint_from_rest > 0 and rng.random() < self.settings.keypoint_from_rest
-                problems.append(self._goals(target, Qp[i], lift=lift, elbows=elbows[i], from_rest=rest))
+                problems.append(self._goals(target, Qp[i], lift=lift, elbows=elbows[i], from_rest=rest,
+                                            elbow_points=placed.get(i)))
             elif i in jumps and i not in from_kp and f_rest > 0 and rng.random() < f_rest:
                 lift = {k: d for k, d in jumps[i].items() if k in self._arm_idx}
                 rays = {k: d for k, d in jumps[i].items() if k not in lift}
                 target = self._onto_rays(proposal[i], rays) if rays else proposal[i]
-                problems.append(self._goals(target, Qp[i], lift=lift))
+                problems.append(self._goals(target, Qp[i], lift=lift, elbow_points=placed.get(i)))
             else:
                 target = self._onto_rays(proposal[i], jumps[i]) if i in jumps else proposal[i]
-                problems.append(self._goals(target, Qp[i]))
+                problems.append(self._goals(target, Qp[i], elbow_points=placed.get(i)))
         if self.settings.batch_ik:  # every particle's solve advanced together
             res = self.solver.solve_batch([g for g, _ in problems], np.array([q for _, q in problems]))
             Qn = np.array(res.q)
@@ -734,12 +747,50 @@ class EndEffectorTracker(_Tracker):
         reached = self.skeleton.frame_placements_batch(Qn, self._fids)[1]  # (N, E, 3) world
         Sn = self.camera.to_camera(reached).reshape(N, -1)
         self.detection_jumps += len(jumps)
-        if jumps:
+        if jumps or self._point_jumped:
             prev = prev.copy()
-            for i, rays in jumps.items():
+            for i, rays in [*jumps.items(), *self._point_jumped.items()]:
                 for k in rays:
                     prev[i, 3 * k:3 * k + 3] = Sn[i, 3 * k:3 * k + 3]
         return Qn, Sn, prev
+
+    def _point_jumps(self, rng: np.random.Generator, proposal: np.ndarray, moved: list[int]
+                     ) -> tuple[np.ndarray, set[int], dict[int, dict[int, np.ndarray]]]:
+        """Data-driven moves to keypoints located in 3-D (triangulated from several views, or read off a depth
+        image: the prepared frame's ``points3d``, :class:`humim.multiview.Points3D`).
+
+        ``keypoint_fraction`` of the particles put end-effector k (of ``moved``) at its located point (the
+        jump needs no depth: the point has one); a hand jump also sends that arm's elbow to its located point
+        (a position goal). A particle already within :data:`_POINT_GATE` of the point does not jump. Returns
+        the proposal, the end-effectors located (the ray jumps are not tried for them) and, per particle,
+        hand index -> its elbow's world point; :attr:`_point_jumped` holds particle -> end-effectors moved
+        (their velocity restarts at rest).
+        """
+        self._point_jumped: dict[int, list[int]] = {}
+        pts = getattr(self._prepared, "points3d", None)
+        m = int(round((self.settings.keypoint_fraction or 0.0) * len(proposal)))
+        if pts is None or m <= 0 or not self._det_index:
+            return proposal, set(), {}
+        located: set[int] = set()
+        placed: dict[int, dict[int, np.ndarray]] = {}
+        proposal = proposal.copy()
+        for k in moved:
+            j = self._det_index.get(k)
+            if j is None or not pts.weight[j] > 0:
+                continue
+            located.add(k)
+            target = self.camera.to_camera(pts.points[j][None])[0]
+            e = self._elbow_index.get(k)
+            elbow = pts.points[e] if e is not None and pts.weight[e] > 0 else None
+            for i in rng.choice(len(proposal), size=min(m, len(proposal)), replace=False):
+                if np.linalg.norm(proposal[i, 3 * k:3 * k + 3] - target) < _POINT_GATE:
+                    continue
+                proposal[i, 3 * k:3 * k + 3] = target
+                self._point_jumped.setdefault(int(i), []).append(k)
+                if elbow is not None:
+                    placed.setdefault(int(i), {})[k] = elbow
+                self.keypoint_jumps += 1
+        return proposal, located, placed
 
     def _keypoint_jumps(self, rng: np.random.Generator, proposal: np.ndarray, moved: list[int],
                         jumps: dict[int, dict[int, np.ndarray]], elbows: dict[int, dict[int, np.ndarray]]

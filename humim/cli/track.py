@@ -62,6 +62,8 @@ def person_options(args: argparse.Namespace) -> dict[str, object]:
 def _run(args: argparse.Namespace) -> int:
     from ..io import load_clip
 
+    if _several_views(args):
+        return _run_views(args)
     clip = load_clip(args.clip, scene=args.camera, init=args.init, hfov=args.hfov)
     if args.floor is not None:
         clip.floor = args.floor
@@ -72,6 +74,47 @@ def _run(args: argparse.Namespace) -> int:
                          keyframes=_keyframes(args, clip), **person_options(args))
     print(f"tracked {summary.frames_done}/{summary.frames_total} frames with {summary.tracker} "
           f"({args.particles} particles) at {summary.frames_per_second:.1f} frames/s -> {args.out}")
+    return 0
+
+
+def _several_views(args: argparse.Namespace) -> bool:
+    """Whether the clip is tracked with several views or depth (``track_views``): a multi-camera clip folder
+    tracked without ``--camera`` picking one, ``--views``, ``--depth``, or a clip with depth/ images."""
+    from pathlib import Path
+
+    from ..io import find_depth, scene_cameras
+
+    folder = Path(args.clip)
+    many = folder.is_dir() and args.camera is None and bool(scene_cameras(folder / "scene.json"))
+    depth = args.depth or (args.depth is None and folder.is_dir() and args.camera is None
+                           and find_depth(folder) is not None)
+    return many or bool(args.views) or bool(depth)
+
+
+def _run_views(args: argparse.Namespace) -> int:
+    from ..exceptions import InvalidParameter
+    from ..io import load_views
+    from ..pipeline import track_views
+
+    for flag, value in (("--camera", args.camera), ("--hfov", args.hfov), ("--keyframes", args.keyframes)):
+        if value:
+            raise InvalidParameter(f"{flag} applies to one camera; with several views (or --depth) the clip's "
+                                   "scene.json 'cameras' are used (pick one with --camera scene.json:NAME)")
+    views = [v.strip() for v in args.views.split(",") if v.strip()] if args.views else None
+    clips = load_views(args.clip, views, init=args.init)
+    for c in clips:
+        if args.floor is not None:
+            c.floor = args.floor
+        if args.package_path:
+            c.package_path = [*args.package_path, *c.package_path]
+    summary = track_views(clips, args.out, depth=args.depth, tracker=args.tracker, settings=settings_from_args(args),
+                          overlay=args.overlay, view=args.view, max_frames=args.max_frames, **person_options(args))
+    used = summary.views.get("names", [])
+    depth = summary.views.get("depth") or []
+    print(f"tracked {summary.frames_done}/{summary.frames_total} frames with {summary.tracker} "
+          f"({args.particles} particles) in {len(used)} view(s) ({', '.join(used)})"
+          + (f" with depth ({', '.join(depth)})" if depth else "")
+          + f" at {summary.frames_per_second:.1f} frames/s -> {args.out}")
     return 0
 
 
@@ -122,6 +165,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                         ".toml, Qualisys .qca.txt; docs/calibration.md); :NAME picks one of several cameras "
                         "(default: the one named like the video)")
     p.add_argument("--init", default=None, help="init.json for a plain video file")
+    p.add_argument("--views", default=None, metavar="A,B,...",
+                   help="cameras of a multi-camera clip to track with (scene.json 'cameras'; default all of them; "
+                        "the first is the reference view)")
+    p.add_argument("--depth", action=argparse.BooleanOptionalAction, default=None,
+                   help="use the clip's depth images (depth/ or depth/<camera>/; default: when it has them)")
     p.add_argument("--keyframes", default=None, metavar="JSON",
                    help='known poses, {"frames": {"<frame>": {"joints": {...}}}} (entries as init.json): '
                         "the tracker restarts from each")

@@ -78,10 +78,11 @@ class LiveViewer:
         in_flight: int = 1,
         style: SceneStyle | None = None,
         print_url: bool = True,
+        cameras: Sequence[Camera] = (),
     ) -> None:
         if not max_rate > 0:
             raise InvalidParameter(f"LiveViewer max_rate must be > 0 updates/s, got {max_rate}")
-        self.scene = SkeletonScene(skeleton, camera, style=style)
+        self.scene = SkeletonScene(skeleton, camera, style=style, cameras=cameras)
         self._nq = skeleton.nq
         self.max_rate = float(max_rate)
         self.ack_timeout = float(ack_timeout)
@@ -112,6 +113,7 @@ class LiveViewer:
         q: np.ndarray,
         goals: Mapping[str, Any] | Sequence[Any] | None = None,
         truth_q: np.ndarray | None = None,
+        images: Sequence[np.ndarray | None] = (),
     ) -> None:
         """Show a new frame (non-blocking; the newest update supersedes unsent ones).
 
@@ -120,6 +122,7 @@ class LiveViewer:
             q: estimated joint vector (nq,) [rad].
             goals: end-effector goals: name -> world position (3,) [m], or objects with ``.target``.
             truth_q: ground-truth joint vector (nq,), or None to hide the truth skeleton.
+            images: the further cameras' frames (``cameras``, in order; None keeps one's previous frame).
         """
         t0 = time.perf_counter()
         q = np.array(q, dtype=float)
@@ -128,11 +131,18 @@ class LiveViewer:
         img = None if image_bgr is None else np.array(image_bgr, copy=True)
         tq = None if truth_q is None else np.array(truth_q, dtype=float)
         gl = None if goals is None else (dict(goals) if isinstance(goals, Mapping) else list(goals))
+        if len(images) > len(self.scene.cameras):
+            raise InvalidParameter(f"LiveViewer.update: {len(images)} further images for "
+                                   f"{len(self.scene.cameras)} further cameras")
+        extra = [None if m is None else np.array(m, copy=True) for m in images]
+        extra += [None] * (len(self.scene.cameras) - len(extra))
         with self._cond:
             prev = self._latest
             if img is None and prev is not None:
                 img = prev[0]  # an unsent image is not lost when the next update has none
-            self._latest = (img, q, gl, tq, time.time())
+            if prev is not None:
+                extra = [m if m is not None else p for m, p in zip(extra, prev[5], strict=True)]
+            self._latest = (img, q, gl, tq, time.time(), extra)
             self.stats.updates += 1
             self._cond.notify()
         self.stats.update_seconds += time.perf_counter() - t0
@@ -166,11 +176,12 @@ class LiveViewer:
             if item is None:
                 continue
             t0 = time.perf_counter()
-            img, q, goals, tq, t_update = item
+            img, q, goals, tq, t_update, extra = item
             try:
                 cmds = self.scene.pose_commands(q)
                 cmds += self.scene.goal_commands(goals)
                 cmds += self.scene.truth_commands(tq)
+                cmds += [self.scene.frame_command(m, view=i) for i, m in enumerate(extra, start=1) if m is not None]
                 self._seq += 1
                 last_seq = self._seq
                 if img is not None and self.scene.camera is not None:

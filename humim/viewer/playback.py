@@ -13,7 +13,7 @@ from __future__ import annotations
 import functools
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +52,9 @@ class PlaybackData:
         q: (T, nq) estimated joints, skeleton order.
         truth_q: (T, nq) ground truth or None.
         jpeg: per row, the JPEG bytes of its video frame (None when the video has no such frame).
+        cameras: the further cameras of a multi-camera clip (the views the result was tracked with, after the
+            first), shown beside the first.
+        extra_jpeg: per further camera, per row, its frame's JPEG bytes (or None).
     """
 
     skeleton: Skeleton
@@ -62,6 +65,8 @@ class PlaybackData:
     q: np.ndarray
     truth_q: np.ndarray | None
     jpeg: list[bytes | None]
+    cameras: list[Camera] = field(default_factory=list)
+    extra_jpeg: list[list[bytes | None]] = field(default_factory=list)
 
 
 def load_playback(
@@ -71,14 +76,23 @@ def load_playback(
     max_frames: int | None = None,
     style: SceneStyle | None = None,
 ) -> PlaybackData:
-    """Read ``result_dir/poses.csv`` and the clip (camera, skeleton, video, truth)."""
-    from ..io import load_clip
+    """Read ``result_dir/poses.csv`` and the clip (camera, skeleton, video, truth). A multi-camera clip shows
+    the views the result was tracked with (summary.json ``views``; all of the clip's otherwise), the first
+    as the main one."""
+    from ..export import read_summary
+    from ..io import load_clip, load_views
 
     style = style or SceneStyle()
     track: PoseTrack = read_poses(result_dir)
     if len(track) == 0:
         raise ClipError(f"{Path(result_dir) / 'poses.csv'}: no rows")
     clip = load_clip(clip_dir)
+    others = []
+    if clip.views:
+        names = (read_summary(result_dir).get("views") or {}).get("names") or clip.views
+        names = [n for n in names if n in clip.views] or clip.views
+        views = load_views(clip_dir, names, validate=False)
+        clip, others = views[0], views[1:]
     sk = clip.skeleton()
     missing = [n for n in sk.joint_names if n not in track.joint_names]
     if len(missing) == len(sk.joint_names):
@@ -96,23 +110,27 @@ def load_playback(
         if ok.all():
             truth_q = tq[vidx]
     wanted = {int(v): i for i, v in enumerate(vidx)}
-    jpeg: list[bytes | None] = [None] * n
-    t0 = time.perf_counter()
     last = max(wanted) if wanted else -1
-    with clip.frames() as reader:
-        for i, img in reader:
-            if i in wanted:
-                jpeg[wanted[i]] = encode_jpeg(img, style.jpeg_quality, style.max_image_width)
-                done = sum(1 for j in jpeg if j is not None)
-                if done % 50 == 0:
-                    print(
-                        f"humim view: decoded {done}/{n} frames ({done / (time.perf_counter() - t0):.0f} frames/s)",
-                        file=sys.stderr,
-                        flush=True,
-                    )
-            if i >= last:
-                break
-    return PlaybackData(sk, clip.camera, clip.fps, vidx, track.time[:n].astype(float), q, truth_q, jpeg)
+
+    def decode(c: Any, label: str) -> list[bytes | None]:
+        jpeg: list[bytes | None] = [None] * n
+        t0 = time.perf_counter()
+        with c.frames() as reader:
+            for i, img in reader:
+                if i in wanted:
+                    jpeg[wanted[i]] = encode_jpeg(img, style.jpeg_quality, style.max_image_width)
+                    done = sum(1 for j in jpeg if j is not None)
+                    if done % 50 == 0:
+                        print(f"humim view: decoded {done}/{n} frames{label} "
+                              f"({done / (time.perf_counter() - t0):.0f} frames/s)", file=sys.stderr, flush=True)
+                if i >= last:
+                    break
+        return jpeg
+
+    jpeg = decode(clip, f" of {clip.camera_name}" if clip.camera_name else "")
+    extra = [decode(c, f" of {c.camera_name}") for c in others]
+    return PlaybackData(sk, clip.camera, clip.fps, vidx, track.time[:n].astype(float), q, truth_q, jpeg,
+                        [c.camera for c in others], extra)
 
 
 class PlaybackSession:
@@ -122,7 +140,7 @@ class PlaybackSession:
     def __init__(self, server: ViewerServer, data: PlaybackData, *, style: SceneStyle | None = None) -> None:
         self.server = server
         self.data = data
-        self.scene = SkeletonScene(data.skeleton, data.camera, style=style)
+        self.scene = SkeletonScene(data.skeleton, data.camera, style=style, cameras=data.cameras)
         self.index = -1
         self._seq = 0
         server.send(self.scene.setup_commands())
@@ -140,6 +158,8 @@ class PlaybackSession:
         d = self.data
         cmds = self.scene.pose_commands(d.q[index])
         cmds += self.scene.truth_commands(None if d.truth_q is None else d.truth_q[index])
+        cmds += [self.scene.frame_command(frames[index], view=v) for v, frames in enumerate(d.extra_jpeg, start=1)
+                 if frames[index] is not None]
         img = d.jpeg[index]
         self.index = index
         self._seq += 1

@@ -265,10 +265,12 @@ class SkeletonScene:
     transform is the joint placement ``oMi``; limbs (cylinder + end spheres), joint spheres and
     keypoint spheres are static children, so a pose update is one transform per such joint.
     The video plane stands beside the skeleton, parallel to the camera's image plane and upright
-    as the camera sees it; the camera is drawn as its frustum. With ``through_camera`` the plane
-    is instead the camera's image plane far behind the person (every pixel on its viewing ray), to be
-    seen from the camera's centre (:meth:`camera_view`; ``humim init``): the skeleton then lies over
-    its projection in the image.
+    as the camera sees it; the camera is drawn as its frustum. Further ``cameras`` (the other views of a
+    multi-camera clip) get their frustums at their own poses and their frames on planes in a row beside
+    the first one (``<root>/frame<i>/image``, i = 1, 2, ...; :meth:`frame_command` with ``view=i``). With
+    ``through_camera`` the plane is instead the camera's image plane far behind the person (every pixel on
+    its viewing ray), to be seen from the camera's centre (:meth:`camera_view`; ``humim init``): the
+    skeleton then lies over its projection in the image.
 
     Not thread-safe (owns a copy of the skeleton's Pinocchio data).
     """
@@ -281,11 +283,17 @@ class SkeletonScene:
         style: SceneStyle | None = None,
         root: str = ROOT,
         through_camera: bool = False,
+        cameras: Sequence[Camera] = (),
     ) -> None:
         if through_camera and camera is None:
             raise InvalidParameter("SkeletonScene(through_camera=True) needs a camera")
+        if cameras and (camera is None or through_camera):
+            raise InvalidParameter("SkeletonScene(cameras=...) needs a first camera and no through_camera view")
         self.skeleton = skeleton.copy()
         self.camera = camera
+        self.cameras = list(cameras)
+        #: per further camera, (T_world_plane 4x4, width, height [m]) of its video plane
+        self.extra_planes: list[tuple[np.ndarray, float, float]] = []
         self.through_camera = through_camera
         self.style = style or SceneStyle()
         self.root = root
@@ -326,6 +334,16 @@ class SkeletonScene:
             self.T_world_plane = T
             corners = np.array([[sx * w / 2, sy * h / 2, 0.0, 1.0] for sx in (-1, 1) for sy in (-1, 1)])
             content.append((corners @ T.T)[:, :3])
+            prev_w = w
+            for cam in self.cameras:  # the other views' planes in a row beside the first, parallel to it
+                wi = h * cam.width / cam.height
+                centre = centre + right * (0.5 * prev_w + self.style.plane_gap + 0.5 * wi)
+                Ti = T.copy()
+                Ti[:3, 3] = centre
+                self.extra_planes.append((Ti, float(wi), float(h)))
+                ci = np.array([[sx * wi / 2, sy * h / 2, 0.0, 1.0] for sx in (-1, 1) for sy in (-1, 1)])
+                content.append((ci @ Ti.T)[:, :3])
+                prev_w = wi
         C = np.concatenate(content)
         self.center = 0.5 * (C.min(0) + C.max(0))
         self.radius = float(np.linalg.norm(C - self.center, axis=1).max())
@@ -443,6 +461,10 @@ class SkeletonScene:
             cmds.append(set_transform(f"{self.root}/frame", self.T_world_plane))
             blank = np.full((self.camera.height, self.camera.width, 3), 40, np.uint8)
             cmds.append(self.frame_command(blank))
+            for i, (cam, (Ti, _, _)) in enumerate(zip(self.cameras, self.extra_planes, strict=True), start=1):
+                cmds += self._camera_commands(cam, f"{self.root}/camera{i}/frustum")
+                cmds.append(set_transform(f"{self.root}/frame{i}", Ti))
+                cmds.append(self.frame_command(np.full((cam.height, cam.width, 3), 40, np.uint8), view=i))
         # meshcat's grid and axes at the world origin / floor
         cmds.append(set_transform("/Grid", self.T_scene_world))
         cmds.append(set_transform("/Axes", self.T_scene_world))
@@ -487,8 +509,8 @@ class SkeletonScene:
             "height": cam.height,
         }
 
-    def _camera_commands(self) -> list[dict[str, Any]]:
-        cam = self.camera
+    def _camera_commands(self, camera: Camera | None = None, path: str | None = None) -> list[dict[str, Any]]:
+        cam = camera or self.camera
         assert cam is not None
         T_plane, w, h = image_plane_pose(cam, self.style.frustum_depth)
         corners_px = np.array(
@@ -505,7 +527,7 @@ class SkeletonScene:
         segs += [top_mid, top_mid - cam.R[1] * 0.25 * h]
         verts = np.array(segs, dtype=np.float32).T  # meshcat packs float32 vertex arrays itself
         lines = mg.LineSegments(mg.PointsGeometry(verts), mg.LineBasicMaterial(color=self.style.camera_color))
-        return [set_object(f"{self.root}/camera/frustum", lines)]
+        return [set_object(path or f"{self.root}/camera/frustum", lines)]
 
     # ------------------------------------------------------------------ updates
     def _node_transforms(self, kind: str, q: np.ndarray) -> list[dict[str, Any]]:
@@ -543,15 +565,26 @@ class SkeletonScene:
         """JPEG bytes of a video frame with this scene's quality and size settings."""
         return encode_jpeg(image_bgr, self.style.jpeg_quality, self.style.max_image_width)
 
-    def frame_command(self, image_bgr: np.ndarray | bytes) -> dict[str, Any]:
-        """Replace the video plane's texture (BGR uint8 image, or JPEG bytes)."""
+    def view_image_path(self, view: int = 0) -> str:
+        """Scene path of view ``view``'s video plane (0: the first camera's, :attr:`image_path`)."""
+        return self.image_path if view == 0 else f"{self.root}/frame{view}/image"
+
+    def frame_command(self, image_bgr: np.ndarray | bytes, view: int = 0) -> dict[str, Any]:
+        """Replace a video plane's texture (BGR uint8 image, or JPEG bytes): the first camera's (``view`` 0) or
+        further camera ``view``'s (1, 2, ...)."""
         data = (
             image_bgr
             if isinstance(image_bgr, bytes | bytearray)
             else encode_jpeg(image_bgr, self.style.jpeg_quality, self.style.max_image_width)
         )
+        if view == 0:
+            w, h = self.plane_w, self.plane_h
+        elif 1 <= view <= len(self.extra_planes):
+            _, w, h = self.extra_planes[view - 1]
+        else:
+            raise InvalidParameter(f"view {view} outside 0..{len(self.extra_planes)} (the scene's cameras)")
         mat = mg.MeshBasicMaterial(map=mg.ImageTexture(image=JpegImage(bytes(data))))
-        return set_object(self.image_path, mg.Mesh(PlaneGeometry(self.plane_w, self.plane_h), mat))
+        return set_object(self.view_image_path(view), mg.Mesh(PlaneGeometry(w, h), mat))
 
 
 def goal_points(goals: Mapping[str, Any] | Sequence[Any] | None) -> list[np.ndarray]:
