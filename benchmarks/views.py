@@ -5,8 +5,8 @@ cameras and a depth sensor (``humim synth OUT --cameras 3 --depth``: ``front``, 
 person's left, ``left`` at 90 deg, each with its own lens; docs/synth.md), of the model itself and of
 people who are not the model (``--random-body SEED``), doing the clinical exercises of :data:`MOTIONS`. Each
 clip is tracked (EE-25, :func:`humim.pipeline.track_views`, as a user would: the clip's background images,
-humim's detector on every view when it is installed, the body the set-up decides) in every configuration
-of :data:`CONFIGS`:
+humim's detector on every view when it is installed, the body the set-up decides; ``--detections truth``:
+perfect 2-D keypoints instead, ``none``: without) in every configuration of :data:`CONFIGS`:
 
 * ``1 view``: ``front`` alone (what :func:`humim.pipeline.track_clip` does);
 * ``2 views``: ``front`` + ``left45`` (a second camera 45 deg to the side);
@@ -99,6 +99,34 @@ def _make(job: tuple[str, str, int, Path, dict]) -> dict:
     return {"motion": motion, "body": body, "seed": seed, "clip": str(folder)}
 
 
+#: BlazePose landmark -> the truth keypoint it is put at by ``--detections truth`` (perfect 2-D keypoints: the
+#: hips both at the pelvis, the ears at the head, the hand's knuckles at the hand frame)
+TRUTH_LANDMARKS = {"left_ear": "head", "right_ear": "head", "left_shoulder": "left_shoulder",
+                   "right_shoulder": "right_shoulder", "left_elbow": "left_elbow", "right_elbow": "right_elbow",
+                   "left_wrist": "left_wrist", "right_wrist": "right_wrist", "left_index": "left_hand",
+                   "left_pinky": "left_hand", "right_index": "right_hand", "right_pinky": "right_hand",
+                   "left_hip": "pelvis", "right_hip": "pelvis"}
+
+
+def truth_detections(clip: Any, noise_px: float = 0.0, seed: int = 0) -> Any:
+    """Detections of one camera of a synthetic clip (:class:`humim.io.Clip`) at the exact projections of the
+    truth keypoints (+ Gaussian noise [px]): perfect 2-D keypoints, BlazePose-named, confidence 0.95."""
+    from humim.detect import BLAZEPOSE_NAMES, Detections
+
+    tr = clip.truth
+    rng = np.random.default_rng([seed, sum(map(ord, clip.camera_name or ""))])
+    T, k = len(tr.keypoints), len(BLAZEPOSE_NAMES)
+    uv = np.full((T, k, 2), np.nan)
+    conf = np.zeros((T, k))
+    for j, n in enumerate(BLAZEPOSE_NAMES):
+        if n in TRUTH_LANDMARKS and TRUTH_LANDMARKS[n] in tr.keypoint_names:
+            p = tr.keypoints[:, tr.keypoint_names.index(TRUTH_LANDMARKS[n])]
+            uv[:, j] = clip.camera.project(p) + rng.normal(0.0, noise_px, (T, 2))
+            conf[:, j] = 0.95
+    return Detections(list(BLAZEPOSE_NAMES), uv, conf, image_size=(clip.camera.width, clip.camera.height),
+                      detector="truth" + (f" + {noise_px:g} px" if noise_px else ""))
+
+
 def apply_overrides(settings: Any, params: Any, dparams: Any, overrides: dict[str, Any]) -> tuple[Any, Any, Any]:
     """``key=value`` overrides onto TrackerSettings, LikelihoodParams (``lik.<f>``, ``kp.<f>`` for its
     KeypointParams) and DepthParams (``depth.<f>``)."""
@@ -144,12 +172,16 @@ def _track(job: tuple) -> dict:
     views, depth = CONFIGS[config]
     settings, params, dparams = apply_overrides(TrackerSettings(n_particles=particles, seed=seed),
                                                 LikelihoodParams(), DepthParams(), overrides)
+    detections: Any = {"detector": None, "none": False}.get(detect)
+    if detect == "truth":
+        from humim.io import load_views
+
+        detections = {c.camera_name: truth_detections(c) for c in load_views(clip, list(views), validate=False)}
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         s = track_views(clip, out, views=list(views), depth=depth, settings=settings, observation_params=params,
-                        depth_params=dparams, progress=False, detections=None if detect else False,
-                        max_frames=max_frames)
+                        depth_params=dparams, progress=False, detections=detections, max_frames=max_frames)
     wall = time.perf_counter() - t0
     m = evaluate(out, clip)
     row = {**clip_row, "config": config, "seed_tracker": seed, "error_mm": m.mean_3d_error_mm_head_hands_elbows,
@@ -214,6 +246,45 @@ def format_table(tab: list[dict]) -> str:
                      f"{_cell(r['elbow_flexion_deg'], '.1f')} | {r['reps_exact']} | "
                      f"{_cell(r['frames_per_second'], '.1f')} | {_cell(r['likelihood_ms_per_view'], '.1f')} | {met} |")
     return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------- likelihood cost
+def likelihood_cost(clip: Path, repeats: int = 15, particles: int = 75) -> dict[str, Any]:
+    """Seconds to score ``particles`` configurations (a frame's 3 partitioned rounds of 25) with 1, 2 and 3 views
+    and with 1 view + depth, medians of ``repeats`` interleaved runs, and each against 1 view (same run)."""
+    from humim.io import load_views
+    from humim.multiview import MultiViewObservation
+    from humim.observation import ObservationModel
+    from humim.observation.depth import DepthTerm
+    from humim.pipeline import initial_pose
+
+    clips = load_views(clip, ["front", "left45", "left"])
+    sk = clips[0].skeleton()
+    q0 = initial_pose(sk, clips[0].init)
+    firsts = []
+    for c in clips:
+        with c.frames() as r:
+            firsts.append(next(iter(r))[1])
+    models = [ObservationModel(sk, c.camera, f, q0, background=c.background) for c, f in zip(clips, firsts,
+                                                                                             strict=True)]
+    rng = np.random.default_rng(0)
+    Q = sk.clamp(q0 + 0.05 * rng.standard_normal((particles, sk.nq)))
+    setups = {"1 view": MultiViewObservation(models[:1]), "2 views": MultiViewObservation(models[:2]),
+              "3 views": MultiViewObservation(models[:3]),
+              "1 view + depth": MultiViewObservation(models[:1], [DepthTerm(sk, clips[0].camera)])}
+    depth0 = clips[0].depth_frames()[0]
+    frames = {k: m.prepare(firsts[:m.n_views], depth=[depth0] if k.endswith("depth") else None)
+              for k, m in setups.items()}
+    times: dict[str, list[float]] = {k: [] for k in setups}
+    for _ in range(repeats):
+        for k, m in setups.items():
+            t0 = time.perf_counter()
+            m.log_likelihood(frames[k], Q)
+            times[k].append(time.perf_counter() - t0)
+    med = {k: statistics.median(v) for k, v in times.items()}
+    return {"particles": particles, "repeats": repeats,
+            "ms": {k: round(1000 * v, 2) for k, v in med.items()},
+            "ratio_to_1_view": {k: round(v / med["1 view"], 2) for k, v in med.items()}}
 
 
 # ---------------------------------------------------------------------------------------------- real footage
@@ -323,7 +394,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--particles", type=int, default=25)
     p.add_argument("--width", type=int, default=640)
     p.add_argument("--height", type=int, default=480)
-    p.add_argument("--no-detect", action="store_true", help="track without 2-D detections")
+    p.add_argument("--detections", choices=("detector", "none", "truth"), default="detector",
+                   help="2-D detections: humim's detector on every view (default, as a user tracks), none, or the "
+                        "truth keypoints' exact projections (perfect keypoints)")
+    p.add_argument("--no-detect", action="store_true", help="the same as --detections none")
     p.add_argument("--max-frames", type=int, default=None, help="track only the first N frames of each clip")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a TrackerSettings field (or lik.<f>, kp.<f>, depth.<f>), e.g. keypoint_fraction=0")
@@ -342,6 +416,7 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"--configs: unknown {bad}; known: {', '.join(CONFIGS)}")
     overrides = _parse_set(a.set)
     res: dict[str, Any] = {"particles": a.particles, "size": [a.width, a.height], "overrides": overrides,
+                           "detections": "none" if a.no_detect else a.detections,
                            "configs": {k: {"views": list(v), "depth": d} for k, (v, d) in CONFIGS.items()
                                        if k in configs}}
     with tempfile.TemporaryDirectory(prefix="humim-views-") as tmp:
@@ -354,16 +429,21 @@ def main(argv: list[str] | None = None) -> int:
             print(f"rendering {len(jobs)} clips (3 cameras + depth)", file=sys.stderr, flush=True)
             clips = run_jobs(_make, jobs, a.jobs)
             tag = "-".join(f"{k}{v}" for k, v in overrides.items()).replace("/", "_")
-            tag += "-nodet" if a.no_detect else ""
+            detect = "none" if a.no_detect else a.detections
+            tag += {"none": "-nodet", "truth": "-truthdet"}.get(detect, "")
             tag += f"-f{a.max_frames}" if a.max_frames else ""
             tjobs = [(c, config, Path(c["clip"] + f"-{config.replace(' ', '').replace('+', '_')}-s{seed}{tag}"),
-                      a.particles, seed, overrides, not a.no_detect, a.max_frames)
+                      a.particles, seed, overrides, detect, a.max_frames)
                      for c in clips for config in configs for seed in range(a.seeds)]
             rows = run_jobs(_track, tjobs, a.jobs)
             tab = table(rows)
+            cost = likelihood_cost(Path(clips[0]["clip"]))
+            res["likelihood_cost"] = cost
             print(f"\nEE-{a.particles}, {len(clips)} clips x {a.seeds} seed(s), {a.width}x{a.height}"
                   + (f", overrides {overrides}" if overrides else ""))
             print(format_table(tab))
+            print(f"likelihood of {cost['particles']} configurations (median of {cost['repeats']}): "
+                  + ", ".join(f"{k} {v:.1f} ms ({cost['ratio_to_1_view'][k]:.2f}x)" for k, v in cost["ms"].items()))
             res.update({"motions": motions, "bodies": bodies, "table": tab, "runs": rows})
         if a.data is not None:
             real = run_real(a.data, work / "real", a.particles, a.real_seeds, a.real_frames)

@@ -38,6 +38,10 @@ from .observation.depth import DepthTerm, check_depth, keypoint_depth_offsets, p
 GATE_SIGMA = 3.0
 #: ... and never nearer than this [px] (σ of a small, far person is a few px; detectors are off by more).
 GATE_MIN_PX = 12.0
+#: Colour blobs of two views are the same thing when they triangulate to a point reprojecting within this
+#: fraction of the image width in both (blob centroids: the working resolution's pixels, and a hand's visible
+#: skin is not the same region in two views).
+BLOB_GATE = 0.03
 
 
 @dataclass(frozen=True)
@@ -254,6 +258,8 @@ class MultiViewObservation:
         if ref.keypoints is not None:
             self._offsets = keypoint_depth_offsets(ref.skeleton, ref.keypoints.frame_ids)
         self._evidence = evidence
+        self._blob_cache: tuple[Any, tuple[np.ndarray, np.ndarray]] = (None, (np.zeros((0, 3)), np.zeros(0)))
+        self._offset_cache: dict[tuple[int, ...], float] = {}
         self.timings: dict[str, float] = {}
 
     @property
@@ -366,6 +372,59 @@ class MultiViewObservation:
         """The reference view's :meth:`ObservationModel.colour_blobs` (pixels of its camera)."""
         frame = self._frame(frame)
         return self.models[0].colour_blobs(frame.views[0], limbs, **kwargs)
+
+    def blob_points(self, frame: MultiFrame, limbs: list[int] | np.ndarray, *, max_blobs: int = 6
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """3-D points of the views' colour blobs of ``limbs`` (e.g. the hands' skin:
+        :meth:`ObservationModel.colour_blobs`): every blob of the reference view paired with every blob of each
+        other view and triangulated, kept when it reprojects within :data:`BLOB_GATE` of the image width in
+        both and lies in front of both cameras; and with the reference view's depth image, each of its blobs at
+        its reading (:func:`points_from_depth`, pushed the limbs' depth inside the body farther).
+        Detection-free proposals of where a hand is, in 3-D.
+
+        Returns (points (K, 3) [m, world], scores (K,): the blob's score, or the geometric mean of the two
+        blobs'), best first; K = 0 with one view and no depth. Computed once per frame (the last frame's are
+        kept).
+        """
+        frame = self._frame(frame)
+        key = (frame, tuple(int(i) for i in np.ravel(limbs)))
+        cached = self._blob_cache[0]
+        if cached is not None and cached[0] is frame and cached[1] == key[1]:
+            return self._blob_cache[1]
+        blobs = [m.colour_blobs(f, limbs, max_blobs=max_blobs) for m, f in zip(self.models, frame.views, strict=True)]
+        pts, scores = [], []
+        (uv0, s0), cam0 = blobs[0], self.cameras[0]
+        d0 = frame.depth[0] if frame.depth else None
+        if d0 is not None and len(uv0):  # the reference view's depth: each blob at its reading
+            off = np.full(len(uv0), self._hand_offset(limbs))
+            X, w = points_from_depth(cam0, uv0, np.ones(len(uv0)), d0, off)
+            pts.append(X[w > 0])
+            scores.append(s0[w > 0])
+        for (uv, sc), cam in zip(blobs[1:], self.cameras[1:], strict=True):
+            if not len(uv0) or not len(uv):
+                continue
+            a = np.repeat(np.arange(len(uv0)), len(uv))
+            b = np.tile(np.arange(len(uv)), len(uv0))
+            X, res = triangulate([cam0, cam], np.stack([uv0[a], uv[b]]), np.ones((2, len(a))))
+            gate = BLOB_GATE * np.array([[cam0.width], [cam.width]])
+            ok = np.isfinite(X).all(axis=1) & np.all(np.isfinite(res) & (res <= gate), axis=0)
+            pts.append(X[ok])
+            scores.append(np.sqrt(s0[a[ok]] * sc[b[ok]]))
+        P = np.concatenate(pts) if pts else np.zeros((0, 3))
+        S = np.concatenate(scores) if scores else np.zeros(0)
+        order = np.argsort(-S)
+        out = (P[order], S[order])
+        self._blob_cache = (key, out)
+        return out
+
+    def _hand_offset(self, limbs: list[int] | np.ndarray) -> float:
+        """How deep inside the given limbs their frames sit [m] (:func:`keypoint_depth_offsets`, largest)."""
+        sk = self.skeleton
+        fids = sorted({sk.frame_id(sk.limbs[int(i)].frame) for i in np.ravel(limbs)})
+        key = tuple(fids)
+        if key not in self._offset_cache:
+            self._offset_cache[key] = float(keypoint_depth_offsets(sk, fids).max()) if fids else 0.0
+        return self._offset_cache[key]
 
     def silhouette(self, q: np.ndarray) -> np.ndarray:
         """The reference view's model silhouette at q (working resolution)."""

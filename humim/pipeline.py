@@ -767,6 +767,8 @@ def track_clip(
 #: With several views (or depth) the motion noise along the reference camera's axis is the same as across it:
 #: that axis is observed now (TrackerSettings.ee_depth_sigma keeps one camera's particles from drifting in depth).
 _OBSERVED_DEPTH = True
+#: ... and the elbows are tracked beside head and hands (TrackerSettings.track_elbows): the views see them.
+_TRACK_ELBOWS = True
 
 
 def tile_views(images: Sequence[np.ndarray], height: int | None = None) -> np.ndarray:
@@ -997,6 +999,8 @@ def track_views(
                            clips[0].background is None else 0.0)
     if _OBSERVED_DEPTH and (len(clips) > 1 or any(use_depth)):
         settings = replace(settings, ee_depth_sigma=settings.ee_sigma)
+        if settings.track_elbows is None:
+            settings = replace(settings, track_elbows=_TRACK_ELBOWS)
     trk = make_tracker(tracker, skeleton, clips[0].camera, obs, q0, settings)
     kp_names = list(skeleton.keypoints)
     stage: dict[str, float] = {}

@@ -299,6 +299,12 @@ class TrackerSettings:
             resamples. A particle good for the left hand and one good for the right hand then no
             longer compete as wholes: measured on synthetic clips it halves the 2-D error at 25
             particles (and costs 3x the IK and likelihood work).
+        track_elbows: end-effector tracker: the elbows are end-effectors too (state 3 (E + 2)): each moves
+            with its hand, in the hand's round of the partitioned sampling (no extra round), and is an IK
+            position goal, so the arm's configuration (elbow flexion, the swivel about the shoulder-hand axis)
+            is searched, not left to the IK's minimal joint change. For several views or depth, which see
+            the elbow. None (default): off, except in :func:`humim.pipeline.track_views` with several views or
+            depth (``benchmarks/views.py``).
     """
 
     n_particles: int = 25
@@ -325,6 +331,7 @@ class TrackerSettings:
     ik: IKOptions = field(default_factory=lambda: IKOptions(max_iterations=30, restarts=0))
     batch_ik: bool = True
     init_refinement: InitRefinement = field(default_factory=InitRefinement)
+    track_elbows: bool | None = None
 
     def __post_init__(self) -> None:
         if int(self.n_particles) < 1:
@@ -528,8 +535,19 @@ class EndEffectorTracker(_Tracker):
         if skeleton.root_joints.size:  # a free root: the pelvis is tracked beside head and hands
             self.frames.append(skeleton.root_frame())
             self.roles.append(ROOT_ROLE)
+        # the partitioned rounds: one per end-effector, an elbow moving in its hand's round
+        self._groups: list[list[int]] = [[k] for k in range(len(self.frames))]
+        self._elbow_of: dict[int, int] = {}  # hand index -> its elbow's index among the end-effectors
+        if settings.track_elbows:
+            for k, role in enumerate(EE_ROLES):
+                name = f"{role.split('_')[0]}_elbow"
+                if role.endswith("hand") and name in skeleton.keypoints:
+                    self._elbow_of[k] = len(self.frames)
+                    self._groups[k].append(len(self.frames))
+                    self.frames.append(skeleton.keypoints[name])
+                    self.roles.append(name)
         if settings.partitioned:
-            self.layers = max(settings.layers, len(self.frames))
+            self.layers = max(settings.layers, len(self._groups))
         self._fids = skeleton.frame_ids(self.frames)
         self.solver = IKSolver(skeleton, options=settings.ik)
         a = camera.axis
@@ -613,9 +631,12 @@ class EndEffectorTracker(_Tracker):
             q_ref = q_prev.copy()
             for k in lift:
                 q_ref[self._arm_idx[k]] = self._rest[self._arm_idx[k]]
+        # a tracked elbow whose arm is re-lifted, or sent to its detection, leaves its state's goal out
+        free = {self._elbow_of[k] for k in [*(lift or ()), *(elbows or ()), *(elbow_points or ())]
+                if k in self._elbow_of}
         goals: list[object] = [
             LineGoal(f, self.camera.center, lift[k]) if lift and k in lift else PositionGoal(f, targets[k], self._W)
-            for k, f in enumerate(self.frames)]
+            for k, f in enumerate(self.frames) if k not in free]
         for k, d in (elbows or {}).items():
             goals.append(LineGoal(self._elbow_frame[k], self.camera.center, d))
         for k, x in (elbow_points or {}).items():
@@ -641,6 +662,41 @@ class EndEffectorTracker(_Tracker):
             cached = self.observation.colour_blobs(self._prepared, self._hand_limbs, max_blobs=6)  # type: ignore[attr-defined]
             self._blob_cache = (self.t, cached)
         return cached
+
+    def _blob_points(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """This frame's hand-coloured blobs located in 3-D by several views or depth (points (k, 3) [m, world],
+        scores: :meth:`humim.multiview.MultiViewObservation.blob_points`), or None for an observation without."""
+        get = getattr(self.observation, "blob_points", None)
+        return None if get is None else get(self._prepared, self._hand_limbs, max_blobs=6)
+
+    def _blob_point_jumps(self, rng: np.random.Generator, proposal: np.ndarray, hands: list[int],
+                          points: np.ndarray, score: np.ndarray) -> np.ndarray:
+        """``detection_fraction`` of the particles put hand k (of ``hands``) at a hand-coloured blob located in 3-D
+        (several views, or depth): drawn with probability ~ score * exp(-d² / (2 s²)), d = its distance to the
+        particle's hand, s = 0.25 m, skipping blobs on the particle's head and, unless nearer hand k, within
+        0.1 m of its other hand (as :meth:`_pick_blob` does in the image). The jumped hands restart at rest."""
+        m = int(round(self.settings.detection_fraction * len(proposal)))
+        if m <= 0:
+            return proposal
+        proposal = proposal.copy()
+        P = self.camera.to_camera(points)  # the state's frame
+        for k in hands:
+            for i in rng.choice(len(proposal), size=min(m, len(proposal)), replace=False):
+                st = proposal[i].reshape(-1, 3)
+                d2 = np.sum((P - st[k]) ** 2, axis=1)
+                ok = np.linalg.norm(P - st[0], axis=1) > 1.5 * self._head_radius
+                for j in self._hand_k:
+                    if j != k:
+                        dj2 = np.sum((P - st[j]) ** 2, axis=1)
+                        ok &= (dj2 > 0.1 ** 2) | (d2 < dj2)
+                p = np.where(ok, score * np.exp(-0.5 * d2 / 0.25 ** 2), 0.0)
+                if not p.sum() > 0:
+                    continue
+                c = int(rng.choice(len(P), p=p / p.sum()))
+                proposal[i, 3 * k:3 * k + 3] = P[c]
+                self._point_jumped.setdefault(int(i), []).append(k)
+                self.detection_jumps += 1
+        return proposal
 
     def _pick_blob(self, rng: np.random.Generator, uv: np.ndarray, score: np.ndarray, state: np.ndarray,
                    k: int) -> int | None:
@@ -705,7 +761,10 @@ class EndEffectorTracker(_Tracker):
         from_kp = set(jumps)  # particles that jumped to a detection (the blob jumps are added below)
         hands = [k for k in moved if k in self._hand_k and k not in detected] \
             if self._detect and self._prepared is not None else []
-        if hands:
+        blob_points = self._blob_points() if hands else None
+        if blob_points is not None and len(blob_points[0]):  # several views or depth: the blobs in 3-D
+            proposal = self._blob_point_jumps(rng, proposal, hands, *blob_points)
+        elif hands:
             uv, score = self._blobs()
             m = int(round(self.settings.detection_fraction * N))
             if len(uv) and m > 0:
@@ -787,7 +846,11 @@ class EndEffectorTracker(_Tracker):
                     continue
                 proposal[i, 3 * k:3 * k + 3] = target
                 self._point_jumped.setdefault(int(i), []).append(k)
-                if elbow is not None:
+                if elbow is not None and k in self._elbow_of:  # a tracked elbow jumps with its hand
+                    ke = self._elbow_of[k]
+                    proposal[i, 3 * ke:3 * ke + 3] = self.camera.to_camera(elbow[None])[0]
+                    self._point_jumped[int(i)].append(ke)
+                elif elbow is not None:
                     placed.setdefault(int(i), {})[k] = elbow
                 self.keypoint_jumps += 1
         return proposal, located, placed
@@ -872,9 +935,10 @@ class EndEffectorTracker(_Tracker):
         S = particles.state
         if self.settings.partitioned:  # velocity for all end-effectors, noise for the first one only
             proposal = self.motion.mean(S, particles.aux["prev"])
-            sl = slice(0, 3)
-            proposal[:, sl] += self.motion.sigma[sl] * rng.standard_normal((len(S), 3))
-            moved = [0]
+            moved = self._groups[0]
+            for k in moved:
+                sl = slice(3 * k, 3 * k + 3)
+                proposal[:, sl] += self.motion.sigma[sl] * rng.standard_normal((len(S), 3))
         else:
             proposal = self.motion.sample(rng, S, particles.aux["prev"])
             moved = list(range(len(self.frames)))
@@ -885,12 +949,12 @@ class EndEffectorTracker(_Tracker):
     def _jitter(self, rng: np.random.Generator, particles: Particles, scale: float,
                 layer: int = 0) -> dict[str, np.ndarray]:
         S = particles.state
-        if self.settings.partitioned:  # layer k moves end-effector k only, with the full motion noise
-            k = layer % len(self.frames)
+        if self.settings.partitioned:  # layer k moves end-effector k only (and its elbow), with the full noise
+            moved = self._groups[layer % len(self._groups)]
             noisy = S.copy()
-            sl = slice(3 * k, 3 * k + 3)
-            noisy[:, sl] += self.motion.sigma[sl] * rng.standard_normal((len(S), 3))
-            moved = [k]
+            for k in moved:
+                sl = slice(3 * k, 3 * k + 3)
+                noisy[:, sl] += self.motion.sigma[sl] * rng.standard_normal((len(S), 3))
         else:
             noisy = S + scale * self.motion.sigma * rng.standard_normal(S.shape)
             moved = []  # detections are proposed once per frame, in the motion step

@@ -271,6 +271,41 @@ def test_multiview_likelihood_is_the_sum_of_its_views(two_views, rng: np.random.
         MultiViewObservation(models, [None])
 
 
+def test_blob_points_meet_at_the_hands(two_views) -> None:
+    """The hands' skin-coloured blobs of two views, paired and triangulated, include a point within 6 cm of each
+    hand (blob centroids at the working resolution: 4 px ~ 2 cm at 2.2 m, and the visible skin differs between
+    views); computed once per frame; one view gives none."""
+    models, images, q = two_views
+    sk = models[0].skeleton
+    hand_limbs = [i for i, lb in enumerate(sk.limbs) if "hand" in lb.name]
+    mv = MultiViewObservation(models)
+    frame = mv.prepare(images)
+    P, S = mv.blob_points(frame, hand_limbs)
+    hands = sk.frame_positions(q, [sk.end_effectors[r] for r in ("left_hand", "right_hand")])
+    assert len(P) >= 2 and np.all(np.diff(S) <= 0)
+    assert np.all(np.linalg.norm(P[:, None] - hands[None], axis=-1).min(axis=0) < 0.06)
+    assert mv.blob_points(frame, hand_limbs)[0] is P
+    one = MultiViewObservation(models[:1])
+    assert len(one.blob_points(one.prepare(images[:1]), hand_limbs)[0]) == 0
+
+
+def test_blob_points_from_depth(two_views, upper_body: Skeleton) -> None:
+    """One view with its depth (the renderer's z-buffer): the hands' blobs at their readings, pushed the hand's
+    depth inside the body farther, come within 6 cm of the hands."""
+    from humim.synth import Renderer
+
+    models, images, q = two_views
+    sk = models[0].skeleton
+    hand_limbs = [i for i, lb in enumerate(sk.limbs) if "hand" in lb.name]
+    z = Renderer(sk, models[0].camera, seed=3).render_layers(q).depth
+    depth = np.where(np.isfinite(z), z, 0.0).astype(np.float32)
+    one = MultiViewObservation(models[:1], [DepthTerm(sk, models[0].camera)])
+    frame = one.prepare(images[:1], depth=[depth])
+    P, _ = one.blob_points(frame, hand_limbs)
+    hands = sk.frame_positions(q, [sk.end_effectors[r] for r in ("left_hand", "right_hand")])
+    assert np.all(np.linalg.norm(P[:, None] - hands[None], axis=-1).min(axis=0) < 0.06)
+
+
 # ---------------------------------------------------------------------------------------------- tracker jumps
 def test_end_effector_tracker_jumps_to_points_located_in_3d(upper_body: Skeleton, two_views) -> None:
     """With a frame whose left hand and elbow are located in 3-D, keypoint_fraction of the particles put the
@@ -396,3 +431,65 @@ def test_a_single_camera_clip_is_one_view(tmp_path: Path) -> None:
     assert len(views) == 1 and views[0].camera_name is None and views[0].depth is None
     with pytest.raises(ClipError, match="holds one camera"):
         load_views(tmp_path, ["a", "b"])
+
+
+# ---------------------------------------------------------------------------------------------- end to end
+@pytest.fixture(scope="module")
+def synth_views(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A rendered clip with three cameras and depth (humim synth --cameras 3 --depth), 1.6 s at 320x240."""
+    from humim.synth import SynthSettings, make_clip
+
+    return make_clip(tmp_path_factory.mktemp("views") / "abduction",
+                     SynthSettings(seconds=1.6, fps=10, width=320, height=240, motion="shoulder_abduction", seed=2,
+                                   cameras=3, depth=True, video="png"), progress=False)
+
+
+@pytest.mark.slow
+def test_track_views_with_perfect_keypoints_is_metric(synth_views: Path, tmp_path: Path) -> None:
+    """Two views with perfect 2-D keypoints (the truth's projections, triangulated exactly): the 3-D error of
+    head, hands and elbows stays within 40 mm (one view with the same keypoints leaves depth open: it is the
+    reference, and worse); the result folder says which views were used; humim eval reads the clip."""
+    from helpers import load_benchmark
+
+    from humim.io import load_views
+    from humim.metrics import evaluate
+    from humim.pipeline import track_views
+    from humim.trackers import TrackerSettings
+
+    bench = load_benchmark("views")
+    views = load_views(synth_views, ["front", "left45"])
+    det = {c.camera_name: bench.truth_detections(c) for c in views}
+    s = TrackerSettings(n_particles=15, seed=0)
+    two = track_views(views, tmp_path / "two", settings=s, detections=det, progress=False, depth=False)
+    one = track_views(views[:1], tmp_path / "one", settings=s, detections={"front": det["front"]},
+                      progress=False, depth=False)
+    assert two.views["names"] == ["front", "left45"] and two.views["depth"] == []
+    assert two.views["keypoints_located_per_frame"] >= 8  # head, shoulders, elbows, wrists, hands, pelvis
+    assert one.views["keypoints_located_per_frame"] == 0
+    e2 = evaluate(tmp_path / "two", synth_views).mean_3d_error_mm_head_hands_elbows
+    e1 = evaluate(tmp_path / "one", synth_views).mean_3d_error_mm_head_hands_elbows
+    assert e2 < 40.0 and e2 < e1
+    summary = json.loads((tmp_path / "two" / "summary.json").read_text())
+    assert summary["complete"] and set(summary["views"]["per_view"]) == {"front", "left45"}
+
+
+@pytest.mark.slow
+def test_track_views_with_depth_and_the_cli(synth_views: Path, tmp_path: Path) -> None:
+    """humim track on a multi-camera clip: --views front --depth tracks one camera with its depth images
+    (summary.json says so, the depth term is in the settings), with --overlay the views side by side."""
+    from humim.cli import main
+
+    out = tmp_path / "rgbd"
+    assert main(["track", str(synth_views), "--out", str(out), "--views", "front", "--depth", "--particles", "10",
+                 "--no-detect", "--max-frames", "6", "--no-refine-init"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["views"]["names"] == ["front"] and summary["views"]["depth"] == ["front"]
+    assert summary["settings"]["depth"]["sigma"] == DepthParams().sigma and summary["frames_done"] == 6
+    out2 = tmp_path / "two"
+    assert main(["track", str(synth_views), "--out", str(out2), "--views", "front,left", "--no-depth",
+                 "--particles", "8", "--no-detect", "--max-frames", "3", "--overlay", "--no-refine-init"]) == 0
+    from humim.io import open_video
+
+    with open_video(out2 / "overlay.mp4") as r:
+        assert r.size == (640, 240)  # two 320x240 views side by side
+    assert json.loads((out2 / "summary.json").read_text())["views"]["depth"] == []

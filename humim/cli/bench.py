@@ -36,7 +36,7 @@ def _run(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``bench`` subcommand."""
     p = sub.add_parser("bench", help="run a benchmark from benchmarks/ (ik, likelihood, tracking, synth, "
-                                     "model_mismatch, all)")
+                                     "model_mismatch, views, all)")
     p.add_argument("name", help="benchmark name (file stem in benchmarks/), or 'all'")
     p.add_argument("args", nargs=argparse.REMAINDER, help="arguments passed to the benchmark")
     p.set_defaults(func=_run)
