@@ -8,7 +8,8 @@ forward and back while raising the arms, free root), one clip is rendered (640x4
 with EE-25 twice by :func:`humim.pipeline.track_clip`:
 
 * ``exact``: ``body=`` the clip's truth_body.json (the tracker knows the person's body);
-* ``fitted``: ``body=None``, the default: the tracker starts from the URDF's own body and must fit it;
+* ``fitted``: ``body="fit"``: the tracker starts from the URDF's own body and must fit it (the default,
+  ``body=None``, fits it only when nothing says who is filmed: a free root, no init.json, a plain video);
 * ``model`` (only with ``--modes``): ``body="model"``, the URDF's own body, not fitted (what a
   ``track_clip`` without ``body=`` does: the reference before body fitting).
 
@@ -38,7 +39,7 @@ if str(ROOT) not in sys.path:
 
 import numpy as np  # noqa: E402
 
-from benchmarks._common import run_jobs  # noqa: E402
+from benchmarks._common import run_jobs, run_record  # noqa: E402
 from humim.body import BodyShape, apply_body, segment_lengths  # noqa: E402
 from humim.io import load_clip  # noqa: E402
 from humim.metrics import HEAD_HANDS, evaluate  # noqa: E402
@@ -114,7 +115,7 @@ def _track(job: tuple[str, str, int, str, Path, Path, int]) -> dict:
 
     posture, body, seed, mode, clip, out, particles = job
     truth = BodyShape.load(clip / "truth_body.json")
-    given = {"exact": truth, "fitted": None, "model": "model"}[mode]
+    given = {"exact": truth, "fitted": "fit", "model": "model"}[mode]
     kw = {"body": given} if supports_body() else {}  # without body=, track_clip uses the URDF's body ("model")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -231,7 +232,8 @@ def main(argv: list[str] | None = None) -> int:
     a.out.write_text(json.dumps(_json({"bodies": {b: PRESETS[b].description for b in bodies}, "postures": POSTURES,
                                        "seconds": a.seconds, "size": [a.width, a.height], "particles": a.particles,
                                        "seeds": a.seeds, "modes": modes, "body_api": supports_body(),
-                                       "tables": tabs, "runs": rows}), indent=2))
+                                       "tables": tabs, "runs": rows,
+                                       "measured": run_record("model_mismatch", argv)}), indent=2))
     print(f"wrote {a.out}", file=sys.stderr)
     return 0
 

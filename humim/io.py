@@ -29,7 +29,7 @@ import numpy as np
 from .calib import calibration_scene, is_calibration, pick_camera, select_camera, split_camera_arg
 from .camera import CAMERA_FIELDS, Camera
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidFrame, InvalidParameter
-from .skeleton import DEFAULT_END_EFFECTORS, DEFAULT_REST, DEFAULT_URDF, ROOT_JOINTS, Skeleton
+from .skeleton import DEFAULT_END_EFFECTORS, DEFAULT_REST, DEFAULT_URDF, FULL_BODY_URDF, ROOT_JOINTS, Skeleton
 
 #: File suffixes read from a folder of frames.
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
@@ -695,7 +695,7 @@ def _build_skeleton(clip: Clip, root: str = "fixed") -> Skeleton:
     init_path = clip.init_path or clip.folder / "init.json"
     joints = clip.init.get("joints", {})
     locked = {n: (float(joints[n]) if n in joints else None) for n in clip.locked_joints}
-    default = clip.urdf.resolve() == DEFAULT_URDF.resolve()
+    default = clip.urdf.resolve() in (DEFAULT_URDF.resolve(), FULL_BODY_URDF.resolve())  # the bundled bodies
     try:
         sk = Skeleton.from_urdf(
             clip.urdf,
@@ -711,8 +711,8 @@ def _build_skeleton(clip: Clip, root: str = "fixed") -> Skeleton:
     except HumimError as e:
         raise ClipError(f"{scene}: 'urdf' {clip.urdf}: {e}") from e
     for name in joints:
-        if name in sk.locked_joints:
-            continue
+        if name in sk.locked_joints or (name in ROOT_JOINTS and root == "fixed"):
+            continue  # a free root's joints in init.json are for a free root (a fixed one ignores them)
         try:
             sk.joint_index(name)
         except InvalidFrame as e:
@@ -913,7 +913,7 @@ def load_clip(
         depth=None if plain_video is not None else find_depth(folder, camera_name),
     )
     if validate:
-        sk = clip.skeleton()
+        sk = clip.skeleton(root or "fixed")
         for role in init.get("end_effectors", {}):
             if role not in sk.end_effectors and role not in sk.frame_names:
                 raise ClipError(

@@ -29,10 +29,12 @@ from .fitting import (
     detector_body_prior,
     first_pose,
     fit_body,
+    fit_pose,
     place_camera,
 )
-from .ik import PositionGoal, PostureGoal, solve_ik
-from .io import Clip, VideoWriter, load_clip, read_json, write_scene
+from .initpose import initial_pose as initial_pose  # humim.pipeline.initial_pose, as before
+from .initpose import read_keyframes as read_keyframes
+from .io import Clip, VideoWriter, load_clip, write_scene
 from .observation import (
     FrameKeypoints,
     KeypointEvidence,
@@ -75,66 +77,9 @@ class TrackSummary:
     body: dict[str, Any] = field(default_factory=dict)
     detections: dict[str, Any] = field(default_factory=dict)
     estimated: list[str] = field(default_factory=list)
+    video: str = ""
+    urdf: str = ""
     views: dict[str, Any] = field(default_factory=dict)
-
-
-#: an init.json end-effector this far from where the IK could put it is reported [m]
-_UNREACHED_WARN = 0.02
-
-
-def initial_pose(skeleton: Skeleton, init: dict[str, Any], source: str = "init.json") -> np.ndarray:
-    """q at the first frame from init.json: ``joints`` (name -> rad) and/or ``end_effectors`` (role -> xyz).
-
-    Joints not named take the rest pose. With end-effector positions, IK finds the pose nearest the
-    joints (given ones, else rest) that reaches them. Values outside the joint limits are clamped and
-    an end-effector the IK cannot reach within 2 cm is kept as near as it gets; both are reported
-    as :class:`~humim.exceptions.HumimWarning` naming the joint or role (degrees given for radians
-    show up this way).
-    """
-    if not isinstance(init, dict) or not (init.get("joints") or init.get("end_effectors")):
-        raise ClipError(f"{source}: needs 'joints' {{name: angle}} and/or 'end_effectors' {{name: [x, y, z]}}")
-    joints = init.get("joints") or {}
-    if not isinstance(joints, dict):
-        raise ClipError(f"{source}: 'joints' must be an object name -> angle")
-    try:
-        q = skeleton.q_from_dict(joints)
-    except HumimError as e:
-        raise ClipError(f"{source}: {e}") from e
-    outside = [(n, q[i], skeleton.lower[i], skeleton.upper[i]) for i, n in enumerate(skeleton.joint_names)
-               if not skeleton.lower[i] - 1e-9 <= q[i] <= skeleton.upper[i] + 1e-9]
-    if outside:
-        listed = ", ".join(f"{n} = {v:g} not in [{lo:.3g}, {hi:.3g}]" for n, v, lo, hi in outside[:6])
-        more = f" and {len(outside) - 6} more" if len(outside) > 6 else ""
-        hint = " (the values look like degrees; angles are radians)" if any(
-            abs(v) > 2 * np.pi for _, v, _, _ in outside) else ""
-        warnings.warn(f"{source}: joint value(s) outside the URDF limits, clamped: {listed}{more}{hint}",
-                      HumimWarning, stacklevel=2)
-    q = skeleton.clamp(q)
-    ee = init.get("end_effectors") or {}
-    if ee:
-        if not isinstance(ee, dict):
-            raise ClipError(f"{source}: 'end_effectors' must be an object role -> [x, y, z]")
-        goals, roles = [], []
-        for role, xyz in ee.items():
-            frame = skeleton.end_effectors.get(role, role)
-            try:
-                skeleton.frame_id(frame)
-                target = np.asarray(xyz, dtype=float).reshape(3)
-            except (HumimError, ValueError, TypeError) as e:
-                raise ClipError(f"{source}: end_effectors[{role!r}]: {e}") from e
-            if not np.all(np.isfinite(target)):
-                raise ClipError(f"{source}: end_effectors[{role!r}] is not finite: {xyz!r}")
-            goals.append(PositionGoal(frame, target, 1.0))
-            roles.append(role)
-        goals.append(PostureGoal(q, 1e-4))  # the nearest such pose to the given joints (or rest)
-        res = solve_ik(skeleton, goals, q)
-        q = res.q
-        far = [(r, e) for r, e in zip(roles, res.errors, strict=False) if e > _UNREACHED_WARN]
-        if far:
-            warnings.warn(f"{source}: end-effector(s) out of the skeleton's reach, started as near as it gets: "
-                          + ", ".join(f"{r} {100 * e:.0f} cm off" for r, e in far)
-                          + " (positions are world metres; check the camera and units)", HumimWarning, stacklevel=2)
-    return skeleton.clamp(q)
 
 
 #: silhouette mismatch 1 - Dice of frame 0 above which the foreground mask is reported as poor
@@ -185,23 +130,13 @@ def _background(c: Clip, skeleton: Skeleton, first: np.ndarray, q0: np.ndarray,
                         f"filled in from the scene around it")
 
 
-def read_keyframes(path: str | Path, skeleton: Skeleton) -> dict[int, np.ndarray]:
-    """Known poses from a keyframes file: ``{"frames": {"<frame index>": <as init.json>}}``.
-
-    Each entry, like init.json, gives ``joints`` (name -> rad; joints not named take the rest pose)
-    and/or ``end_effectors`` (role -> world xyz [m], solved by IK). Returns frame index -> q (nq,)
-    for :func:`track_clip`'s ``keyframes``. Errors name the file and the entry.
-    """
-    path = Path(path)
-    frames = read_json(path).get("frames")
-    if not isinstance(frames, dict) or not frames:
-        raise ClipError(f"{path}: needs 'frames': {{\"<frame index>\": {{\"joints\": {{...}}}}}}")
-    out: dict[int, np.ndarray] = {}
-    for key, entry in frames.items():
-        if not (isinstance(key, str) and key.isdigit()):
-            raise ClipError(f"{path}: frames key {key!r} is not a frame index (0, 1, 2, ...)")
-        out[int(key)] = initial_pose(skeleton, entry, f"{path}: frames[{key!r}]")
-    return out
+def _scene_background(c: Clip, det: Any, skeleton: Skeleton, first: np.ndarray, q0: np.ndarray,
+                      params: LikelihoodParams) -> tuple[np.ndarray | None, str]:
+    """:func:`_background`, or none when the detector's person masks are the foreground of every frame
+    (:class:`FrameMasks`: no background.png and detections with masks): no background to estimate."""
+    if c.background is None and det is not None and det.segmentation is not None:
+        return None, "none: the detector's person masks are the foreground"
+    return _background(c, skeleton, first, q0, params)
 
 
 def draw_skeleton(image: np.ndarray, camera: Camera, skeleton: Skeleton, q: np.ndarray,
@@ -236,9 +171,8 @@ def _progress(done: int, total: int, t0: float, final: bool = False) -> None:
     print(f"  frame {done}/{total}  {fps:5.1f} frames/s", end=end, file=sys.stderr, flush=True)
 
 
-#: The body is fitted on this many frames (:func:`humim.fitting.fit_body`), chosen among the first
-#: :data:`_BODY_SECONDS` seconds.
-_BODY_FRAMES = 8
+#: The body is fitted on ``FitSettings.frames`` frames (:func:`humim.fitting.fit_body`), chosen among the
+#: first :data:`_BODY_SECONDS` seconds.
 _BODY_SECONDS = 10.0
 #: The default model's height [m] (``scripts/make_upper_body_urdf.py``): a plain video's scale prior.
 MODEL_HEIGHT = 1.75
@@ -248,7 +182,7 @@ MODEL_HEIGHT = 1.75
 class Person:
     """What :func:`setup_person` found: the skeleton to track (root mode and body applied), the camera
     (placed when it was estimated), the first pose (nq,) [rad], the detections (or None) and their
-    per-frame matches, and what summary.json says about each."""
+    per-frame matches, what summary.json says about each, and the clip as tracked."""
 
     skeleton: Skeleton
     camera: Camera
@@ -261,6 +195,7 @@ class Person:
     detection_note: dict[str, Any]
     estimated: list[str]
     init_source: str
+    clip: Clip  # the clip as tracked
 
 
 def load_detections(c: Clip, detections: Any, out: Path | None, *, progress: bool = True,
@@ -395,9 +330,12 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
         q0 = initial_pose(skeleton, c.init, str(init_path))
         init_source = str(init_path)
         if c.camera_estimated:
-            raise ClipError(f"{init_path}: an init.json needs the camera it was made for: pass it with --camera "
-                            "(a scene.json or calibration), or leave init.json out to have the first pose found")
-        if evidence is not None and targets[0] is not None and targets[0].n_detected:
+            camera, q0 = _place_at_given_pose(c, det, targets, q0, params, fit, str(init_path))
+            estimated += ["camera placement (the world at the pelvis at frame 0, for init.json's pose)",
+                          f"camera intrinsics (horizontal field of view {_hfov(camera):.0f} deg)"]
+            evidence = KeypointEvidence(skeleton, camera, det.names, params.keypoints, up=skeleton.up)
+            targets = [_targets(evidence, det, t) if t < n else None for t in range(max(n, 1))]
+        elif evidence is not None and targets[0] is not None and targets[0].n_detected:
             # init.json's pose is known: how far the detector is off on this video is measured there
             bias = evidence.calibrate(targets[0], skeleton.frame_positions(q0, evidence.frame_ids))
             targets = [_targets(evidence, det, t) if t < n else None for t in range(max(n, 1))]
@@ -412,7 +350,10 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
         # the first pose is found with a free root (where the person is, and how far), then the root kept
         # or dropped; arm configurations are scored by frame 0's silhouette against the video's median
         free = skeleton if mode == "free" else c.skeleton("free")
-        median = c.estimate_background(60)
+        # frame 0's silhouette: the detector's person mask when it has one (no background needed), else the
+        # median of the video against it
+        person_mask = {"foreground": det.mask(0)} if det.segmentation is not None and c.background is None else {}
+        median = c.background if c.background is not None else (None if person_mask else c.estimate_background(60))
         silhouette = replace(params, alpha_colour=0.0, alpha_texture=0.0)
         q_start = free.rest()
         for _ in range(2 if c.camera_estimated else 1):
@@ -420,7 +361,7 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
             sil = ObservationModel(free, camera, first, free.rest(), background=median, params=silhouette,
                                    keypoints=ev_free)
             t0_free = _targets(ev_free, det, 0)
-            prepared = sil.prepare(first, t0_free)
+            prepared = sil.prepare(first, t0_free, **person_mask)
             found = first_pose(free, camera, ev_free, t0_free, q_start,
                                score=lambda Q, sil=sil, prepared=prepared: sil.log_likelihood(prepared, Q),
                                settings=fit)
@@ -456,7 +397,7 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
         limit = min(len(targets), int(_BODY_SECONDS * c.fps) if c.fps else len(targets))
         if max_frames is not None:
             limit = min(limit, max_frames)
-        frames = body_frames(evidence, targets[:limit], _BODY_FRAMES)
+        frames = body_frames(evidence, targets[:limit], fit.frames)
         if 0 not in frames or len(frames) < 2:
             body_note = {"fitted": False, "source": "the model's own (URDF): too few frames with detections"}
         else:
@@ -480,7 +421,7 @@ def setup_person(c: Clip, first: np.ndarray, params: LikelihoodParams, *, detect
     else:
         raise InvalidParameter(f"body must be a BodyShape, 'fit', 'model' or None (decided), got {body!r}")
     return Person(skeleton, camera, skeleton.clamp(q0), evidence, targets, det, root_note, body_note, det_note,
-                  estimated, init_source)
+                  estimated, init_source, c)
 
 
 #: Landmark chains of the legs, drawn as the foreground a legless (upper-body) model cannot explain.
@@ -559,6 +500,28 @@ def _write_estimates(out: Path, c: Clip, person: Person) -> None:
         write_json(out / "init_estimated.json", {"joints": joints})
 
 
+def _place_at_given_pose(c: Clip, det: Any, targets: list[FrameKeypoints | None], q0: np.ndarray,
+                         params: LikelihoodParams, fit: FitSettings, source: str) -> tuple[Camera, np.ndarray]:
+    """A plain video with an init.json (joints, e.g. from ``humim init``): the person placed in front of
+    the uncalibrated camera where frame 0's detections say, in init.json's pose (the free root alone
+    fitted, the joints held), then the world put at their pelvis (:func:`humim.fitting.place_camera`).
+    Returns the camera and the pose (nq,) of the clip's skeleton."""
+    if det is None or targets[0] is None or targets[0].n_detected < 4:
+        raise ClipError(f"{source}: a plain video's camera is placed from frame 0's 2-D detections, and there are "
+                        "none: pass the camera with --camera (a scene.json or calibration), or install the detector "
+                        "(pip install 'humim[detect]')")
+    free = c.skeleton("free")
+    joints = np.setdiff1d(np.arange(free.nq), free.root_joints)
+    q = np.zeros(free.nq)
+    q[joints] = q0[:len(joints)] if len(q0) == len(joints) else np.delete(q0, free.root_joints)
+    sigma = np.full(free.nq, 1e-3)  # the joints as init.json gives them
+    sigma[free.root_joints] = fit.root_sigma
+    ev = KeypointEvidence(free, c.camera, det.names, params.keypoints, up=free.up)
+    placed = fit_pose(free, c.camera, ev, _targets(ev, det, 0), q, fit, sigma=sigma)
+    camera, q_world = place_camera(free, c.camera, placed.q)
+    return camera, (q_world if q0.shape == (free.nq,) else np.delete(q_world, free.root_joints))
+
+
 def _targets(evidence: KeypointEvidence, det: Any, t: int) -> FrameKeypoints:
     """Frame t's detections matched to the model (with the detector's metric landmarks when it has them)."""
     return evidence.frame(det.uv[t], det.confidence[t], None if det.world is None else det.world[t])
@@ -630,7 +593,7 @@ def track_clip(
     params = observation_params if observation_params is not None else LikelihoodParams()
     person = setup_person(c, first, params, detections=detections, out=result.path, root=root, body=body, height=height,
                           progress=progress, max_frames=max_frames)
-    c = replace(c, camera=person.camera)  # placed, for a plain video
+    c = replace(person.clip, camera=person.camera)  # placed, for a plain video
     skeleton, q0, evidence, targets = person.skeleton, person.q0, person.evidence, person.targets
     keys: dict[int, np.ndarray] = {}
     for t, q in (keyframes or {}).items():
@@ -645,7 +608,7 @@ def track_clip(
     def frame_keypoints(t: int) -> FrameKeypoints | None:
         return targets[t] if t < len(targets) else None
 
-    background, background_note = _background(c, skeleton, first, q0, params)
+    background, background_note = _scene_background(c, person.detections, skeleton, first, q0, params)
     factor = min(1.0, params.work_width / c.camera.width)
     masks = FrameMasks(skeleton, c.camera.scaled(factor) if factor < 1 else c.camera, c.camera, person.detections,
                        segmentation=c.background is None)
@@ -712,9 +675,13 @@ def track_clip(
                     if rk.applied:
                         refined_keys.append(index)
                 trk.reset(qk, keys.get(index - 1))
-            st = trk.step(obs.prepare(image, frame_keypoints(index), **masks(index)))
+            t_prep = time.perf_counter()
+            prepared = obs.prepare(image, frame_keypoints(index), **masks(index))
+            t_prep = time.perf_counter() - t_prep
+            st = trk.step(prepared)
             for k, v in st.seconds.items():
                 stage[k] = stage.get(k, 0.0) + v
+            stage["prepare"] = stage.get("prepare", 0.0) + t_prep
             writer.write(index, index / c.fps, st.q, skeleton.keypoint_positions(st.q))
             if ov is not None:
                 ov.write(draw_skeleton(image, c.camera, skeleton, st.q, note=overlay_note))
@@ -724,7 +691,7 @@ def track_clip(
                     truth_q = c.truth.q[index]
                 live.update(image, st.q, truth_q=truth_q)
             done += 1
-            stage["output"] = stage.get("output", 0.0) + (time.perf_counter() - t_dec - st.seconds["total"])
+            stage["output"] = stage.get("output", 0.0) + (time.perf_counter() - t_dec - st.seconds["total"] - t_prep)
             if progress and done % 10 == 0 and done < total:
                 _progress(done, total, t0)
     except (HumimError, KeyboardInterrupt) as e:
@@ -758,6 +725,8 @@ def track_clip(
             body=person.body,
             detections=person.detection_note,
             estimated=person.estimated,
+            video=str(Path(c.video).resolve()),
+            urdf=str(Path(c.urdf).resolve()),
         )
         result.close(asdict(summary))
     return summary
@@ -930,6 +899,9 @@ def track_views(
     person = setup_person(clips[0], firsts[0], params, detections=dets[0] if dets[0] is not None else False,
                           out=None, root=root, body=body, height=height, progress=progress, max_frames=max_frames)
     person.detection_note.update({k: v for k, v in det_notes[0].items() if k not in person.detection_note})
+    if det_notes[0].get("source"):
+        person.detection_note["source"] = det_notes[0]["source"]  # (setup_person saw them as given)
+    clips[0] = person.clip
     skeleton, q0 = person.skeleton, person.q0
     known_first = not person.init_source.startswith("found")
     evidence: list[KeypointEvidence | None] = [person.evidence]
@@ -949,7 +921,7 @@ def track_views(
 
     backgrounds, masks = [], []
     for c, first, det, name in zip(clips, firsts, dets, names, strict=True):
-        bg, note = _background(c, skeleton, first, q0, params)
+        bg, note = _scene_background(c, det, skeleton, first, q0, params)
         backgrounds.append(bg)
         view_notes[name]["background"] = note
         factor = min(1.0, params.work_width / c.camera.width)
@@ -1079,7 +1051,8 @@ def track_views(
             init_refinement=None if refinement is None else refinement.to_dict(),
             background=view_notes[names[0]]["background"], mask_note=mask_note,
             joint_names=list(skeleton.joint_names), keypoint_names=kp_names, root=person.root, body=person.body,
-            detections=person.detection_note, estimated=person.estimated,
+            detections=person.detection_note, estimated=person.estimated, video=str(Path(c0.video).resolve()),
+            urdf=str(Path(c0.urdf).resolve()),
             views={"names": names, "reference": names[0], "depth": [n for n, u in zip(names, use_depth, strict=True)
                                                                     if u],
                    "keypoints_located_per_frame": n_located / max(done, 1), "per_view": view_notes},

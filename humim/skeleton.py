@@ -29,6 +29,8 @@ import pinocchio as pin
 from .exceptions import HumimWarning, InvalidFrame, InvalidJoint, InvalidParameter, ShapeError, URDFError
 
 DEFAULT_URDF = Path(__file__).resolve().parent / "models" / "upper_body.urdf"
+#: The bundled standing full body: the default upper body on legs (``scripts/make_upper_body_urdf.py``).
+FULL_BODY_URDF = Path(__file__).resolve().parent / "models" / "full_body.urdf"
 
 #: End-effector roles of the default model -> frame names.
 DEFAULT_END_EFFECTORS: dict[str, str] = {"head": "head", "left_hand": "left_hand", "right_hand": "right_hand"}
@@ -86,6 +88,10 @@ _PART_WORDS: tuple[tuple[tuple[str, ...], str], ...] = (
     (("thorax", "torso", "chest", "spine", "trunk", "abdomen", "lumbar", "clavicle", "back", "waist", "body",
       "pelvis", "base", "root", "sacrum"), "trunk"),
 )
+
+
+#: Root link names that stand for the world, not for a body part (no capsule is made for them).
+_WORLD_LINKS = ("world", "map", "odom", "base_footprint", "ground", "universe")
 
 
 def body_part(name: str) -> str:
@@ -354,7 +360,11 @@ def _model_up(model: pin.Model, top_frames: Sequence[str]) -> np.ndarray:
         return np.array([0.0, 0.0, 1.0])
     data = model.createData()
     pin.framesForwardKinematics(model, data, pin.neutral(model))
-    v = data.oMf[model.getFrameId(top)].translation - data.oMi[min(1, model.njoints - 1)].translation
+    return _nearest_axis(data.oMf[model.getFrameId(top)].translation - data.oMi[min(1, model.njoints - 1)].translation)
+
+
+def _nearest_axis(v: np.ndarray) -> np.ndarray:
+    """The signed world axis nearest to ``v`` (+z for a zero vector)."""
     if np.linalg.norm(v) < 1e-6:
         return np.array([0.0, 0.0, 1.0])
     k = int(np.argmax(np.abs(v)))
@@ -675,8 +685,8 @@ class Skeleton:
         for f in body:
             by_joint.setdefault(f.parentJoint, []).append(f)
         for j, frames in by_joint.items():
-            if j in covered or j == 0 or model.names[j] in ROOT_JOINTS:
-                continue  # the base (a world link: its first joint's offset is where the body stands)
+            if j in covered or model.names[j] in ROOT_JOINTS or j == 0 and frames[0].name in _WORLD_LINKS:
+                continue  # a world link: its first joint's offset is where the body stands, not a body part
             f = frames[0]
             segs = [c for c in children.get(j, []) if np.linalg.norm(model.jointPlacements[c].translation) > 0.01]
             for c in segs:
@@ -801,8 +811,8 @@ class Skeleton:
         """
         q = self.rest() if base is None else np.array(base, dtype=float)
         for name, v in values.items():
-            if name in self.locked_joints:
-                continue
+            if name in self.locked_joints or (name in ROOT_JOINTS and not self.root_joints.size):
+                continue  # a free root's joints given to a fixed-root skeleton: the root stays where it is
             try:
                 v = float(v)
             except (TypeError, ValueError):
@@ -977,18 +987,17 @@ class Skeleton:
 
     @property
     def up(self) -> np.ndarray:
-        """World 'up' of this skeleton: the axis nearest to root -> head (or neck) at rest; +z by default."""
-        top = next((self.keypoints[k] for k in ("head", "neck") if k in self.keypoints), None)
+        """World 'up' of this skeleton: the axis nearest to root -> head at rest; the head is the ``head``
+        end-effector or keypoint, else the ``neck`` keypoint, else a frame named like a head or neck
+        (:func:`body_part`); +z when there is none."""
+        top = self.end_effectors.get("head") or next((self.keypoints[k] for k in ("head", "neck")
+                                                      if k in self.keypoints), None)
+        if top is None:
+            top = next((n for n in self.frame_names if body_part(n) in ("head", "neck")), None)
         if top is None:
             return np.array([0.0, 0.0, 1.0])
         self.forward(self._rest)
-        v = self.data.oMf[self.frame_id(top)].translation - self.data.oMi[0].translation
-        if np.linalg.norm(v) < 1e-6:
-            return np.array([0.0, 0.0, 1.0])
-        k = int(np.argmax(np.abs(v)))
-        e = np.zeros(3)
-        e[k] = math.copysign(1.0, v[k])
-        return e
+        return _nearest_axis(self.data.oMf[self.frame_id(top)].translation - self.data.oMi[0].translation)
 
     def __repr__(self) -> str:
         return (f"Skeleton({self.urdf_path.name if self.urdf_path else 'model'}, nq={self.nq}, "

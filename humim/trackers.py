@@ -47,8 +47,9 @@ _POINT_GATE = 0.03
 _ELBOW_POINT_WEIGHT = 0.3
 
 
-class Observation(Protocol):
-    """What a tracker needs of an observation model.
+class ImageObservation(Protocol):
+    """What a tracker needs of an observation model (an image likelihood over joint vectors; not the
+    filter's generic :class:`humim.filter.Observation`).
 
     The end-effector tracker also uses ``colour_blobs(prepared, limbs, max_blobs=...)`` (see
     :meth:`humim.observation.ObservationModel.colour_blobs`) when the model has it.
@@ -163,7 +164,7 @@ def body_chains(skeleton: Skeleton, head_frame: int, hand_frames: Sequence[int])
     return idx(head_support), arms
 
 
-def refine_initial_pose(skeleton: Skeleton, silhouette: Observation, image: object, q_init: np.ndarray,
+def refine_initial_pose(skeleton: Skeleton, silhouette: ImageObservation, image: object, q_init: np.ndarray,
                         settings: InitRefinement, rng: np.random.Generator) -> InitRefinementResult:
     """Search the pose near ``q_init`` (nq,) [rad] that best explains ``image``'s silhouette (a frame, or
     one the observation prepared, e.g. with its 2-D detections and masks).
@@ -264,14 +265,14 @@ class TrackerSettings:
             0.2 gives 120 vs 123 mm and 6.9 vs 7.1 px (8 seeds; 0.5: 122 mm, 6.7 px on 4 seeds).
         keypoint_fraction: end-effector tracker: fraction of the particles whose end-effector jumps to the
             camera ray of its 2-D detection (when the frame has one; the colour blobs are used where it has
-            none; :meth:`EndEffectorTracker._keypoint_jumps`). None: ``detection_fraction`` when the scene
-            has no background image (:func:`humim.pipeline.track_clip` decides), else 0. Measured (two seeds
-            each, medians): on real footage without a background plate (pose2sim cam01, checked in cam02)
-            74 px with 0.3 against 97-109 px with 0; on a synthetic clip with its background.png and exact
-            2-D keypoints 99-103 mm against 68-72 mm (the jumps put hands on their rays at a depth the clean
-            silhouette would not have chosen). A hand that jumps so, with its elbow detected
+            none; :meth:`EndEffectorTracker._keypoint_jumps`). A hand that jumps so, with its elbow detected
             too, goes onto both rays from the particle's own arm (the IK keeps its configuration), or with
-            probability ``keypoint_from_rest`` from the rest pose's arm.
+            probability ``keypoint_from_rest`` from the rest pose's arm. None (default): decided by
+            :func:`humim.pipeline.track_clip`, ``detection_fraction`` when the clip has no background
+            image, else 0. Measured (docs/experiments.md): on a synthetic clip with its background.png and
+            exact 2-D keypoints they cost 30 mm; without a background plate they let a plain video's arms
+            raised overhead be followed (shoulder elevation 97 deg without them, 159-163 with, truth 150),
+            and on the real footage their effect is within the seed-to-seed spread.
         jump_from_rest: end-effector tracker: fraction of those hand jumps that re-lift the arm from
             the image instead of keeping the particle's depth and arm: the hand goes onto the blob's
             camera ray at whatever depth the IK reaches with that arm's joints started from, and
@@ -374,10 +375,14 @@ class TrackStep:
     keypoints_detected: int = 0
 
 
-class _Tracker:
+class Tracker:
+    """A particle-filter tracker: :meth:`step` one frame at a time (prepared by its observation model),
+    :meth:`reset` at a known pose. :class:`FullPoseTracker` and :class:`EndEffectorTracker` are the two
+    kinds; :func:`make_tracker` builds one by name."""
+
     kind = "base"
 
-    def __init__(self, skeleton: Skeleton, camera: Camera, observation: Observation,
+    def __init__(self, skeleton: Skeleton, camera: Camera, observation: ImageObservation,
                  q0: np.ndarray, settings: TrackerSettings) -> None:
         self.skeleton = skeleton
         self.camera = camera
@@ -486,13 +491,13 @@ class _Tracker:
         raise NotImplementedError
 
 
-class FullPoseTracker(_Tracker):
+class FullPoseTracker(Tracker):
     """Particle filter over all joint angles (the paper's baseline)."""
 
     kind = "full-pose"
 
-    def __init__(self, skeleton: Skeleton, camera: Camera, observation: Observation, q0: np.ndarray,
-                 settings: TrackerSettings = TrackerSettings(n_particles=1000)) -> None:
+    def __init__(self, skeleton: Skeleton, camera: Camera, observation: ImageObservation, q0: np.ndarray,
+                 settings: TrackerSettings = TrackerSettings()) -> None:
         super().__init__(skeleton, camera, observation, q0, settings)
         sigma = np.full(skeleton.nq, settings.joint_sigma)
         if skeleton.root_joints.size:  # a free root: translations move like the end-effectors [m]
@@ -522,12 +527,12 @@ class FullPoseTracker(_Tracker):
         return self.pf.state
 
 
-class EndEffectorTracker(_Tracker):
+class EndEffectorTracker(Tracker):
     """Particle filter over end-effector positions; IK recovers the joint angles of each particle."""
 
     kind = "end-effector"
 
-    def __init__(self, skeleton: Skeleton, camera: Camera, observation: Observation, q0: np.ndarray,
+    def __init__(self, skeleton: Skeleton, camera: Camera, observation: ImageObservation, q0: np.ndarray,
                  settings: TrackerSettings = TrackerSettings()) -> None:
         super().__init__(skeleton, camera, observation, q0, settings)
         self.frames = skeleton.require_end_effectors(EE_ROLES)
@@ -966,14 +971,14 @@ class EndEffectorTracker(_Tracker):
         return self.pf.aux["q"]
 
 
-TRACKERS: dict[str, Callable[..., _Tracker]] = {
+TRACKERS: dict[str, Callable[..., Tracker]] = {
     "end-effector": EndEffectorTracker,
     "full-pose": FullPoseTracker,
 }
 
 
-def make_tracker(kind: str, skeleton: Skeleton, camera: Camera, observation: Observation, q0: np.ndarray,
-                 settings: TrackerSettings) -> _Tracker:
+def make_tracker(kind: str, skeleton: Skeleton, camera: Camera, observation: ImageObservation, q0: np.ndarray,
+                 settings: TrackerSettings) -> Tracker:
     """A tracker by name ("end-effector" or "full-pose")."""
     try:
         cls = TRACKERS[kind]
