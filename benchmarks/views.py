@@ -288,7 +288,8 @@ def likelihood_cost(clip: Path, repeats: int = 15, particles: int = 75) -> dict[
 
 
 # ---------------------------------------------------------------------------------------------- real footage
-def run_real(data: Path, work: Path, particles: int, seeds: int, max_frames: int | None) -> dict[str, Any]:
+def run_real(data: Path, work: Path, particles: int, seeds: int, max_frames: int | None,
+             overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """Both views of real footage tracked together, scored against the triangulation of the detections."""
     from benchmarks.real import MIN_CONFIDENCE, keypoints_from_landmarks, load_cameras, triangulate
     from humim.detect import read_keypoints2d, repair_swaps
@@ -318,9 +319,15 @@ def run_real(data: Path, work: Path, particles: int, seeds: int, max_frames: int
     weak = (dets[views[0]].confidence[:T] < MIN_CONFIDENCE) | (dets[views[1]].confidence[:T] < MIN_CONFIDENCE)
     ua[weak], ub[weak] = np.nan, np.nan
     tri = keypoints_from_landmarks(dets[views[0]].names, triangulate(cams[views[0]], cams[views[1]], ua, ub))
+    from humim.observation import LikelihoodParams
+    from humim.observation.depth import DepthParams
+
     runs = []
+    tag = "-".join(f"{k}{v}" for k, v in (overrides or {}).items()).replace("/", "_")
     for seed in range(seeds):
-        out = work / f"both-seed{seed}"
+        out = work / f"both-seed{seed}{tag}"
+        settings, params, dparams = apply_overrides(TrackerSettings(n_particles=particles, seed=seed),
+                                                    LikelihoodParams(), DepthParams(), overrides or {})
         clips = []
         for v in views:
             c = load_clip(data / f"{v}.mp4", scene=f"{calib}:{v}")
@@ -328,8 +335,9 @@ def run_real(data: Path, work: Path, particles: int, seeds: int, max_frames: int
             clips.append(c)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            s = track_views(clips, out, settings=TrackerSettings(n_particles=particles, seed=seed), progress=False,
-                            detections={v: work / f"keypoints2d_{v}.npz" for v in views}, max_frames=max_frames)
+            s = track_views(clips, out, settings=settings, observation_params=params, depth_params=dparams,
+                            progress=False, detections={v: work / f"keypoints2d_{v}.npz" for v in views},
+                            max_frames=max_frames)
         track = read_poses(out)
         f = np.asarray(track.frame, dtype=int)
         f = f[f < T]
@@ -446,7 +454,7 @@ def main(argv: list[str] | None = None) -> int:
                   + ", ".join(f"{k} {v:.1f} ms ({cost['ratio_to_1_view'][k]:.2f}x)" for k, v in cost["ms"].items()))
             res.update({"motions": motions, "bodies": bodies, "table": tab, "runs": rows})
         if a.data is not None:
-            real = run_real(a.data, work / "real", a.particles, a.real_seeds, a.real_frames)
+            real = run_real(a.data, work / "real", a.particles, a.real_seeds, a.real_frames, overrides)
             med = real["median_over_seeds"]
             print(f"\nreal footage {real['data']}, both views: {med['mm_3d_median']:.1f} mm (median over frames and "
                   f"keypoints, median over {real['seeds']} seeds) against the triangulation of the detections; "

@@ -194,6 +194,75 @@ def triangulate_keypoints(cameras: Sequence[Camera], frames: Sequence[FrameKeypo
     return Points3D(np.where(located[:, None], X, np.nan), weight, residual, "triangulation")
 
 
+#: Segments measured from keypoints located in 3-D: segment -> ((a, b), ...) pairs of model keypoints whose
+#: distance it scales, ``mid(x, y)`` the midpoint of two (the detectors have no neck: the trunk is measured from
+#: the pelvis to the shoulders' midpoint, the neck from there to the head, the shoulder width across).
+MEASURED_SEGMENTS: dict[str, tuple[tuple[str, str], ...]] = {
+    "trunk": (("pelvis", "mid(left_shoulder,right_shoulder)"),),
+    "neck": (("mid(left_shoulder,right_shoulder)", "head"),),
+    "shoulder_width": (("left_shoulder", "right_shoulder"),),
+    "upper_arm": (("left_shoulder", "left_elbow"), ("right_shoulder", "right_elbow")),
+    "forearm": (("left_elbow", "left_wrist"), ("right_elbow", "right_wrist")),
+    "hand": (("left_wrist", "left_hand"), ("right_wrist", "right_hand")),
+}
+#: A segment is measured from at least this many frames.
+MIN_BODY_FRAMES = 5
+
+
+def _point(name: str, get: Any) -> np.ndarray | None:
+    if name.startswith("mid("):
+        a, b = name[4:-1].split(",")
+        pa, pb = get(a), get(b)
+        return None if pa is None or pb is None else 0.5 * (pa + pb)
+    return get(name)
+
+
+def measure_body(skeleton: Any, names: Sequence[str], points: Sequence[Points3D | None]) -> tuple[Any, dict]:
+    """The body's segment lengths from keypoints located in 3-D over frames (triangulated from several views):
+    per segment of :data:`MEASURED_SEGMENTS`, the median over frames of the distance between its keypoints,
+    as a factor of the skeleton's own at q = 0 (within :data:`humim.body.FACTOR_RANGE`; a segment seen in fewer
+    than :data:`MIN_BODY_FRAMES` frames keeps 1). ``names``: the model keypoints of ``points`` (the
+    :class:`~humim.observation.KeypointEvidence` ``model_names``).
+
+    Returns (a :class:`~humim.body.BodyShape` with scale 1 and those length factors, the measured lengths [m]
+    and frame counts per segment).
+    """
+    from .body import FACTOR_RANGE, BodyShape
+
+    kp = skeleton.keypoints
+    q = skeleton.clamp(np.zeros(skeleton.nq))
+    index = {n: i for i, n in enumerate(names)}
+
+    def model(n: str) -> np.ndarray | None:
+        return skeleton.frame_positions(q, [kp[n]])[0] if n in kp else None
+
+    lengths: dict[str, float] = {}
+    notes: dict[str, Any] = {}
+    for seg, pairs in MEASURED_SEGMENTS.items():
+        meas, ref = [], []
+        for a, b in pairs:
+            ma, mb = _point(a, model), _point(b, model)
+            if ma is None or mb is None:
+                continue
+            ref.append(float(np.linalg.norm(mb - ma)))
+            for p in points:
+                if p is None:
+                    continue
+
+                def got(n: str, p: Points3D = p) -> np.ndarray | None:
+                    i = index.get(n)
+                    return p.points[i] if i is not None and p.weight[i] > 0 else None
+
+                pa, pb = _point(a, got), _point(b, got)
+                if pa is not None and pb is not None:
+                    meas.append(float(np.linalg.norm(pb - pa)))
+        if ref and len(meas) >= MIN_BODY_FRAMES and np.mean(ref) > 1e-6:
+            m = float(np.median(meas))
+            lengths[seg] = float(np.clip(m / float(np.mean(ref)), *FACTOR_RANGE))
+            notes[seg] = {"measured_m": round(m, 4), "frames": len(meas)}
+    return BodyShape(1.0, lengths, {}), notes
+
+
 @dataclass(frozen=True)
 class MultiFrame:
     """One instant seen by every view, prepared for scoring many configurations.

@@ -775,7 +775,8 @@ def _view_detections(clips: Sequence[Clip], detections: Any, out: Path, progress
                 given = found[name] = _run_detector(c, progress, max_frames)
             else:
                 given = False
-        elif isinstance(given, str | Path) and several and not _npz_camera(given, c):
+        elif isinstance(given, str | Path) and several and not isinstance(detections, Mapping) \
+                and not _npz_camera(given, c):  # one file for every view: it must hold this camera's
             raise ClipError(f"{given}: no detections of camera {name!r} (uv_{name}, confidence_{name}); "
                             f"{len(clips)} views need one per camera")
         det, note = load_detections(c, given, None, progress=progress, max_frames=max_frames)
@@ -816,6 +817,36 @@ def _view_evidence(c: Clip, skeleton: Skeleton, det: Any, params: LikelihoodPara
         bias = ev.calibrate(targets[0], skeleton.frame_positions(q0, ev.frame_ids)).round(3).tolist()
         targets = [_targets(ev, det, t) for t in range(n)]
     return ev, targets, bias
+
+
+def _measured_body(clips: Sequence[Clip], dets: Sequence[Any], params: LikelihoodParams, body: Any,
+                   root: str | None, max_frames: int | None) -> tuple[BodyShape, dict[str, Any]] | None:
+    """With detections in two or more views, the body measured from their triangulation
+    (:func:`humim.multiview.measure_body` over the frames of the first :data:`_BODY_SECONDS`) when it would be
+    fitted (``body`` "fit", or None and nothing says who is filmed: no init.json, or a free root, as
+    :func:`setup_person` decides); else None."""
+    from .multiview import measure_body, triangulate_keypoints
+
+    used = [(c, d) for c, d in zip(clips, dets, strict=True) if d is not None]
+    if len(used) < 2 or not (body is None or body == "fit"):
+        return None
+    c0 = clips[0]
+    if body is None:
+        mode = root or c0.root or (decide_root(dets[0].names, dets[0].uv, dets[0].confidence)[0]
+                                   if dets[0] is not None else "fixed")
+        init_path = c0.init_path or Path(c0.folder) / "init.json"
+        if init_path.is_file() and mode != "free" and not c0.camera_estimated:
+            return None
+    sk = c0.skeleton()
+    evs = [KeypointEvidence(sk, c.camera, d.names, params.keypoints) for c, d in used]
+    n = min(len(d) for _, d in used)
+    n = min(n, int(_BODY_SECONDS * c0.fps) if c0.fps else n)
+    if max_frames is not None:
+        n = min(n, max_frames)
+    points = [triangulate_keypoints([c.camera for c, _ in used], [_targets(e, d, t) for e, (_, d) in
+                                                                  zip(evs, used, strict=True)]) for t in range(n)]
+    shape, notes = measure_body(sk, evs[0].model_names, points)
+    return (shape, notes) if shape.lengths else None
 
 
 @closes_result_folders
@@ -896,12 +927,20 @@ def track_views(
     params = observation_params if observation_params is not None else LikelihoodParams()
     dparams = depth_params if depth_params is not None else DepthParams()
     dets, det_notes = _view_detections(clips, detections, result.path, progress, max_frames)
+    measured = _measured_body(clips, dets, params, body, root, max_frames)
+    if measured is not None:
+        body = measured[0]
     person = setup_person(clips[0], firsts[0], params, detections=dets[0] if dets[0] is not None else False,
                           out=None, root=root, body=body, height=height, progress=progress, max_frames=max_frames)
     person.detection_note.update({k: v for k, v in det_notes[0].items() if k not in person.detection_note})
     if det_notes[0].get("source"):
         person.detection_note["source"] = det_notes[0]["source"]  # (setup_person saw them as given)
     clips[0] = person.clip
+    if measured is not None:
+        person.body = {**measured[0].to_json(), "fitted": True, "segments": measured[1],
+                       "source": f"measured from the detections triangulated in {sum(d is not None for d in dets)} "
+                                 "views (segment lengths: medians over the first frames)"}
+        person.estimated.append("body (segment lengths, from the views' triangulated detections)")
     skeleton, q0 = person.skeleton, person.q0
     known_first = not person.init_source.startswith("found")
     evidence: list[KeypointEvidence | None] = [person.evidence]

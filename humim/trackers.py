@@ -619,7 +619,8 @@ class EndEffectorTracker(Tracker):
 
     def _goals(self, state: np.ndarray, q_prev: np.ndarray, lift: dict[int, np.ndarray] | None = None,
                elbows: dict[int, np.ndarray] | None = None, *, from_rest: bool = True,
-               elbow_points: dict[int, np.ndarray] | None = None) -> tuple[list, np.ndarray]:
+               elbow_points: dict[int, np.ndarray] | None = None,
+               rest_arms: Iterable[int] = ()) -> tuple[list, np.ndarray]:
         """IK goals of one particle: end-effectors to ``state`` (camera frame), posture toward ``q_prev``.
 
         ``lift`` (hand index -> world ray direction from the camera centre): those hands go onto
@@ -628,16 +629,19 @@ class EndEffectorTracker(Tracker):
         ``from_rest`` False the arm starts from, and is pulled toward, ``q_prev``: it keeps its own
         configuration); ``elbows`` (hand index -> world ray direction): that arm's elbow goes onto its
         detected ray as well; ``elbow_points`` (hand index -> world point [m]): that arm's elbow goes to
-        its point located in 3-D (:meth:`_point_jumps`). Returns the goals and the warm start (nq,) [rad].
+        its point located in 3-D (:meth:`_point_jumps`); ``rest_arms`` (hand indices): those arms start from,
+        and are pulled toward, the rest pose while their hand keeps its position goal (a hand jump to a point
+        located in 3-D that re-lifts the arm). Returns the goals and the warm start (nq,) [rad].
         """
         targets = self._to_world(state)
         q_ref = q_prev
-        if lift and from_rest:
+        rest_arms = set(rest_arms)
+        if (lift and from_rest) or rest_arms:
             q_ref = q_prev.copy()
-            for k in lift:
+            for k in [*((lift or {}) if from_rest else ()), *rest_arms]:
                 q_ref[self._arm_idx[k]] = self._rest[self._arm_idx[k]]
         # a tracked elbow whose arm is re-lifted, or sent to its detection, leaves its state's goal out
-        free = {self._elbow_of[k] for k in [*(lift or ()), *(elbows or ()), *(elbow_points or ())]
+        free = {self._elbow_of[k] for k in [*(lift or ()), *(elbows or ()), *(elbow_points or ()), *rest_arms]
                 if k in self._elbow_of}
         goals: list[object] = [
             LineGoal(f, self.camera.center, lift[k]) if lift and k in lift else PositionGoal(f, targets[k], self._W)
@@ -679,12 +683,16 @@ class EndEffectorTracker(Tracker):
         """``detection_fraction`` of the particles put hand k (of ``hands``) at a hand-coloured blob located in 3-D
         (several views, or depth): drawn with probability ~ score * exp(-d² / (2 s²)), d = its distance to the
         particle's hand, s = 0.25 m, skipping blobs on the particle's head and, unless nearer hand k, within
-        0.1 m of its other hand (as :meth:`_pick_blob` does in the image). The jumped hands restart at rest."""
+        0.1 m of its other hand (as :meth:`_pick_blob` does in the image). The jumped hands restart at rest
+        (velocity), and with probability ``jump_from_rest`` the arm is re-lifted from its rest pose to the point
+        (:meth:`_goals` ``rest_arms``: a particle stuck in a wrong arm configuration is offered the natural one).
+        """
         m = int(round(self.settings.detection_fraction * len(proposal)))
         if m <= 0:
             return proposal
         proposal = proposal.copy()
         P = self.camera.to_camera(points)  # the state's frame
+        f_rest = self.settings.jump_from_rest
         for k in hands:
             for i in rng.choice(len(proposal), size=min(m, len(proposal)), replace=False):
                 st = proposal[i].reshape(-1, 3)
@@ -700,6 +708,8 @@ class EndEffectorTracker(Tracker):
                 c = int(rng.choice(len(P), p=p / p.sum()))
                 proposal[i, 3 * k:3 * k + 3] = P[c]
                 self._point_jumped.setdefault(int(i), []).append(k)
+                if f_rest > 0 and rng.random() < f_rest:  # the arm re-lifted from its rest pose to the point
+                    self._rest_arms.setdefault(int(i), set()).add(k)
                 self.detection_jumps += 1
         return proposal
 
@@ -796,7 +806,8 @@ class EndEffectorTracker(Tracker):
                 problems.append(self._goals(target, Qp[i], lift=lift, elbow_points=placed.get(i)))
             else:
                 target = self._onto_rays(proposal[i], jumps[i]) if i in jumps else proposal[i]
-                problems.append(self._goals(target, Qp[i], elbow_points=placed.get(i)))
+                problems.append(self._goals(target, Qp[i], elbow_points=placed.get(i),
+                                            rest_arms=self._rest_arms.get(i, ())))
         if self.settings.batch_ik:  # every particle's solve advanced together
             res = self.solver.solve_batch([g for g, _ in problems], np.array([q for _, q in problems]))
             Qn = np.array(res.q)
@@ -831,6 +842,7 @@ class EndEffectorTracker(Tracker):
         (their velocity restarts at rest).
         """
         self._point_jumped: dict[int, list[int]] = {}
+        self._rest_arms: dict[int, set[int]] = {}
         pts = getattr(self._prepared, "points3d", None)
         m = int(round((self.settings.keypoint_fraction or 0.0) * len(proposal)))
         if pts is None or m <= 0 or not self._det_index:
