@@ -493,3 +493,30 @@ def test_track_views_with_depth_and_the_cli(synth_views: Path, tmp_path: Path) -
     with open_video(out2 / "overlay.mp4") as r:
         assert r.size == (640, 240)  # two 320x240 views side by side
     assert json.loads((out2 / "summary.json").read_text())["views"]["depth"] == []
+
+
+def test_measure_body_recovers_segment_factors(upper_body: Skeleton) -> None:
+    """Keypoints of a body with known factors, at several poses, as if triangulated: the measured length factors
+    come back (arm segments exactly: their keypoints are the segment's ends; shoulder width and trunk, measured
+    across the shoulders and to their midpoint, within 2 %); a segment seen in too few frames keeps 1."""
+    from humim.body import BodyShape, apply_body
+    from humim.multiview import MIN_BODY_FRAMES, measure_body
+
+    truth = BodyShape(1.0, {"upper_arm": 1.12, "forearm": 0.9, "shoulder_width": 1.06, "trunk": 0.95})
+    body = apply_body(upper_body, truth)
+    names = ["head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
+             "left_hand", "right_hand", "pelvis"]
+    rng = np.random.default_rng(3)
+    points = []
+    for _ in range(8):
+        q = body.clamp(body.rest() + 0.3 * rng.standard_normal(body.nq))
+        P = body.frame_positions(q, [body.keypoints[n] for n in names])
+        points.append(Points3D(P, np.ones(len(names)), np.zeros(len(names))))
+    shape, notes = measure_body(upper_body, names, points)
+    for seg in ("upper_arm", "forearm"):
+        assert shape.lengths[seg] == pytest.approx(truth.lengths[seg], rel=1e-6)
+    for seg in ("shoulder_width", "trunk"):
+        assert shape.lengths[seg] == pytest.approx(truth.lengths[seg], rel=0.02)
+    assert notes["upper_arm"]["frames"] == 16  # both sides
+    few, _ = measure_body(upper_body, names, points[: MIN_BODY_FRAMES - 1])
+    assert "trunk" not in few.lengths and few.lengths["upper_arm"] == pytest.approx(1.12, rel=1e-6)
