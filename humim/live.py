@@ -61,14 +61,14 @@ from .fitting import FitSettings, first_pose
 from .io import Clip, VideoWriter, load_clip, write_scene
 from .observation import KeypointEvidence, LikelihoodParams, ObservationModel, PreparedFrame
 from .pipeline import (
-    _REACQUIRE_KEYPOINTS,
+    REACQUIRE_KEYPOINTS,
     FrameMasks,
     Person,
     TrackSummary,
-    _background,
-    _write_estimates,
     draw_skeleton,
+    scene_background,
     setup_person,
+    write_estimates,
 )
 from .reliability import FrameReliability
 from .results import ResultFolder, closes_result_folders
@@ -1010,7 +1010,7 @@ class LiveSession:
                               out=self.path, root=self.root, body=self.body, height=self.height,
                               progress=st.progress)
         c = replace(person.clip, camera=person.camera)  # placed, for a plain video
-        _write_estimates(self.path, c, person)
+        write_estimates(self.path, c, person)
         self._complete_setup_clip(c)
         session = _Tracking(self, c, person, warm[0], dets, detector)
         setup_seconds = time.perf_counter() - t_setup0
@@ -1033,11 +1033,7 @@ class _Tracking:
         skeleton, q0 = person.skeleton, person.q0
         self.skeleton = skeleton
         image = first.image
-        if c.background is None and person.detections is not None and person.detections.segmentation is not None:
-            # the detector's person masks are the foreground of every frame (FrameMasks): no background (track_clip)
-            self.background, self.background_note = None, "none: the detector's person masks are the foreground"
-        else:
-            self.background, self.background_note = _background(c, skeleton, image, q0, params)
+        self.background, self.background_note = scene_background(c, person.detections, skeleton, image, q0, params)
         factor = min(1.0, params.work_width / c.camera.width)
         self.work = c.camera.scaled(factor) if factor < 1 else c.camera
         self.segmentation = c.background is None
@@ -1121,7 +1117,7 @@ class _Tracking:
         def step(frame: Frame, prepared: PreparedFrame) -> None:
             ta = time.perf_counter()
             kp_det = prepared.keypoints
-            if absent[0] and kp_det is not None and kp_det.n_detected >= _REACQUIRE_KEYPOINTS:
+            if absent[0] and kp_det is not None and kp_det.n_detected >= REACQUIRE_KEYPOINTS:
                 # the person is back after frames without them: start again from where the detections say
                 found = first_pose(skeleton, c.camera, self.evidence, kp_det, last_good[0], settings=FitSettings())
                 self.tracker.reset(found.q)

@@ -58,6 +58,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -159,21 +160,23 @@ def prior_sd(skeleton: Skeleton, unbounded: float = 1.0) -> np.ndarray:
     return np.where(np.isfinite(span) & (span > 0), span / math.sqrt(12.0), unbounded)
 
 
-def observability_sd(skeleton: Skeleton, camera: Camera, q: np.ndarray, frame_ids: list[int], sigma_px: float,
-                     prior: np.ndarray) -> np.ndarray:
-    """(nq,) sd of q seen through ``camera`` from the keypoints ``frame_ids`` with 2-D errors ``sigma_px``
-    [px]: the diagonal of (J^T J / sigma^2 + diag(prior)^-2)^-1, J (2K x nq) the Jacobian of their pinhole
-    projections at q (distortion left out). Points behind the camera give nothing."""
+def observability_sd(skeleton: Skeleton, camera: Camera | Sequence[Camera], q: np.ndarray, frame_ids: list[int],
+                     sigma_px: float, prior: np.ndarray) -> np.ndarray:
+    """(nq,) sd of q seen through ``camera`` (or several synchronised cameras, whose information adds) from the
+    keypoints ``frame_ids`` with 2-D errors ``sigma_px`` [px]: the diagonal of (J^T J / sigma^2 +
+    diag(prior)^-2)^-1, J (2K x nq per camera) the Jacobian of their pinhole projections at q (distortion left
+    out). Points behind a camera give nothing."""
     placements, jac = skeleton.kinematics(q, frame_ids)
     rows = []
-    fx, fy = camera.K[0, 0], camera.K[1, 1]
-    for m, J in zip(placements, jac, strict=True):
-        p = camera.R @ m.translation + camera.t
-        z = p[2]
-        if z <= 0.05:
-            continue
-        d = np.array([[fx / z, 0.0, -fx * p[0] / z**2], [0.0, fy / z, -fy * p[1] / z**2]])
-        rows.append(d @ camera.R @ J[:3])
+    for cam in [camera] if isinstance(camera, Camera) else list(camera):
+        fx, fy = cam.K[0, 0], cam.K[1, 1]
+        for m, J in zip(placements, jac, strict=True):
+            p = cam.R @ m.translation + cam.t
+            z = p[2]
+            if z <= 0.05:
+                continue
+            d = np.array([[fx / z, 0.0, -fx * p[0] / z**2], [0.0, fy / z, -fy * p[1] / z**2]])
+            rows.append(d @ cam.R @ J[:3])
     H = np.diag(1.0 / prior**2)
     if rows:
         A = np.concatenate(rows) / sigma_px
@@ -213,19 +216,24 @@ class FrameReliability:
     """Per-frame uncertainty and flags of a tracking run (see the module docstring).
 
     Args:
-        skeleton: the tracked skeleton; camera: the video's camera (full resolution).
+        skeleton: the tracked skeleton; camera: the video's camera (full resolution); with several views the
+            reference view's (whose prepared frame and observation model are assessed).
         observation: the tracker's observation model (its per-limb terms at the estimate are read), or None
             (no mask or hand terms).
         n_particles: the tracker's particle count (for the ESS fraction).
         fps: the video's frame rate [Hz] (for speeds).
         detections: whether the clip has 2-D detections (a frame without one then says something).
         settings: :class:`ReliabilitySettings`.
+        more_cameras: the further views' cameras (several synchronised views): the observability adds their
+            information, and no ``*_depth_motion`` flag is raised (the views see the reference camera's axis).
     """
 
     def __init__(self, skeleton: Skeleton, camera: Camera, observation: Any, n_particles: int, fps: float, *,
-                 detections: bool = False, settings: ReliabilitySettings | None = None) -> None:
+                 detections: bool = False, settings: ReliabilitySettings | None = None,
+                 more_cameras: Sequence[Camera] = ()) -> None:
         self.skeleton = skeleton
         self.camera = camera
+        self.cameras = [camera, *more_cameras]
         self.observation = observation
         self.n_particles = max(int(n_particles), 1)
         self.fps = float(fps) if fps and math.isfinite(fps) and fps > 0 else 30.0
@@ -259,7 +267,7 @@ class FrameReliability:
         st = self.settings
         q = np.asarray(step.q, dtype=float)
         spread = np.zeros_like(q) if step.sd is None else np.nan_to_num(np.asarray(step.sd, dtype=float))
-        obs_sd = observability_sd(self.skeleton, self.camera, q, self.frame_ids, st.sigma_px, self.obs_prior)
+        obs_sd = observability_sd(self.skeleton, self.cameras, q, self.frame_ids, st.sigma_px, self.obs_prior)
         logl = float(step.max_log_likelihood)
         deficit = max(0.0, self._level.median() - logl) if self._level.ready else 0.0
         fit = math.radians(st.fit_deg_per_nat) * deficit
@@ -308,7 +316,7 @@ class FrameReliability:
             if lost and "no_person" not in flags:
                 flags.append(f"{s}_hand_lost")
         kp = np.asarray(keypoints, dtype=float)
-        if self._previous and "no_person" not in flags:
+        if self._previous and "no_person" not in flags and len(self.cameras) == 1:
             dt = len(self._previous) / self.fps
             v = (kp - self._previous[0]) / dt  # (k, 3) [m/s] over the last few frames
             along = v @ self.camera.axis

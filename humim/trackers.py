@@ -40,6 +40,11 @@ EE_ROLES = ("head", "left_hand", "right_hand")
 ROOT_ROLE = "pelvis"
 #: A particle whose end-effector projects within this many σ of its detection does not jump to it.
 _JUMP_GATE = 3.0
+#: A particle whose end-effector is within this distance [m] of its keypoint located in 3-D does not jump to it.
+_POINT_GATE = 0.03
+#: IK weight of an elbow's goal at its located 3-D point, relative to the end-effectors' 1 (detectors place
+#: the elbow a few cm from the model's joint: a weaker pull than the hand's).
+_ELBOW_POINT_WEIGHT = 0.3
 
 
 class ImageObservation(Protocol):
@@ -299,6 +304,12 @@ class TrackerSettings:
             resamples. A particle good for the left hand and one good for the right hand then no
             longer compete as wholes: measured on synthetic clips it halves the 2-D error at 25
             particles (and costs 3x the IK and likelihood work).
+        track_elbows: end-effector tracker: the elbows are end-effectors too (state 3 (E + 2)): each moves
+            with its hand, in the hand's round of the partitioned sampling (no extra round), and is an IK
+            position goal, so the arm's configuration (elbow flexion, the swivel about the shoulder-hand axis)
+            is searched, not left to the IK's minimal joint change. For several views or depth, which see
+            the elbow. None (default): off, except in :func:`humim.pipeline.track_views` with several views or
+            depth (``benchmarks/views.py``).
     """
 
     n_particles: int = 25
@@ -326,6 +337,7 @@ class TrackerSettings:
     ik: IKOptions = field(default_factory=lambda: IKOptions(max_iterations=30, restarts=0))
     batch_ik: bool = True
     init_refinement: InitRefinement = field(default_factory=InitRefinement)
+    track_elbows: bool | None = None
 
     def __post_init__(self) -> None:
         if int(self.n_particles) < 1:
@@ -533,8 +545,19 @@ class EndEffectorTracker(Tracker):
         if skeleton.root_joints.size:  # a free root: the pelvis is tracked beside head and hands
             self.frames.append(skeleton.root_frame())
             self.roles.append(ROOT_ROLE)
+        # the partitioned rounds: one per end-effector, an elbow moving in its hand's round
+        self._groups: list[list[int]] = [[k] for k in range(len(self.frames))]
+        self._elbow_of: dict[int, int] = {}  # hand index -> its elbow's index among the end-effectors
+        if settings.track_elbows:
+            for k, role in enumerate(EE_ROLES):
+                name = f"{role.split('_')[0]}_elbow"
+                if role.endswith("hand") and name in skeleton.keypoints:
+                    self._elbow_of[k] = len(self.frames)
+                    self._groups[k].append(len(self.frames))
+                    self.frames.append(skeleton.keypoints[name])
+                    self.roles.append(name)
         if settings.partitioned:
-            self.layers = max(settings.layers, len(self.frames))
+            self.layers = max(settings.layers, len(self._groups))
         self._fids = skeleton.frame_ids(self.frames)
         self.solver = IKSolver(skeleton, options=settings.ik)
         a = camera.axis
@@ -603,7 +626,9 @@ class EndEffectorTracker(Tracker):
         return (state.reshape(-1, 3) - self.camera.t) @ self.camera.R
 
     def _goals(self, state: np.ndarray, q_prev: np.ndarray, lift: dict[int, np.ndarray] | None = None,
-               elbows: dict[int, np.ndarray] | None = None, *, from_rest: bool = True) -> tuple[list, np.ndarray]:
+               elbows: dict[int, np.ndarray] | None = None, *, from_rest: bool = True,
+               elbow_points: dict[int, np.ndarray] | None = None,
+               rest_arms: Iterable[int] = ()) -> tuple[list, np.ndarray]:
         """IK goals of one particle: end-effectors to ``state`` (camera frame), posture toward ``q_prev``.
 
         ``lift`` (hand index -> world ray direction from the camera centre): those hands go onto
@@ -611,19 +636,28 @@ class EndEffectorTracker(Tracker):
         toward, the rest pose instead of ``q_prev`` (a re-lift of the arm from the image; with
         ``from_rest`` False the arm starts from, and is pulled toward, ``q_prev``: it keeps its own
         configuration); ``elbows`` (hand index -> world ray direction): that arm's elbow goes onto its
-        detected ray as well. Returns the goals and the warm start (nq,) [rad].
+        detected ray as well; ``elbow_points`` (hand index -> world point [m]): that arm's elbow goes to
+        its point located in 3-D (:meth:`_point_jumps`); ``rest_arms`` (hand indices): those arms start from,
+        and are pulled toward, the rest pose while their hand keeps its position goal (a hand jump to a point
+        located in 3-D that re-lifts the arm). Returns the goals and the warm start (nq,) [rad].
         """
         targets = self._to_world(state)
         q_ref = q_prev
-        if lift and from_rest:
+        rest_arms = set(rest_arms)
+        if (lift and from_rest) or rest_arms:
             q_ref = q_prev.copy()
-            for k in lift:
+            for k in [*((lift or {}) if from_rest else ()), *rest_arms]:
                 q_ref[self._arm_idx[k]] = self._rest[self._arm_idx[k]]
+        # a tracked elbow whose arm is re-lifted, or sent to its detection, leaves its state's goal out
+        free = {self._elbow_of[k] for k in [*(lift or ()), *(elbows or ()), *(elbow_points or ()), *rest_arms]
+                if k in self._elbow_of}
         goals: list[object] = [
             LineGoal(f, self.camera.center, lift[k]) if lift and k in lift else PositionGoal(f, targets[k], self._W)
-            for k, f in enumerate(self.frames)]
+            for k, f in enumerate(self.frames) if k not in free]
         for k, d in (elbows or {}).items():
             goals.append(LineGoal(self._elbow_frame[k], self.camera.center, d))
+        for k, x in (elbow_points or {}).items():
+            goals.append(PositionGoal(self._elbow_frame[k], x, _ELBOW_POINT_WEIGHT))
         goals.append(PostureGoal(q_ref, self.settings.posture_weight))
         if self._rest_goal is not None:
             goals.append(self._rest_goal)
@@ -645,6 +679,47 @@ class EndEffectorTracker(Tracker):
             cached = self.observation.colour_blobs(self._prepared, self._hand_limbs, max_blobs=6)  # type: ignore[attr-defined]
             self._blob_cache = (self.t, cached)
         return cached
+
+    def _blob_points(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """This frame's hand-coloured blobs located in 3-D by several views or depth (points (k, 3) [m, world],
+        scores: :meth:`humim.multiview.MultiViewObservation.blob_points`), or None for an observation without."""
+        get = getattr(self.observation, "blob_points", None)
+        return None if get is None else get(self._prepared, self._hand_limbs, max_blobs=6)
+
+    def _blob_point_jumps(self, rng: np.random.Generator, proposal: np.ndarray, hands: list[int],
+                          points: np.ndarray, score: np.ndarray) -> np.ndarray:
+        """``detection_fraction`` of the particles put hand k (of ``hands``) at a hand-coloured blob located in 3-D
+        (several views, or depth): drawn with probability ~ score * exp(-d² / (2 s²)), d = its distance to the
+        particle's hand, s = 0.25 m, skipping blobs on the particle's head and, unless nearer hand k, within
+        0.1 m of its other hand (as :meth:`_pick_blob` does in the image). The jumped hands restart at rest
+        (velocity), and with probability ``jump_from_rest`` the arm is re-lifted from its rest pose to the point
+        (:meth:`_goals` ``rest_arms``: a particle stuck in a wrong arm configuration is offered the natural one).
+        """
+        m = int(round(self.settings.detection_fraction * len(proposal)))
+        if m <= 0:
+            return proposal
+        proposal = proposal.copy()
+        P = self.camera.to_camera(points)  # the state's frame
+        f_rest = self.settings.jump_from_rest
+        for k in hands:
+            for i in rng.choice(len(proposal), size=min(m, len(proposal)), replace=False):
+                st = proposal[i].reshape(-1, 3)
+                d2 = np.sum((P - st[k]) ** 2, axis=1)
+                ok = np.linalg.norm(P - st[0], axis=1) > 1.5 * self._head_radius
+                for j in self._hand_k:
+                    if j != k:
+                        dj2 = np.sum((P - st[j]) ** 2, axis=1)
+                        ok &= (dj2 > 0.1 ** 2) | (d2 < dj2)
+                p = np.where(ok, score * np.exp(-0.5 * d2 / 0.25 ** 2), 0.0)
+                if not p.sum() > 0:
+                    continue
+                c = int(rng.choice(len(P), p=p / p.sum()))
+                proposal[i, 3 * k:3 * k + 3] = P[c]
+                self._point_jumped.setdefault(int(i), []).append(k)
+                if f_rest > 0 and rng.random() < f_rest:  # the arm re-lifted from its rest pose to the point
+                    self._rest_arms.setdefault(int(i), set()).add(k)
+                self.detection_jumps += 1
+        return proposal
 
     def _pick_blob(self, rng: np.random.Generator, uv: np.ndarray, score: np.ndarray, state: np.ndarray,
                    k: int) -> int | None:
@@ -702,11 +777,17 @@ class EndEffectorTracker(Tracker):
         N = len(proposal)
         jumps: dict[int, dict[int, np.ndarray]] = {}
         elbows: dict[int, dict[int, np.ndarray]] = {}
-        proposal, detected = self._keypoint_jumps(rng, proposal, moved, jumps, elbows)
+        proposal, located, placed = self._point_jumps(rng, proposal, moved)  # to keypoints located in 3-D
+        proposal, detected = self._keypoint_jumps(rng, proposal, [k for k in moved if k not in located], jumps,
+                                                  elbows)
+        detected |= located
         from_kp = set(jumps)  # particles that jumped to a detection (the blob jumps are added below)
         hands = [k for k in moved if k in self._hand_k and k not in detected] \
             if self._detect and self._prepared is not None else []
-        if hands:
+        blob_points = self._blob_points() if hands else None
+        if blob_points is not None and len(blob_points[0]):  # several views or depth: the blobs in 3-D
+            proposal = self._blob_point_jumps(rng, proposal, hands, *blob_points)
+        elif hands:
             uv, score = self._blobs()
             m = int(round(self.settings.detection_fraction * N))
             if len(uv) and m > 0:
@@ -724,15 +805,17 @@ class EndEffectorTracker(Tracker):
                 rays = {k: d for k, d in jumps[i].items() if k not in lift}
                 target = self._onto_rays(proposal[i], rays) if rays else proposal[i]
                 rest = self.settings.keypoint_from_rest > 0 and rng.random() < self.settings.keypoint_from_rest
-                problems.append(self._goals(target, Qp[i], lift=lift, elbows=elbows[i], from_rest=rest))
+                problems.append(self._goals(target, Qp[i], lift=lift, elbows=elbows[i], from_rest=rest,
+                                            elbow_points=placed.get(i)))
             elif i in jumps and i not in from_kp and f_rest > 0 and rng.random() < f_rest:
                 lift = {k: d for k, d in jumps[i].items() if k in self._arm_idx}
                 rays = {k: d for k, d in jumps[i].items() if k not in lift}
                 target = self._onto_rays(proposal[i], rays) if rays else proposal[i]
-                problems.append(self._goals(target, Qp[i], lift=lift))
+                problems.append(self._goals(target, Qp[i], lift=lift, elbow_points=placed.get(i)))
             else:
                 target = self._onto_rays(proposal[i], jumps[i]) if i in jumps else proposal[i]
-                problems.append(self._goals(target, Qp[i]))
+                problems.append(self._goals(target, Qp[i], elbow_points=placed.get(i),
+                                            rest_arms=self._rest_arms.get(i, ())))
         if self.settings.batch_ik:  # every particle's solve advanced together
             res = self.solver.solve_batch([g for g, _ in problems], np.array([q for _, q in problems]))
             Qn = np.array(res.q)
@@ -747,12 +830,55 @@ class EndEffectorTracker(Tracker):
         reached = self.skeleton.frame_placements_batch(Qn, self._fids)[1]  # (N, E, 3) world
         Sn = self.camera.to_camera(reached).reshape(N, -1)
         self.detection_jumps += len(jumps)
-        if jumps:
+        if jumps or self._point_jumped:
             prev = prev.copy()
-            for i, rays in jumps.items():
+            for i, rays in [*jumps.items(), *self._point_jumped.items()]:
                 for k in rays:
                     prev[i, 3 * k:3 * k + 3] = Sn[i, 3 * k:3 * k + 3]
         return Qn, Sn, prev
+
+    def _point_jumps(self, rng: np.random.Generator, proposal: np.ndarray, moved: list[int]
+                     ) -> tuple[np.ndarray, set[int], dict[int, dict[int, np.ndarray]]]:
+        """Data-driven moves to keypoints located in 3-D (triangulated from several views, or read off a depth
+        image: the prepared frame's ``points3d``, :class:`humim.multiview.Points3D`).
+
+        ``keypoint_fraction`` of the particles put end-effector k (of ``moved``) at its located point (the
+        jump needs no depth: the point has one); a hand jump also sends that arm's elbow to its located point
+        (a position goal). A particle already within :data:`_POINT_GATE` of the point does not jump. Returns
+        the proposal, the end-effectors located (the ray jumps are not tried for them) and, per particle,
+        hand index -> its elbow's world point; :attr:`_point_jumped` holds particle -> end-effectors moved
+        (their velocity restarts at rest).
+        """
+        self._point_jumped: dict[int, list[int]] = {}
+        self._rest_arms: dict[int, set[int]] = {}
+        pts = getattr(self._prepared, "points3d", None)
+        m = int(round((self.settings.keypoint_fraction or 0.0) * len(proposal)))
+        if pts is None or m <= 0 or not self._det_index:
+            return proposal, set(), {}
+        located: set[int] = set()
+        placed: dict[int, dict[int, np.ndarray]] = {}
+        proposal = proposal.copy()
+        for k in moved:
+            j = self._det_index.get(k)
+            if j is None or not pts.weight[j] > 0:
+                continue
+            located.add(k)
+            target = self.camera.to_camera(pts.points[j][None])[0]
+            e = self._elbow_index.get(k)
+            elbow = pts.points[e] if e is not None and pts.weight[e] > 0 else None
+            for i in rng.choice(len(proposal), size=min(m, len(proposal)), replace=False):
+                if np.linalg.norm(proposal[i, 3 * k:3 * k + 3] - target) < _POINT_GATE:
+                    continue
+                proposal[i, 3 * k:3 * k + 3] = target
+                self._point_jumped.setdefault(int(i), []).append(k)
+                if elbow is not None and k in self._elbow_of:  # a tracked elbow jumps with its hand
+                    ke = self._elbow_of[k]
+                    proposal[i, 3 * ke:3 * ke + 3] = self.camera.to_camera(elbow[None])[0]
+                    self._point_jumped[int(i)].append(ke)
+                elif elbow is not None:
+                    placed.setdefault(int(i), {})[k] = elbow
+                self.keypoint_jumps += 1
+        return proposal, located, placed
 
     def _keypoint_jumps(self, rng: np.random.Generator, proposal: np.ndarray, moved: list[int],
                         jumps: dict[int, dict[int, np.ndarray]], elbows: dict[int, dict[int, np.ndarray]]
@@ -834,9 +960,10 @@ class EndEffectorTracker(Tracker):
         S = particles.state
         if self.settings.partitioned:  # velocity for all end-effectors, noise for the first one only
             proposal = self.motion.mean(S, particles.aux["prev"])
-            sl = slice(0, 3)
-            proposal[:, sl] += self.motion.sigma[sl] * rng.standard_normal((len(S), 3))
-            moved = [0]
+            moved = self._groups[0]
+            for k in moved:
+                sl = slice(3 * k, 3 * k + 3)
+                proposal[:, sl] += self.motion.sigma[sl] * rng.standard_normal((len(S), 3))
         else:
             proposal = self.motion.sample(rng, S, particles.aux["prev"])
             moved = list(range(len(self.frames)))
@@ -847,12 +974,12 @@ class EndEffectorTracker(Tracker):
     def _jitter(self, rng: np.random.Generator, particles: Particles, scale: float,
                 layer: int = 0) -> dict[str, np.ndarray]:
         S = particles.state
-        if self.settings.partitioned:  # layer k moves end-effector k only, with the full motion noise
-            k = layer % len(self.frames)
+        if self.settings.partitioned:  # layer k moves end-effector k only (and its elbow), with the full noise
+            moved = self._groups[layer % len(self._groups)]
             noisy = S.copy()
-            sl = slice(3 * k, 3 * k + 3)
-            noisy[:, sl] += self.motion.sigma[sl] * rng.standard_normal((len(S), 3))
-            moved = [k]
+            for k in moved:
+                sl = slice(3 * k, 3 * k + 3)
+                noisy[:, sl] += self.motion.sigma[sl] * rng.standard_normal((len(S), 3))
         else:
             noisy = S + scale * self.motion.sigma * rng.standard_normal(S.shape)
             moved = []  # detections are proposed once per frame, in the motion step

@@ -49,6 +49,25 @@ def test_observability_sd_is_the_laplace_covariance(upper_body, camera):
     assert got[i_abd] < 0.3 * prior[i_abd]
 
 
+def test_observability_sd_adds_the_information_of_further_cameras(upper_body, camera):
+    """Two synchronised cameras: the Laplace covariance of both Jacobians stacked (finite differences), never
+    wider than one camera's; a side camera pins what the frontal one sees only along its axis."""
+    sk = upper_body.copy()
+    q = sk.rest()
+    fids = [sk.frame_id(f) for f in sk.keypoints.values()]
+    prior, sigma = 0.4 * prior_sd(sk), 4.0
+    side = Camera.look_at([0.0, 3.0, 1.0], [0.0, 0.0, 0.9], width=640, height=480, hfov_deg=60)
+    J = np.concatenate([fd_jacobian(lambda x, c=c: c.project(sk.frame_positions(x, fids)).ravel(), q, h=1e-6)
+                        for c in (camera, side)])
+    expected = np.sqrt(np.diag(np.linalg.inv(J.T @ J / sigma**2 + np.diag(prior ** -2.0))))
+    both = observability_sd(sk, [camera, side], q, fids, sigma, prior)
+    np.testing.assert_allclose(both, expected, rtol=1e-4)
+    one = observability_sd(sk, camera, q, fids, sigma, prior)
+    assert np.all(both <= one + 1e-12)
+    i_flex = sk.joint_index("left_shoulder_flexion")  # moves the hanging elbow along the frontal camera's axis
+    assert both[i_flex] < 0.5 * one[i_flex]
+
+
 def _step(q, sd=None, ess=25.0, ll=-30.0):
     return SimpleNamespace(q=q, sd=sd, ess=ess, max_log_likelihood=ll)
 

@@ -81,10 +81,11 @@ class LiveViewer:
         style: SceneStyle | None = None,
         print_url: bool = True,
         home: str = "/viewer/live.html",
+        cameras: Sequence[Camera] = (),
     ) -> None:
         if not max_rate > 0:
             raise InvalidParameter(f"LiveViewer max_rate must be > 0 updates/s, got {max_rate}")
-        self.scene = SkeletonScene(skeleton, camera, style=style)
+        self.scene = SkeletonScene(skeleton, camera, style=style, cameras=cameras)
         self._nq = skeleton.nq
         self.max_rate = float(max_rate)
         self.ack_timeout = float(ack_timeout)
@@ -115,6 +116,7 @@ class LiveViewer:
         q: np.ndarray,
         goals: Mapping[str, Any] | Sequence[Any] | None = None,
         truth_q: np.ndarray | None = None,
+        images: Sequence[np.ndarray | None] = (),
         *,
         info: Mapping[str, Any] | None = None,
         t: float | None = None,
@@ -126,6 +128,7 @@ class LiveViewer:
             q: estimated joint vector (nq,) [rad].
             goals: end-effector goals: name -> world position (3,) [m], or objects with ``.target``.
             truth_q: ground-truth joint vector (nq,), or None to hide the truth skeleton.
+            images: the further cameras' frames (``cameras``, in order; None keeps one's previous frame).
             info: data shown with this update (the page gets it as ``msg.live`` in its ``humim.onDisplay``
                 listeners, when the update is on screen): JSON values, no NaN or infinity (use None).
             t: ``time.time()`` the update stands for, e.g. when its frame was captured [s] (default:
@@ -146,11 +149,18 @@ class LiveViewer:
                 raise InvalidParameter(f"LiveViewer.update: info must be JSON without NaN or infinity ({e})") from None
             extra = {"live": dict(info)}
         stamp = time.time() if t is None else float(t)
+        if len(images) > len(self.scene.cameras):
+            raise InvalidParameter(f"LiveViewer.update: {len(images)} further images for "
+                                   f"{len(self.scene.cameras)} further cameras")
+        more = [None if m is None else np.array(m, copy=True) for m in images]
+        more += [None] * (len(self.scene.cameras) - len(more))
         with self._cond:
             prev = self._latest
             if img is None and prev is not None:
                 img = prev[0]  # an unsent image is not lost when the next update has none
-            self._latest = (img, q, gl, tq, stamp, extra)
+            if prev is not None:  # a further camera's unsent image is not lost either
+                more = [m if m is not None else p for m, p in zip(more, prev[6], strict=True)]
+            self._latest = (img, q, gl, tq, stamp, extra, more)
             self.stats.updates += 1
             self._cond.notify()
         self.stats.update_seconds += time.perf_counter() - t0
@@ -184,11 +194,12 @@ class LiveViewer:
             if item is None:
                 continue
             t0 = time.perf_counter()
-            img, q, goals, tq, t_update, extra = item
+            img, q, goals, tq, t_update, extra, more = item
             try:
                 cmds = self.scene.pose_commands(q)
                 cmds += self.scene.goal_commands(goals)
                 cmds += self.scene.truth_commands(tq)
+                cmds += [self.scene.frame_command(m, view=i) for i, m in enumerate(more, start=1) if m is not None]
                 self._seq += 1
                 last_seq = self._seq
                 if img is not None and self.scene.camera is not None:
