@@ -323,7 +323,12 @@ def humerothoracic(R: np.ndarray) -> dict[str, np.ndarray]:
     abduction = ez * scale
     plane = np.arctan2(ex, ez)
     axial_isb = np.arctan2(-R[..., 1, 0], R[..., 1, 2])
-    quat = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat().reshape(*R.shape[:-2], 4)  # x, y, z, w
+    flat = R.reshape(-1, 3, 3)
+    ok = np.isfinite(flat).all(axis=(1, 2))  # frames without a pose (NaN rows: no person) stay NaN, unconverted
+    quat = np.full((len(flat), 4), np.nan)
+    if ok.any():
+        quat[ok] = Rotation.from_matrix(flat[ok]).as_quat()  # x, y, z, w
+    quat = quat.reshape(*R.shape[:-2], 4)
     twist = 2.0 * np.arctan2(quat[..., 1], quat[..., 3])
     twist = (twist + math.pi) % (2 * math.pi) - math.pi
     plane_deg = np.degrees(plane)

@@ -481,3 +481,19 @@ def test_angle_sd_matches_sampling(upper_body):
     out = angle_sd_from_q(sk, np.stack([q, q]), np.stack([sd, bad]))
     assert np.isnan(out["right_elbow_flexion"][1]) and np.isfinite(out["left_elbow_flexion"][1])
     assert out["right_elbow_flexion"][0] == pytest.approx(got["right_elbow_flexion"][0])
+
+
+def test_frames_without_a_pose_give_nan_angles_silently(upper_body):
+    """poses.csv withholds the pose of a frame without a person (a NaN row): its angles are NaN, the other
+    frames' unchanged, and no RuntimeWarning from the rotation conversions."""
+    import warnings
+
+    sk = upper_body.copy()
+    q = sk.rest() + 0.2
+    q = sk.clamp(q)
+    ref = angles_from_q(sk, q[None]).values[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = angles_from_q(sk, np.stack([q, np.full(sk.nq, np.nan), q])).values
+    assert np.all(np.isnan(got[1]))
+    np.testing.assert_allclose(got[[0, 2]], np.stack([ref, ref]), equal_nan=True)
