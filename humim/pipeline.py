@@ -1077,6 +1077,9 @@ def track_views(
 
         live = LiveViewer(skeleton, clips[0].camera, cameras=[c.camera for c in clips[1:]])
     t0 = time.perf_counter()
+    absent = False  # frames without a person since the last one with them (as track_clip)
+    last_good = q0
+    reacquired: list[int] = []
 
     def frames() -> Iterator[tuple[int, list[np.ndarray]]]:
         yield 0, firsts
@@ -1088,6 +1091,13 @@ def track_views(
             if done >= total:
                 break
             t_dec = time.perf_counter()
+            if absent and evidence[0] is not None and (kp := frame_keypoints(0, index)) is not None \
+                    and kp.n_detected >= REACQUIRE_KEYPOINTS:
+                # the person is back: start again from where the reference view's detections say
+                found = first_pose(skeleton, clips[0].camera, evidence[0], kp, last_good, settings=FitSettings())
+                trk.reset(found.q)
+                reacquired.append(index)
+                absent = False
             frame = frame0 if index == 0 else prepare(obs, images, index)
             n_located += frame.points3d.n_located if frame.points3d is not None else 0
             st = trk.step(frame)
@@ -1098,6 +1108,10 @@ def track_views(
             kp_est = skeleton.keypoint_positions(st.q)
             assessed = trust(index, st, frame.views[0], kp_est)
             writer.write(index, index / clips[0].fps, st.q, kp_est, assessed.sd, assessed.flags)
+            if "no_person" in assessed.flags:
+                absent = True
+            elif not absent:
+                last_good = st.q
             if ov is not None:
                 ov.write(tile_views([draw_skeleton(img, c.camera, skeleton, st.q, note=name)
                                      for img, c, name in zip(images, clips, names, strict=True)], h0))
@@ -1144,7 +1158,7 @@ def track_views(
             views={"names": names, "reference": names[0], "depth": [n for n, u in zip(names, use_depth, strict=True)
                                                                     if u],
                    "keypoints_located_per_frame": n_located / max(done, 1), "per_view": view_notes},
-            reliability={**trust.summary(), "reacquired_at": [],
+            reliability={**trust.summary(), "reacquired_at": reacquired,
                          "raw": POSES_RAW_CSV if writer.finished is not None else None,
                          "smoothing": asdict(SmoothingSettings()) if writer.finished is not None else None},
         )

@@ -528,3 +528,46 @@ def test_measure_body_recovers_segment_factors(upper_body: Skeleton) -> None:
     assert notes["upper_arm"]["frames"] == 16  # both sides
     few, _ = measure_body(upper_body, names, points[: MIN_BODY_FRAMES - 1])
     assert "trunk" not in few.lengths and few.lengths["upper_arm"] == pytest.approx(1.12, rel=1e-6)
+
+
+@pytest.mark.slow
+def test_track_views_finds_the_person_again_after_frames_without_them(synth_views: Path, tmp_path: Path) -> None:
+    """Frames 6-9 of every view show the empty scene (no person, no detection): they are flagged no_person
+    (no pose in poses.csv), and at frame 10, the person back, the tracker starts again from the reference
+    view's detections (as track_clip does), so the frames after the gap are tracked about as well as before."""
+    import shutil
+
+    import cv2
+    from helpers import load_benchmark
+
+    from humim.export import read_poses
+    from humim.io import load_views
+    from humim.metrics import evaluate
+    from humim.pipeline import track_views
+    from humim.trackers import TrackerSettings
+
+    folder = tmp_path / "gap"
+    shutil.copytree(synth_views, folder)
+    bench = load_benchmark("views")
+    det = {}
+    for c in load_views(folder, ["front", "left45"]):
+        empty = cv2.imread(str(folder / "backgrounds" / f"{c.camera_name}.png"))
+        for f in sorted((folder / "frames" / c.camera_name).iterdir())[6:10]:
+            cv2.imwrite(str(f), empty)
+        d = bench.truth_detections(c)
+        d.uv[6:10] = np.nan
+        d.confidence[6:10] = 0.0
+        det[c.camera_name] = d
+    out = tmp_path / "out"
+    from humim.exceptions import HumimWarning
+
+    with pytest.warns(HumimWarning, match="frame 6: no person visible"):
+        s = track_views(folder, out, views=["front", "left45"], settings=TrackerSettings(n_particles=15, seed=0),
+                        detections=det, progress=False, depth=False, body="model")
+    assert s.reliability["reacquired_at"] == [10], s.reliability
+    assert s.reliability["no_person_runs"] == [[6, 9]], s.reliability
+    track = read_poses(out / "poses.csv")
+    assert np.all(np.isnan(track.q[6:10])) and np.all(np.isfinite(track.q[10:]))
+    m = evaluate(out, folder)
+    before, after = np.nanmean(m.errors_2d_px[:6]), np.nanmean(m.errors_2d_px[10:])
+    assert after < before + 3.0, (before, after)
