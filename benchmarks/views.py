@@ -50,7 +50,7 @@ if str(ROOT) not in sys.path:
 
 import numpy as np  # noqa: E402
 
-from benchmarks._common import run_jobs  # noqa: E402
+from benchmarks._common import run_jobs, run_record  # noqa: E402
 
 #: The exercises tracked (clinical angles and repetitions), and how long each clip is [s].
 MOTIONS: dict[str, float] = {"shoulder_flexion": 13.0, "shoulder_abduction": 12.0, "elbow_flexion": 12.0,
@@ -462,6 +462,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{med['frames_per_second']:.1f} frames/s; target <= {REAL_TARGET_MM:g} mm "
                   f"{'met' if real['target_met'] else 'NOT met'}")
             res["real"] = real
+    res["measured"] = run_record("views", argv)
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(_json(res), indent=1))
     print(f"wrote {a.out}", file=sys.stderr)

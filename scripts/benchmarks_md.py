@@ -640,6 +640,61 @@ def render_live(name: str, d: dict) -> Rendered:
                     f"{value(d.get('config'))}; load average {num(load[0])} before, {num(load[1])} after (1 min).")
 
 
+def render_views(name: str, d: dict) -> Rendered:
+    """benchmarks/views.py: 1, 2, 3 views and 1 view + depth on the same clips; real footage with both views."""
+    out: list[str] = []
+    tab = d.get("table")
+    if isinstance(tab, list) and tab:
+        met = {True: "met", False: "NOT met"}
+        out += table(["configuration", "clips", "3-D head/hands/elbows (mm)", "3-D all (mm)", "2-D front (px)",
+                      "shoulder flexion (°)", "shoulder abduction (°)", "elbow flexion (°)", "repetitions exact",
+                      "frames/s", "likelihood (ms/view)", "targets"],
+                     [[str(r.get("config")), value(r.get("clips")), num(r.get("error_mm")), num(r.get("error_all_mm")),
+                       num(r.get("error_px")), num(r.get("shoulder_flexion_deg")),
+                       num(r.get("shoulder_abduction_deg")), num(r.get("elbow_flexion_deg")),
+                       value(r.get("reps_exact")), num(r.get("frames_per_second")),
+                       num(r.get("likelihood_ms_per_view")), met.get(r.get("targets_met"), "")]
+                      for r in tab if isinstance(r, dict)], "lrrrrrrrrrrl")
+        out += ["Medians over the clips (angles: mean absolute error of the low-passed clinical angles, both sides). "
+                "Targets (issue #16): 2 views ≤ 30 mm and each angle ≤ 5° with the repetitions exact; 1 view + depth "
+                "≤ 40 mm and ≤ 7°; frames/s ≥ 10 with 2 views at 640×480.", ""]
+    runs = d.get("runs")
+    if isinstance(runs, list) and runs:
+        out += ["Per clip:", "",
+                *table(["motion", "body", "configuration", "3-D (mm)", "2-D (px)", "flexion (°)", "abduction (°)",
+                        "elbow (°)", "repetitions exact", "frames/s"],
+                       [[str(r.get("motion")), str(r.get("body")), str(r.get("config")), num(r.get("error_mm")),
+                         num(r.get("error_px")), num(r.get("shoulder_flexion_deg")),
+                         num(r.get("shoulder_abduction_deg")), num(r.get("elbow_flexion_deg")),
+                         value(r.get("reps_exact")), num(r.get("frames_per_second"))]
+                        for r in runs if isinstance(r, dict)], "llllrrrrrr")]
+    cost = d.get("likelihood_cost") if isinstance(d.get("likelihood_cost"), dict) else {}
+    if isinstance(cost.get("ms"), dict) and isinstance(cost.get("ratio_to_1_view"), dict):
+        out += [f"The likelihood of {value(cost.get('particles'))} configurations (median of "
+                f"{value(cost.get('repeats'))} interleaved runs):", "",
+                *table(["configuration", "ms", "against 1 view"],
+                       [[k, num(v), times(cost["ratio_to_1_view"].get(k), 2)] for k, v in cost["ms"].items()])]
+    real = d.get("real") if isinstance(d.get("real"), dict) else {}
+    med = real.get("median_over_seeds") if isinstance(real.get("median_over_seeds"), dict) else {}
+    if med:
+        views = [str(v) for v in real.get("views") or []]
+        out += [f"Real footage `{value(real.get('data'))}`, both views ({', '.join(views)}) tracked together, "
+                f"{value(real.get('frames'))} frames, medians over {value(real.get('seeds'))} seeds; 3-D against the "
+                "triangulation of both views' detections (independent of humim's silhouettes, not of the detector; "
+                "both views are tracked, so neither is a check view):", "",
+                *table(["3-D median (mm)", "3-D mean (mm)", *[f"{v} reprojection median (px)" for v in views],
+                        "frames/s", f"target ≤ {value(real.get('target_mm'))} mm"],
+                       [[num(med.get("mm_3d_median")), num(med.get("mm_3d_mean")),
+                         *[num(med.get(f"px_{v}_median")) for v in views], num(med.get("frames_per_second")),
+                         {True: "met", False: "NOT met"}.get(real.get("target_met"), DASH)]])]
+    size = d.get("size")
+    size_text = f"{size[0]}×{size[1]}" if isinstance(size, list) and len(size) == 2 else DASH
+    return Rendered("More than one camera, and depth", out,
+                    f"EE-{value(d.get('particles'))}, {size_text} per view, detections: {value(d.get('detections'))}; "
+                    f"motions {value(d.get('motions'))}, bodies {value(d.get('bodies'))}; overrides "
+                    f"{value(d.get('overrides')) if d.get('overrides') else 'none'}.")
+
+
 REAL_CONFIGS = {
     "default": "humim, default set-up",
     "model_body": "humim, the URDF's own body (not fitted)",
@@ -785,6 +840,11 @@ SPECS: tuple[Spec, ...] = (
          "The 2-D detector (MediaPipe BlazePose): time per frame at 640×480 and 1080×1920 against a same-run "
          "reference, with and without the person mask, whether it releases the GIL, and what running it on its "
          "own thread gives a consumer.", render_detect),
+    Spec("views.json", "views",
+         "Several cameras and depth: synthetic clips rendered with three cameras and a depth sensor (`front`, "
+         "`left45`, `left`), of the model and of a person who is not the model, tracked with 1 view, 2 views, 3 "
+         "views and 1 view + depth as a user would (humim's detector on every view); the real footage with both "
+         "its views.", render_views),
     Spec("real.json", "real",
          "Real footage, two synchronised calibrated views of one person (Pose2Sim's Demo_SinglePerson): the "
          "detector against its own two-view triangulation, MediaPipe's monocular 3-D as a peer, and humim tracking "
