@@ -778,6 +778,10 @@ def track_clip(
 _OBSERVED_DEPTH = True
 #: ... and the elbows are tracked beside head and hands (TrackerSettings.track_elbows): the views see them.
 _TRACK_ELBOWS = True
+#: ... and poses.csv is smoothed less (:class:`~humim.smoothing.SmoothingSettings` ``accel`` 0.5 instead of
+#: 0.15): one camera's estimate wanders in depth for many frames and heavy smoothing takes some of that out, but
+#: with the depth seen the estimate follows the motion, and the single view's smoothing lags it (docs/views.md).
+_VIEWS_SMOOTHING = SmoothingSettings(accel=0.5)
 
 
 def tile_views(images: Sequence[np.ndarray], height: int | None = None) -> np.ndarray:
@@ -1062,8 +1066,9 @@ def track_views(
     # hand terms); poses.csv smoothed when the run ends, as tracked in poses_raw.csv -- as in track_clip
     trust = FrameReliability(skeleton, clips[0].camera, models[0], settings.n_particles, clips[0].fps,
                              detections=evidence[0] is not None, more_cameras=[c.camera for c in clips[1:]])
+    smoothing = _VIEWS_SMOOTHING if len(clips) > 1 or any(use_depth) else SmoothingSettings()
     writer = PosesWriter(result.path / POSES_CSV, skeleton.joint_names, kp_names, raw=result.path / POSES_RAW_CSV,
-                         finish=functools.partial(smooth_track, fps=clips[0].fps,
+                         finish=functools.partial(smooth_track, fps=clips[0].fps, settings=smoothing,
                                                   keypoints_of=skeleton.keypoint_positions,
                                                   lower=skeleton.lower, upper=skeleton.upper))
     h0 = clips[0].camera.height
@@ -1160,7 +1165,7 @@ def track_views(
                    "keypoints_located_per_frame": n_located / max(done, 1), "per_view": view_notes},
             reliability={**trust.summary(), "reacquired_at": reacquired,
                          "raw": POSES_RAW_CSV if writer.finished is not None else None,
-                         "smoothing": asdict(SmoothingSettings()) if writer.finished is not None else None},
+                         "smoothing": asdict(smoothing) if writer.finished is not None else None},
         )
         result.close(asdict(summary))
     return summary

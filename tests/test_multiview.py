@@ -496,6 +496,12 @@ def test_track_views_with_depth_and_the_cli(synth_views: Path, tmp_path: Path) -
     assert summary2["views"]["depth"] == []
     # as track_clip's: per-frame uncertainty and flags, poses.csv smoothed, the frames as tracked kept
     assert summary2["reliability"]["frames"] == 3 and summary2["reliability"]["raw"] == "poses_raw.csv"
+    from humim.pipeline import _VIEWS_SMOOTHING
+    from humim.smoothing import SmoothingSettings
+
+    # smoothed less than one camera's track (docs/views.md), and summary.json says with what
+    assert _VIEWS_SMOOTHING.accel > SmoothingSettings().accel
+    assert summary2["reliability"]["smoothing"]["accel"] == _VIEWS_SMOOTHING.accel
     from humim.export import read_poses
 
     track = read_poses(out2 / "poses.csv")
