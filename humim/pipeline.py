@@ -48,7 +48,7 @@ from .observation import (
 from .reliability import FrameReliability
 from .results import ResultFolder, closes_result_folders
 from .skeleton import Skeleton
-from .smoothing import SmoothingSettings, smooth_track
+from .smoothing import KeypointGuard, SmoothingSettings, smooth_track, smooth_within
 from .trackers import TrackerSettings, make_tracker, refine_initial_pose
 
 
@@ -778,10 +778,10 @@ def track_clip(
 _OBSERVED_DEPTH = True
 #: ... and the elbows are tracked beside head and hands (TrackerSettings.track_elbows): the views see them.
 _TRACK_ELBOWS = True
-#: ... and poses.csv is smoothed less (:class:`~humim.smoothing.SmoothingSettings` ``accel`` 0.5 instead of
-#: 0.15): one camera's estimate wanders in depth for many frames and heavy smoothing takes some of that out, but
-#: with the depth seen the estimate follows the motion, and the single view's smoothing lags it (docs/views.md).
-_VIEWS_SMOOTHING = SmoothingSettings(accel=0.5)
+#: ... and poses.csv is smoothed as much as the keypoints, now measured, allow (:func:`humim.smoothing.smooth_within`):
+#: one camera's estimate wanders in depth for many frames and its heavy smoothing (accel 0.15) takes some of that
+#: out, but with the depth seen the estimate follows the motion, and that smoothing lags it (docs/views.md).
+_VIEWS_SMOOTHING = KeypointGuard()
 
 
 def tile_views(images: Sequence[np.ndarray], height: int | None = None) -> np.ndarray:
@@ -1066,11 +1066,20 @@ def track_views(
     # hand terms); poses.csv smoothed when the run ends, as tracked in poses_raw.csv -- as in track_clip
     trust = FrameReliability(skeleton, clips[0].camera, models[0], settings.n_particles, clips[0].fps,
                              detections=evidence[0] is not None, more_cameras=[c.camera for c in clips[1:]])
-    smoothing = _VIEWS_SMOOTHING if len(clips) > 1 or any(use_depth) else SmoothingSettings()
+    smoothing: dict[str, Any] = {}  # what the smoothing did, for summary.json
+
+    def finish(track: Any) -> Any:
+        """poses.csv from the frames as tracked: with several views or depth, smoothed within the keypoints."""
+        kw = {"keypoints_of": skeleton.keypoint_positions, "lower": skeleton.lower, "upper": skeleton.upper}
+        if len(clips) > 1 or any(use_depth):
+            smoothed, chosen = smooth_within(track, clips[0].fps, _VIEWS_SMOOTHING, **kw)
+            smoothing.update({**chosen.to_dict(), "guard": asdict(_VIEWS_SMOOTHING)})
+            return smoothed
+        smoothing.update(asdict(SmoothingSettings()))
+        return smooth_track(track, clips[0].fps, **kw)
+
     writer = PosesWriter(result.path / POSES_CSV, skeleton.joint_names, kp_names, raw=result.path / POSES_RAW_CSV,
-                         finish=functools.partial(smooth_track, fps=clips[0].fps, settings=smoothing,
-                                                  keypoints_of=skeleton.keypoint_positions,
-                                                  lower=skeleton.lower, upper=skeleton.upper))
+                         finish=finish)
     h0 = clips[0].camera.height
     ov = None
     if overlay:
@@ -1165,7 +1174,7 @@ def track_views(
                    "keypoints_located_per_frame": n_located / max(done, 1), "per_view": view_notes},
             reliability={**trust.summary(), "reacquired_at": reacquired,
                          "raw": POSES_RAW_CSV if writer.finished is not None else None,
-                         "smoothing": asdict(smoothing) if writer.finished is not None else None},
+                         "smoothing": smoothing if writer.finished is not None else None},
         )
         result.close(asdict(summary))
     return summary

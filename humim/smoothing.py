@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -203,3 +203,78 @@ def smooth_track(track: PoseTrack, fps: float, settings: SmoothingSettings | Non
         sd[hide] = np.nan
     return PoseTrack(list(track.joint_names), list(track.keypoint_names), track.frame.copy(), track.time.copy(),
                      q, kp, sd=sd, flags=None if track.flags is None else list(track.flags))
+
+
+@dataclass(frozen=True)
+class KeypointGuard:
+    """Smoothing as much as the tracked keypoints allow (:func:`smooth_within`).
+
+    Attributes:
+        ladder: acceleration noises tried in order, most smoothing first [rad s^-1.5] (``SmoothingSettings.accel``).
+        tolerance: the first one whose smoothed keypoints stay within this many times the keypoints' own
+            frame-to-frame noise of the tracked ones (median over frames and keypoints) is used [1].
+    """
+
+    ladder: tuple[float, ...] = (0.5, 2.0, 8.0, 32.0)
+    tolerance: float = 3.0
+
+    def __post_init__(self) -> None:
+        ladder = tuple(self.ladder)
+        if not ladder or any(not (isinstance(a, int | float) and math.isfinite(a) and a > 0) for a in ladder):
+            raise InvalidParameter(f"KeypointGuard.ladder must be accelerations > 0, got {self.ladder!r}")
+        object.__setattr__(self, "ladder", ladder)
+        check_numbers(self, ("tolerance",), positive=True)
+
+
+@dataclass(frozen=True)
+class GuardedSmoothing:
+    """What :func:`smooth_within` chose: the settings used, the smoothed keypoints' median distance from the
+    tracked ones and the keypoints' frame-to-frame noise [m], and each tried acceleration's distance [m]."""
+
+    settings: SmoothingSettings
+    deviation: float
+    keypoint_noise: float
+    tried: tuple[tuple[float, float], ...]
+
+    def to_dict(self) -> dict[str, object]:
+        """For summary.json: the settings, and the choice in millimetres."""
+        from dataclasses import asdict
+
+        return {**asdict(self.settings), "keypoint_deviation_mm": round(1000 * self.deviation, 2),
+                "keypoint_noise_mm": round(1000 * self.keypoint_noise, 2),
+                "tried": [{"accel": a, "keypoint_deviation_mm": round(1000 * d, 2)} for a, d in self.tried]}
+
+
+def smooth_within(track: PoseTrack, fps: float, guard: KeypointGuard | None = None,
+                  settings: SmoothingSettings | None = None, *, keypoints_of: Callable[[np.ndarray], np.ndarray],
+                  lower: np.ndarray | None = None, upper: np.ndarray | None = None,
+                  hidden: np.ndarray | None = None, known: Sequence[int] = ()) -> tuple[PoseTrack, GuardedSmoothing]:
+    """:func:`smooth_track` with the most smoothing (the first of ``guard.ladder``) whose keypoints (the forward
+    kinematics of the smoothed q) stay near the tracked ones: median distance at most ``guard.tolerance`` times
+    the tracked keypoints' own frame-to-frame noise (:func:`jitter_noise` of their coordinates, median) [m].
+
+    For tracks whose keypoints are measured well (several views, depth): smoothing joint by joint averages the
+    tracker's frame-to-frame choices among configurations that place the keypoints alike (a free root turned one
+    way and the trunk the other), and the average places them elsewhere; so does a lag behind fast motion. The
+    last of the ladder is used when none qualifies. ``settings``: the other smoothing settings (its ``accel`` is
+    replaced). Returns the smoothed track and the choice.
+    """
+    guard = guard or KeypointGuard()
+    settings = settings or SmoothingSettings()
+    T = len(track)
+    hide = track.flagged("no_person") if hidden is None else np.asarray(hidden, bool).reshape(T)
+    tracked = np.asarray(track.keypoints, dtype=float)[~hide]
+    noise = float(np.median(jitter_noise(tracked.reshape(len(tracked), -1)))) if len(tracked) >= 3 else 0.0
+    tried: list[tuple[float, float]] = []
+    out = track
+    used = settings
+    for accel in guard.ladder:
+        used = replace(settings, accel=float(accel))
+        out = smooth_track(track, fps, used, keypoints_of=keypoints_of, lower=lower, upper=upper, hidden=hidden,
+                           known=known)
+        d = np.linalg.norm(np.asarray(out.keypoints, dtype=float)[~hide] - tracked, axis=-1)
+        dev = float(np.nanmedian(d)) if np.isfinite(d).any() else 0.0
+        tried.append((float(accel), dev))
+        if dev <= guard.tolerance * noise:
+            break
+    return out, GuardedSmoothing(used, tried[-1][1] if tried else 0.0, noise, tuple(tried))

@@ -497,11 +497,11 @@ def test_track_views_with_depth_and_the_cli(synth_views: Path, tmp_path: Path) -
     # as track_clip's: per-frame uncertainty and flags, poses.csv smoothed, the frames as tracked kept
     assert summary2["reliability"]["frames"] == 3 and summary2["reliability"]["raw"] == "poses_raw.csv"
     from humim.pipeline import _VIEWS_SMOOTHING
-    from humim.smoothing import SmoothingSettings
 
-    # smoothed less than one camera's track (docs/views.md), and summary.json says with what
-    assert _VIEWS_SMOOTHING.accel > SmoothingSettings().accel
-    assert summary2["reliability"]["smoothing"]["accel"] == _VIEWS_SMOOTHING.accel
+    # smoothed within the keypoints (docs/views.md), and summary.json says how
+    sm = summary2["reliability"]["smoothing"]
+    assert sm["accel"] in _VIEWS_SMOOTHING.ladder and sm["guard"]["tolerance"] == _VIEWS_SMOOTHING.tolerance
+    assert sm["tried"][-1]["accel"] == sm["accel"]
     from humim.export import read_poses
 
     track = read_poses(out2 / "poses.csv")

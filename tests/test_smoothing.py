@@ -124,3 +124,40 @@ def test_smooth_track_hidden_frames_keyframes_and_limits(rng):
     none = smooth_track(tr, fps, SmoothingSettings(method="none"))
     np.testing.assert_array_equal(none.q[~tr.flagged("no_person")], q[~tr.flagged("no_person")])
     assert math.isnan(none.q[22, 0])
+
+
+def test_smooth_within_smooths_as_much_as_the_keypoints_allow(rng):
+    """A slow motion keeps the most smoothing of the ladder; a fast one (2 Hz, 1 rad), which that smoothing
+    flattens far beyond the keypoints' noise, gets the first acceleration that follows it; the choice is
+    reported; with a ladder of one that cannot follow, that one is used and its deviation says so."""
+    from humim.smoothing import KeypointGuard, smooth_within
+
+    fps, T = 30.0, 150
+    t = np.arange(T) / fps
+
+    def kp(qi: np.ndarray) -> np.ndarray:  # a keypoint 1 m out along a joint's direction [m]
+        return np.array([[math.cos(qi[0]), math.sin(qi[0]), 0.0]])
+
+    guard = KeypointGuard()
+    for freq, slow in ((0.1, True), (2.0, False)):
+        q = (np.sin(2 * math.pi * freq * t) + rng.normal(0, 0.005, T))[:, None]
+        tr = PoseTrack(["a"], ["tip"], np.arange(T), t, q, np.array([kp(x) for x in q]), sd=np.full(q.shape, 0.1),
+                       flags=[()] * T)
+        out, chosen = smooth_within(tr, fps, guard, keypoints_of=kp)
+        assert chosen.keypoint_noise > 0 and chosen.tried[-1] == (chosen.settings.accel, chosen.deviation)
+        assert chosen.deviation <= guard.tolerance * chosen.keypoint_noise
+        np.testing.assert_allclose(out.keypoints[:, 0], np.array([kp(x)[0] for x in out.q]))
+        if slow:
+            assert chosen.settings.accel == guard.ladder[0] and len(chosen.tried) == 1
+        else:
+            assert chosen.settings.accel > guard.ladder[0]
+            assert chosen.tried[0][1] > guard.tolerance * chosen.keypoint_noise  # the heavy smoothing flattened it
+            one, only = smooth_within(tr, fps, KeypointGuard(ladder=(0.5,)), keypoints_of=kp)
+            assert only.settings.accel == 0.5 and only.deviation > guard.tolerance * only.keypoint_noise
+            d = only.to_dict()
+            assert d["accel"] == 0.5 and d["tried"][0]["keypoint_deviation_mm"] == pytest.approx(1000 * only.deviation,
+                                                                                              abs=0.01)
+    with pytest.raises(InvalidParameter, match="ladder"):
+        KeypointGuard(ladder=(0.5, -1.0))
+    with pytest.raises(InvalidParameter, match="tolerance"):
+        KeypointGuard(tolerance=0.0)
