@@ -57,7 +57,6 @@ from .clinical import SUMMARY_ANGLES, RepetitionSettings, detect_repetitions, no
 from .detect import BLAZEPOSE_NAMES, SEGMENTATION_WIDTH, Detections, FramePose, exchange_sides, repair_swaps
 from .exceptions import ClipError, HumimError, HumimWarning, InvalidFrame, InvalidParameter
 from .export import POSES_CSV, POSES_RAW_CSV, PosesWriter, PoseTrack
-from .fitting import FitSettings, first_pose
 from .io import Clip, VideoWriter, load_clip, write_scene
 from .observation import KeypointEvidence, LikelihoodParams, ObservationModel, PreparedFrame
 from .pipeline import (
@@ -66,6 +65,7 @@ from .pipeline import (
     Person,
     TrackSummary,
     draw_skeleton,
+    reacquire,
     scene_background,
     setup_person,
     write_estimates,
@@ -1113,15 +1113,18 @@ class _Tracking:
 
         absent = [False]  # frames without a person since the last one with them (as track_clip)
         last_good = [self.q0]
+        current = [self.q0]  # the track's last pose
 
         def step(frame: Frame, prepared: PreparedFrame) -> None:
             ta = time.perf_counter()
             kp_det = prepared.keypoints
             if absent[0] and kp_det is not None and kp_det.n_detected >= REACQUIRE_KEYPOINTS:
                 # the person is back after frames without them: start again from where the detections say
-                found = first_pose(skeleton, c.camera, self.evidence, kp_det, last_good[0], settings=FitSettings())
-                self.tracker.reset(found.q)
-                self.reacquired.append(frame.index)
+                again = reacquire(skeleton, c.camera, self.evidence, kp_det, last_good[0], self.obs, prepared,
+                                  current[0])
+                if again is not None:
+                    self.tracker.reset(again)
+                    self.reacquired.append(frame.index)
                 absent[0] = False
             res = self.tracker.step(prepared)
             for k, v in res.seconds.items():
@@ -1132,6 +1135,7 @@ class _Tracking:
             kp_est = skeleton.keypoint_positions(res.q)
             assessed = trust(frame.index, res, prepared, kp_est)
             writer.write(frame.index, frame.t_video, res.q, kp_est, assessed.sd, assessed.flags)
+            current[0] = res.q
             if "no_person" in assessed.flags:
                 absent[0] = True
             elif not absent[0]:

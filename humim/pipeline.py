@@ -184,6 +184,20 @@ _BODY_SECONDS = 10.0
 #: After frames without a person, the tracker starts again from the detections of the first frame with this
 #: many model keypoints detected (:func:`humim.fitting.first_pose`).
 REACQUIRE_KEYPOINTS = 6
+
+
+def reacquire(skeleton: Skeleton, camera: Camera, evidence: KeypointEvidence, keypoints: FrameKeypoints,
+              last_good: np.ndarray, observation: Any, prepared: Any, current: np.ndarray) -> np.ndarray | None:
+    """The pose to restart the tracker from when the person is back after frames flagged ``no_person``: the
+    first pose the frame's detections give (:func:`humim.fitting.first_pose`, from ``last_good``, the last pose
+    before the gap), or None when the track's own ``current`` pose (nq,) explains the prepared frame at least as
+    well (``observation.log_likelihood``): the person may never have left (a detector that missed a visible
+    person while the fit was poor), and then a restart would only throw the track away."""
+    found = first_pose(skeleton, camera, evidence, keypoints, last_good, settings=FitSettings())
+    ll = observation.log_likelihood(prepared, np.stack([found.q, np.asarray(current, dtype=float)]))
+    return found.q if float(ll[0]) > float(ll[1]) else None
+
+
 #: The default model's height [m] (``scripts/make_upper_body_urdf.py``): a plain video's scale prior.
 MODEL_HEIGHT = 1.75
 
@@ -673,7 +687,7 @@ def track_clip(
         live = LiveViewer(skeleton, c.camera)  # prints its URL
     t0 = time.perf_counter()
     absent = False  # frames without a person since the last one with them
-    last_good = q0
+    last_good = current = q0
     reacquired: list[int] = []
 
     def frames():
@@ -695,16 +709,17 @@ def track_clip(
                     if rk.applied:
                         refined_keys.append(index)
                 trk.reset(qk, keys.get(index - 1))
-            elif absent and evidence is not None and (kp := frame_keypoints(index)) is not None \
-                    and kp.n_detected >= REACQUIRE_KEYPOINTS:
-                # the person is back after frames without them: start again from where the detections say
-                found = first_pose(skeleton, c.camera, evidence, kp, last_good, settings=FitSettings())
-                trk.reset(found.q)
-                reacquired.append(index)
-                absent = False
             t_prep = time.perf_counter()
             prepared = obs.prepare(image, frame_keypoints(index), **masks(index))
             t_prep = time.perf_counter() - t_prep
+            if index not in keys and absent and evidence is not None and (kp := frame_keypoints(index)) is not None \
+                    and kp.n_detected >= REACQUIRE_KEYPOINTS:
+                # the person is back after frames without them: start again from where the detections say
+                again = reacquire(skeleton, c.camera, evidence, kp, last_good, obs, prepared, current)
+                if again is not None:
+                    trk.reset(again)
+                    reacquired.append(index)
+                absent = False
             st = trk.step(prepared)
             for k, v in st.seconds.items():
                 stage[k] = stage.get(k, 0.0) + v
@@ -715,6 +730,7 @@ def track_clip(
             rel = time.perf_counter() - t_rel
             stage["reliability"] = stage.get("reliability", 0.0) + rel
             writer.write(index, index / c.fps, st.q, kp_est, assessed.sd, assessed.flags)
+            current = st.q
             if "no_person" in assessed.flags:
                 absent = True
             elif not absent:
@@ -1092,7 +1108,7 @@ def track_views(
         live = LiveViewer(skeleton, clips[0].camera, cameras=[c.camera for c in clips[1:]])
     t0 = time.perf_counter()
     absent = False  # frames without a person since the last one with them (as track_clip)
-    last_good = q0
+    last_good = current = q0
     reacquired: list[int] = []
 
     def frames() -> Iterator[tuple[int, list[np.ndarray]]]:
@@ -1105,14 +1121,15 @@ def track_views(
             if done >= total:
                 break
             t_dec = time.perf_counter()
+            frame = frame0 if index == 0 else prepare(obs, images, index)
             if absent and evidence[0] is not None and (kp := frame_keypoints(0, index)) is not None \
                     and kp.n_detected >= REACQUIRE_KEYPOINTS:
                 # the person is back: start again from where the reference view's detections say
-                found = first_pose(skeleton, clips[0].camera, evidence[0], kp, last_good, settings=FitSettings())
-                trk.reset(found.q)
-                reacquired.append(index)
+                again = reacquire(skeleton, clips[0].camera, evidence[0], kp, last_good, obs, frame, current)
+                if again is not None:
+                    trk.reset(again)
+                    reacquired.append(index)
                 absent = False
-            frame = frame0 if index == 0 else prepare(obs, images, index)
             n_located += frame.points3d.n_located if frame.points3d is not None else 0
             st = trk.step(frame)
             for k, v in st.seconds.items():
@@ -1122,6 +1139,7 @@ def track_views(
             kp_est = skeleton.keypoint_positions(st.q)
             assessed = trust(index, st, frame.views[0], kp_est)
             writer.write(index, index / clips[0].fps, st.q, kp_est, assessed.sd, assessed.flags)
+            current = st.q
             if "no_person" in assessed.flags:
                 absent = True
             elif not absent:

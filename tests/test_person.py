@@ -235,3 +235,37 @@ def test_the_person_is_found_again_after_frames_without_them(clip: Path, tmp_pat
     m = evaluate(out, folder)
     before, after = np.nanmean(m.errors_2d_px[:12]), np.nanmean(m.errors_2d_px[18:])
     assert after < before + 2.0, (before, after)
+
+
+def test_reacquire_restarts_only_when_the_detections_explain_the_frame_better(clip: Path) -> None:
+    """After a gap the tracker restarts from the detections' first pose only if that pose explains the frame
+    better than the track's own: from a pose far off (the rest pose at frame 20 of an abduction) it restarts;
+    from the true pose, with detections shifted 12 px off the person, it keeps the track (None)."""
+    import cv2
+
+    from humim.fitting import FitSettings, first_pose
+    from humim.observation import LikelihoodParams, ObservationModel
+    from humim.pipeline import reacquire
+
+    c = load_clip(clip)
+    sk = c.skeleton("fixed")
+    t = 20
+    truth_q = c.truth.q[t]
+    frames = sorted((clip / "frames").iterdir())
+    image = cv2.imread(str(frames[t]))
+    det = truth_detections(clip, noise_px=1.0)
+    ev = KeypointEvidence(sk, c.camera, det.names, KeypointParams())
+    obs = ObservationModel(sk, c.camera, cv2.imread(str(frames[0])), c.truth.q[0], background=c.background,
+                           params=LikelihoodParams(), keypoints=ev)
+    kp = ev.frame(det.uv[t], det.confidence[t])
+    prepared = obs.prepare(image, kp)
+    rest = sk.rest()
+    again = reacquire(sk, c.camera, ev, kp, rest, obs, prepared, rest)
+    assert again is not None
+    assert np.linalg.norm(sk.keypoint_positions(again) - sk.keypoint_positions(truth_q), axis=1).mean() < \
+        np.linalg.norm(sk.keypoint_positions(rest) - sk.keypoint_positions(truth_q), axis=1).mean()
+    shifted = ev.frame(det.uv[t] + [12.0, 0.0], det.confidence[t])
+    off = first_pose(sk, c.camera, ev, shifted, rest, settings=FitSettings()).q
+    lik = obs.log_likelihood(obs.prepare(image, shifted), np.stack([off, truth_q]))
+    assert lik[1] > lik[0]  # the premise: the true pose explains this frame better than the shifted fit
+    assert reacquire(sk, c.camera, ev, shifted, rest, obs, obs.prepare(image, shifted), truth_q) is None
