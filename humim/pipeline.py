@@ -45,7 +45,7 @@ from .observation import (
     align_background,
     complete_background,
 )
-from .reliability import FrameReliability
+from .reliability import FrameReliability, ReliabilitySettings
 from .results import ResultFolder, closes_result_folders
 from .skeleton import Skeleton
 from .smoothing import KeypointGuard, SmoothingSettings, smooth_track, smooth_within
@@ -184,18 +184,23 @@ _BODY_SECONDS = 10.0
 #: After frames without a person, the tracker starts again from the detections of the first frame with this
 #: many model keypoints detected (:func:`humim.fitting.first_pose`).
 REACQUIRE_KEYPOINTS = 6
+#: ... when that frame's fit explains it better than the track's own pose by this many nats (a poor fit, as
+#: :class:`humim.reliability.ReliabilitySettings` ``poor_fit_nats`` flags it: the track has lost the person).
+REACQUIRE_MARGIN = ReliabilitySettings().poor_fit_nats
 
 
 def reacquire(skeleton: Skeleton, camera: Camera, evidence: KeypointEvidence, keypoints: FrameKeypoints,
               last_good: np.ndarray, observation: Any, prepared: Any, current: np.ndarray) -> np.ndarray | None:
     """The pose to restart the tracker from when the person is back after frames flagged ``no_person``: the
     first pose the frame's detections give (:func:`humim.fitting.first_pose`, from ``last_good``, the last pose
-    before the gap), or None when the track's own ``current`` pose (nq,) explains the prepared frame at least as
-    well (``observation.log_likelihood``): the person may never have left (a detector that missed a visible
-    person while the fit was poor), and then a restart would only throw the track away."""
+    before the gap), or None unless it explains the prepared frame clearly better than the track's own
+    ``current`` pose (nq,): by :data:`REACQUIRE_MARGIN` nats of ``observation.log_likelihood``. The person may
+    never have left (a detector that missed a visible person while the fit was poor); one frame's fit then
+    explains the image about as well as the track (one view cannot tell their depths apart) and a restart
+    would only throw away what the track knows."""
     found = first_pose(skeleton, camera, evidence, keypoints, last_good, settings=FitSettings())
     ll = observation.log_likelihood(prepared, np.stack([found.q, np.asarray(current, dtype=float)]))
-    return found.q if float(ll[0]) > float(ll[1]) else None
+    return found.q if float(ll[0]) > float(ll[1]) + REACQUIRE_MARGIN else None
 
 
 #: The default model's height [m] (``scripts/make_upper_body_urdf.py``): a plain video's scale prior.
