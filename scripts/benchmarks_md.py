@@ -840,11 +840,12 @@ SPECS: tuple[Spec, ...] = (
          "The 2-D detector (MediaPipe BlazePose): time per frame at 640×480 and 1080×1920 against a same-run "
          "reference, with and without the person mask, whether it releases the GIL, and what running it on its "
          "own thread gives a consumer.", render_detect),
-    Spec("views.json", "views",
+    Spec("views*.json", "views",
          "Several cameras and depth: synthetic clips rendered with three cameras and a depth sensor (`front`, "
          "`left45`, `left`), of the model and of a person who is not the model, tracked with 1 view, 2 views, 3 "
-         "views and 1 view + depth as a user would (humim's detector on every view); the real footage with both "
-         "its views.", render_views),
+         "views and 1 view + depth as a user would (humim's detector on every view; views_truth.json: the truth's "
+         "projections as perfect 2-D keypoints instead, the method's ceiling); the real footage with both its views.",
+         render_views),
     Spec("real.json", "real",
          "Real footage, two synchronised calibrated views of one person (Pose2Sim's Demo_SinglePerson): the "
          "detector against its own two-view triangulation, MediaPipe's monocular 3-D as a peer, and humim tracking "
