@@ -992,6 +992,8 @@ def track_views(
     params = observation_params if observation_params is not None else LikelihoodParams()
     dparams = depth_params if depth_params is not None else DepthParams()
     dets, det_notes = _view_detections(clips, detections, result.path, progress, max_frames)
+    if sum(d is not None for d in dets) >= 2:  # keypoints located in 3-D: their term weighs more (KeypointParams)
+        params = replace(params, keypoints=replace(params.keypoints, alpha=params.keypoints.alpha_views))
     measured = _measured_body(clips, dets, params, body, root, max_frames)
     if measured is not None:
         body = measured[0]
@@ -1194,7 +1196,8 @@ def track_views(
             urdf=str(Path(c0.urdf).resolve()),
             views={"names": names, "reference": names[0], "depth": [n for n, u in zip(names, use_depth, strict=True)
                                                                     if u],
-                   "keypoints_located_per_frame": n_located / max(done, 1), "per_view": view_notes},
+                   "keypoints_located_per_frame": n_located / max(done, 1), "per_view": view_notes,
+                   "keypoint_alpha": params.keypoints.alpha},
             reliability={**trust.summary(), "reacquired_at": reacquired,
                          "raw": POSES_RAW_CSV if writer.finished is not None else None,
                          "smoothing": smoothing if writer.finished is not None else None},

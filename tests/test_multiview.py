@@ -471,6 +471,12 @@ def test_track_views_with_perfect_keypoints_is_metric(synth_views: Path, tmp_pat
     assert e2 < 40.0 and e2 < e1
     summary = json.loads((tmp_path / "two" / "summary.json").read_text())
     assert summary["complete"] and set(summary["views"]["per_view"]) == {"front", "left45"}
+    from humim.observation import KeypointParams
+
+    # detections in two views: the keypoint term weighs alpha_views; one view's keeps alpha
+    assert summary["views"]["keypoint_alpha"] == KeypointParams().alpha_views != KeypointParams().alpha
+    one_summary = json.loads((tmp_path / "one" / "summary.json").read_text())
+    assert one_summary["views"]["keypoint_alpha"] == KeypointParams().alpha
 
 
 @pytest.mark.slow

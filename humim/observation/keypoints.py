@@ -113,6 +113,12 @@ class KeypointParams:
         alpha_direction: α_D of the 3-D direction term [nats]; 0 (default) disables it: on the real footage
             2 changed nothing and 10 made the other view's error worse (docs/experiments.md), although the
             detector's arm directions agree with the two-view triangulation (median cosine 0.85-0.98).
+        alpha_views: α_K instead of ``alpha`` when two or more views have detections
+            (:func:`humim.pipeline.track_views`): the keypoints are then located in 3-D, and the silhouettes of a
+            model body that is not the person's (no legs, another trunk) must not outvote them. Measured
+            (docs/views.md): real footage with both views 40 -> 22 mm against the detections' triangulation
+            (its pelvis followed instead of lagging the walking person by up to 0.4 m); six synthetic clips with
+            2 views and humim's detector, which is biased on humim's renders, 50 -> 53 mm.
     """
 
     alpha: float = 3.0
@@ -124,10 +130,11 @@ class KeypointParams:
     alpha_floor: float = 1.0
     floor_sigma: float = 0.12
     alpha_direction: float = 0.0
+    alpha_views: float = 12.0
 
     def __post_init__(self) -> None:
         check_numbers(self, ("alpha", "sigma_torso", "sigma_min_px", "sigma_default_px", "swap_penalty", "alpha_floor",
-                             "alpha_direction"), positive=False)
+                             "alpha_direction", "alpha_views"), positive=False)
         if not 0.0 <= self.min_confidence <= 1.0:
             raise InvalidParameter(f"KeypointParams.min_confidence must be in [0, 1], got {self.min_confidence!r}")
         if not (np.isfinite(self.floor_sigma) and self.floor_sigma > 0):
