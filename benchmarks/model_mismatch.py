@@ -41,6 +41,7 @@ import numpy as np  # noqa: E402
 
 from benchmarks._common import run_jobs, run_record  # noqa: E402
 from humim.body import BodyShape, apply_body, segment_lengths  # noqa: E402
+from humim.export import write_json  # noqa: E402
 from humim.io import load_clip  # noqa: E402
 from humim.metrics import HEAD_HANDS, evaluate  # noqa: E402
 from humim.synth import PRESETS, SynthSettings, make_clip  # noqa: E402
@@ -168,17 +169,6 @@ def format_tables(tabs: dict[str, list[dict]]) -> str:
     return "\n".join(lines)
 
 
-def _json(value: Any) -> Any:
-    """``value`` with NaN as null (strict JSON)."""
-    if isinstance(value, dict):
-        return {k: _json(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def supports_body() -> bool:
     """True when :func:`humim.pipeline.track_clip` takes ``body=``."""
     from humim.pipeline import track_clip
@@ -229,11 +219,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nEE-{a.particles}, {a.seeds} seed(s), {a.width}x{a.height}, clips of {a.seconds or 'default'} s")
     print(format_tables(tabs))
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps(_json({"bodies": {b: PRESETS[b].description for b in bodies}, "postures": POSTURES,
-                                       "seconds": a.seconds, "size": [a.width, a.height], "particles": a.particles,
-                                       "seeds": a.seeds, "modes": modes, "body_api": supports_body(),
-                                       "tables": tabs, "runs": rows,
-                                       "measured": run_record("model_mismatch", argv)}), indent=2))
+    write_json(a.out, {"bodies": {b: PRESETS[b].description for b in bodies}, "postures": POSTURES,
+                       "seconds": a.seconds, "size": [a.width, a.height], "particles": a.particles,
+                       "seeds": a.seeds, "modes": modes, "body_api": supports_body(),
+                       "tables": tabs, "runs": rows, "measured": run_record("model_mismatch", argv)})
     print(f"wrote {a.out}", file=sys.stderr)
     return 0
 

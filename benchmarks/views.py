@@ -369,16 +369,6 @@ def run_real(data: Path, work: Path, particles: int, seeds: int, max_frames: int
             "target_mm": REAL_TARGET_MM, "target_met": bool(med["mm_3d_median"] <= REAL_TARGET_MM), "runs": runs}
 
 
-def _json(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _json(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def _parse_set(items: list[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for item in items:
@@ -464,7 +454,9 @@ def main(argv: list[str] | None = None) -> int:
             res["real"] = real
     res["measured"] = run_record("views", argv)
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps(_json(res), indent=1))
+    from humim.export import write_json
+
+    write_json(a.out, res)  # numpy values converted, NaN as null
     print(f"wrote {a.out}", file=sys.stderr)
     return 0
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -238,8 +238,6 @@ class GuardedSmoothing:
 
     def to_dict(self) -> dict[str, object]:
         """For summary.json: the settings, and the choice in millimetres."""
-        from dataclasses import asdict
-
         return {**asdict(self.settings), "keypoint_deviation_mm": round(1000 * self.deviation, 2),
                 "keypoint_noise_mm": round(1000 * self.keypoint_noise, 2),
                 "tried": [{"accel": a, "keypoint_deviation_mm": round(1000 * d, 2)} for a, d in self.tried]}

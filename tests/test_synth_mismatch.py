@@ -74,7 +74,7 @@ def test_clip_and_metrics_of_one_run(tmp_path: Path) -> None:
     assert math.isnan(exact["segments_pct"])  # the exact body is given, not fitted
 
 
-def test_tables_are_medians_over_seeds() -> None:
+def test_tables_are_medians_over_seeds(tmp_path: Path) -> None:
     rows = [{"posture": "seated", "mode": "exact", "body": b, "seed": s, "error_mm": e, "error_px": 2 * e,
              "on_target": 0.5, "root_mm": math.nan, "segments_pct": math.nan}
             for b, s, e in (("tall", 0, 10.0), ("tall", 1, 30.0), ("tall", 2, 20.0), ("model", 0, 5.0))]
@@ -86,4 +86,7 @@ def test_tables_are_medians_over_seeds() -> None:
     assert math.isnan(tall["root_mm"])
     text = mm.format_tables(tabs)
     assert "| tall | 20.0 | 40.0 | 50 % | - | - |" in text and "**seated, exact**" in text
-    assert json.loads(json.dumps(mm._json(tabs)))["seated, exact"][1]["root_mm"] is None
+    from humim.export import write_json  # how the benchmark writes its results: NaN as null
+
+    write_json(tmp_path / "tabs.json", tabs)
+    assert json.loads((tmp_path / "tabs.json").read_text())["seated, exact"][1]["root_mm"] is None
